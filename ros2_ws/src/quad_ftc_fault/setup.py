@@ -1,0 +1,29 @@
+"""ament_python packaging of quad_ftc_fault (installs nodes to lib/quad_ftc_fault, YAML to share/quad_ftc_fault/config)."""
+from glob import glob
+import os
+
+from setuptools import setup
+
+package_name = 'quad_ftc_fault'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=[package_name],
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        (os.path.join('share', package_name, 'config'), sorted(glob(os.path.join('config', '*.yaml')))),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='quad-ftc-hils developers',
+    maintainer_email='dev@quad-ftc-hils.org',
+    description='Actuator fault schedules (LOE, stuck, float, hard-over, ramps, intermittent) and the fault injector node.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'injector_node = quad_ftc_fault.injector_node:main',
+        ],
+    },
+)

@@ -1,0 +1,1 @@
+"""Quadrotor attitude rig plant (rotational dynamics, rotors, faults) and its ROS 2 node."""
