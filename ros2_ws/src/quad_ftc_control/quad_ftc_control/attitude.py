@@ -1,0 +1,50 @@
+"""Quaternion attitude error of Section 2.3 (pure numpy). Quaternions are wxyz (paper's [q0, qv]).
+
+Consistency notes (checked numerically in tests/test_attitude.py by finite differences):
+
+- eq. (12) is e = q_d^{-1} (x) q (Hamilton product): the attitude of {B} relative to {B_d}.
+- eq. (14) builds R~ from e with a *minus* S(e_v) term: R~ = R(e)^T maps vectors expressed in {B_d}
+  into {B} (the paper's words "brings {B_d} into {B}").
+- eq. (15) then writes omega~ = omega - R~^T omega_d. With R~ of eq. (14) that would express omega_d with
+  the wrong rotation; the reading for which eq. (50) (e_v' = 1/2 (S(e_v) + e0 I) omega~) and eq. (51)
+  hold is omega~ = omega - R~ omega_d. We use that; for the paper's experiment (omega_d = 0) both agree.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+Vec = NDArray[np.float64]
+
+
+def skew(a: Vec) -> Vec:
+    """S(a) of eq. (2)."""
+    return np.array([[0.0, -a[2], a[1]],
+                     [a[2], 0.0, -a[0]],
+                     [-a[1], a[0], 0.0]])
+
+
+def attitude_error_wxyz(q_wxyz: Vec, q_desired_wxyz: Vec) -> Vec:
+    """e_q = [e0, e_v] of eq. (12)."""
+    q0, qv = q_wxyz[0], q_wxyz[1:]
+    q0d, qvd = q_desired_wxyz[0], q_desired_wxyz[1:]
+    e = np.empty(4)
+    e[0] = q0 * q0d + qv @ qvd
+    e[1:] = q0d * qv - q0 * qvd + np.cross(qv, qvd)
+    return e
+
+
+def rotation_error(e_wxyz: Vec) -> Vec:
+    """R~ of eq. (14): maps vectors expressed in {B_d} into {B}."""
+    e0, ev = e_wxyz[0], e_wxyz[1:]
+    return (e0 * e0 - ev @ ev) * np.eye(3) + 2.0 * np.outer(ev, ev) - 2.0 * e0 * skew(ev)
+
+
+def omega_error(omega: Vec, r_tilde: Vec, omega_desired: Vec) -> Vec:
+    """omega~ = omega - R~ omega_d (eq. 15 in its consistent reading; see the module docstring)."""
+    return omega - r_tilde @ omega_desired
+
+
+def error_angle(e_wxyz: Vec) -> float:
+    """Rotation angle of the error quaternion, 2 acos(|e0|) [rad]."""
+    return 2.0 * float(np.arccos(min(1.0, abs(e_wxyz[0]))))

@@ -1,0 +1,201 @@
+"""Attitude controllers of the rig: the paper's I&I fault-tolerant SMC (``iifc``) and the standard SMC
+(``smc``, the same law with lambda_hat = 1), pure numpy.
+
+Contract: ``AttitudeController(params).update(t, q_wxyz, omega) -> ControlOutput``, one call per IMU
+sample (event-driven: the control period is the IMU period). A repeated sample time returns the previous
+output without stepping any state (lockstep re-sends); an older time raises ValueError.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quad_ftc_control.allocation import Allocator
+from quad_ftc_control.attitude import attitude_error_wxyz, omega_error, rotation_error
+from quad_ftc_control.observer import IIObserver, ObserverGains
+from quad_ftc_control.smc import desired_torque, pi_term, sliding_surface
+
+Vec = NDArray[np.float64]
+CONTROLLERS = ('iifc', 'smc')
+SIGN_MODES = ('boundary_layer', 'sign')
+QUATERNION_NORM_TOLERANCE = 1e-3   # |1 - ||q||| above this is rejected; within it q is normalised
+
+
+class ControllerParamError(ValueError):
+    """A controller parameter is invalid; the message names it, the value and what is accepted."""
+
+
+def thrust_map(arm_length: float, yaw_coefficient: float) -> Vec:
+    """The controller's model of L, eq. (3) (kept here: the controller must not import the simulator)."""
+    l, e = arm_length, yaw_coefficient
+    return np.array([[-l, -l, l, l], [-l, l, l, -l], [-e, e, -e, e]])
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Controller parameters; defaults are the paper's Section 4 values where it gives them."""
+
+    controller: str = 'iifc'                        # 'iifc' (proposed) or 'smc' (standard SMC)
+    inertia: tuple = (1.34e-2, 1.31e-2, 2.54e-2)    # model J diagonal [kg m^2]
+    arm_length: float = 0.225                       # model l [m]
+    yaw_coefficient: float = 0.25                   # model epsilon [m]
+    k_s: tuple = (2.2, 2.5, 4.0)                    # K_s diagonal [1/s], eq. (52)
+    gamma_s: tuple = (1.86, 1.86, 3.05)             # Gamma diagonal [N m s/rad], eq. (58)
+    rho0: float = 0.40                              # rho_0 [N m], eq. (58)
+    sign_mode: str = 'boundary_layer'               # 'sign' (discontinuous) or 'boundary_layer'
+    boundary_layer_width: float = 0.05              # phi in sat(s/phi) [rad/s]
+    collective_thrust: float = 1.5 * 9.81           # T: hover of a 1.5 kg vehicle [N]
+    thrust_min: float = 0.0                         # rotor limits used by the allocation [N]
+    thrust_max: float = 8.0
+    q_desired_wxyz: tuple = (1.0, 0.0, 0.0, 0.0)    # q_d (Section 4: [1 0 0 0])
+    omega_desired: tuple = (0.0, 0.0, 0.0)          # omega_d in {B_d} [rad/s] (constant)
+    observer_gamma: float = 1.0                     # gamma (Section 4)
+    observer_c: float = 2.5                         # c (Section 4)
+    observer_p: float = 1.0                         # p (Section 4)
+    observer_m: float = 50.0                        # m (Section 4)
+    observer_r0: float = 1.0                        # r(0)
+    observer_r_max: float = 1e6                     # cap on r
+    lambda_hat_min: float = 0.05                    # allocation guard: lambda_hat clipped to
+    lambda_hat_max: float = 2.0                     #   [min, max] before dividing by it
+
+    @classmethod
+    def from_mapping(cls, mapping: Mapping[str, Any]) -> 'ControllerParams':
+        fields = {f.name: f.default for f in dataclasses.fields(cls)}
+        unknown = sorted(set(mapping) - set(fields))
+        if unknown:
+            raise ControllerParamError(f'controller: unknown parameter(s) {unknown}; accepted: {sorted(fields)}')
+        values = {k: _coerce(k, v, fields[k]) for k, v in mapping.items()}
+        p = cls(**values)
+        p.validate()
+        return p
+
+    def validate(self) -> None:
+        def need(ok: bool, name: str, accepted: str) -> None:
+            if not ok:
+                raise ControllerParamError(f'controller: {name}={getattr(self, name)!r} is invalid; '
+                                           f'accepted: {accepted}')
+        need(self.controller in CONTROLLERS, 'controller', ' | '.join(CONTROLLERS))
+        need(self.sign_mode in SIGN_MODES, 'sign_mode', ' | '.join(SIGN_MODES))
+        need(all(j > 0 for j in self.inertia), 'inertia', 'three positive moments of inertia [kg m^2]')
+        need(self.arm_length > 0, 'arm_length', '> 0 m')
+        need(self.yaw_coefficient > 0, 'yaw_coefficient', '> 0 m')
+        need(all(k > 0 for k in self.k_s), 'k_s', 'three gains > 0')
+        need(all(g > 0 for g in self.gamma_s), 'gamma_s', 'three gains > 0')
+        need(self.rho0 >= 0, 'rho0', '>= 0 N m')
+        need(self.boundary_layer_width > 0, 'boundary_layer_width', '> 0 rad/s')
+        need(0 <= self.thrust_min < self.thrust_max, 'thrust_max', '> thrust_min >= 0 N')
+        need(4 * self.thrust_min <= self.collective_thrust <= 4 * self.thrust_max, 'collective_thrust',
+             'within [4 thrust_min, 4 thrust_max] N')
+        need(abs(math.sqrt(sum(x * x for x in self.q_desired_wxyz)) - 1) < 1e-6, 'q_desired_wxyz',
+             'a unit quaternion [w, x, y, z]')
+        need(self.observer_gamma > 0, 'observer_gamma', '> 0')
+        need(self.observer_c >= 1.5 / self.observer_gamma, 'observer_c', '>= 3 / (2 gamma) (Theorem 1)')
+        need(self.observer_p > 0, 'observer_p', '> 0')
+        need(self.observer_m > 0, 'observer_m', '> 0')
+        need(1 <= self.observer_r0 <= self.observer_r_max, 'observer_r0', '1 <= r0 <= observer_r_max')
+        need(0 < self.lambda_hat_min <= 1 <= self.lambda_hat_max, 'lambda_hat_min',
+             '0 < lambda_hat_min <= 1 <= lambda_hat_max')
+
+
+def _coerce(name: str, value: Any, default: Any) -> Any:
+    def bad(expected: str) -> ControllerParamError:
+        return ControllerParamError(f'controller: {name}={value!r} must be {expected}')
+    if isinstance(default, tuple):
+        if isinstance(value, (str, bytes)) or not hasattr(value, '__len__') or len(value) != len(default):
+            raise bad(f'a list of {len(default)} numbers')
+        return tuple(_coerce(f'{name}[{i}]', v, 0.0) for i, v in enumerate(value))
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise bad('a finite number')
+        return float(value)
+    if isinstance(default, str) and not isinstance(value, str):
+        raise bad('a string')
+    return value
+
+
+class ControlOutput(NamedTuple):
+    t: float                # sample time answered [s]
+    thrust: Vec             # rotor thrust commands (4,) [N]
+    torque: Vec             # desired torque of eq. (58) (3,) [N m]
+    e_q_wxyz: Vec           # attitude error quaternion eq. (12) (4,)
+    omega_tilde: Vec        # eq. (15) (3,) [rad/s]
+    s: Vec                  # sliding variable eq. (52) (3,) [rad/s]
+    lambda_hat: Vec         # effectiveness estimate (4,) (ones for smc)
+    r: float                # dynamic scaling (1 for smc)
+    e_omega: Vec            # omega_hat - omega (3,) [rad/s] (zeros for smc)
+    fault_torque: Vec       # L diag(f) lambda_hat over the last interval (3,) [N m]
+    saturated: bool         # the rotor limits changed the torque
+
+
+def validate_measurement(q_wxyz, omega) -> tuple[Vec, Vec]:
+    """Check an IMU sample; returns (unit q, omega) or raises ValueError saying what is wrong."""
+    q = np.asarray(q_wxyz, dtype=float)
+    w = np.asarray(omega, dtype=float)
+    if q.shape != (4,) or w.shape != (3,):
+        raise ValueError(f'expected q of 4 and omega of 3 numbers, got shapes {q.shape} and {w.shape}')
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(w))):
+        raise ValueError('non-finite value in the IMU sample')
+    n = float(np.linalg.norm(q))
+    if abs(n - 1.0) > QUATERNION_NORM_TOLERANCE:
+        raise ValueError(f'quaternion norm {n:.6f} is outside 1 +/- {QUATERNION_NORM_TOLERANCE}')
+    return q / n, w
+
+
+class AttitudeController:
+    def __init__(self, params: ControllerParams = ControllerParams()):
+        self.params = params
+        self.inertia = np.array(params.inertia)
+        self.L = thrust_map(params.arm_length, params.yaw_coefficient)
+        self.allocator = Allocator(self.L, params.thrust_min, params.thrust_max)
+        self.k_s = np.array(params.k_s)
+        self.gamma_s = np.array(params.gamma_s)
+        self.q_desired = np.array(params.q_desired_wxyz) / np.linalg.norm(params.q_desired_wxyz)
+        self.omega_desired = np.array(params.omega_desired)
+        self.omega_desired_dot = np.zeros(3)
+        self.use_observer = params.controller == 'iifc'
+        self.observer = IIObserver(self.inertia, self.L, ObserverGains(
+            params.observer_gamma, params.observer_c, params.observer_p, params.observer_m,
+            params.observer_r0, params.observer_r_max))
+        self._last: ControlOutput | None = None
+
+    def update(self, t: float, q_wxyz, omega) -> ControlOutput:
+        q, w = validate_measurement(q_wxyz, omega)
+        last = self._last
+        if last is not None:
+            if t == last.t:
+                return last
+            if t < last.t:
+                raise ValueError(f'sample time {t} s is older than the last one {last.t} s')
+        p = self.params
+        obs = self.observer
+        if self.use_observer:
+            if last is None:
+                obs.reset(w)
+            else:
+                obs.update(w, t - last.t, last.thrust)
+            lambda_hat = obs.lambda_hat
+        else:
+            lambda_hat = np.ones(4)
+        e = attitude_error_wxyz(q, self.q_desired)
+        r_tilde = rotation_error(e)
+        w_tilde = omega_error(w, r_tilde, self.omega_desired)
+        s = sliding_surface(w_tilde, e[1:], self.k_s)
+        pi = pi_term(self.inertia, w, w_tilde, e, r_tilde, self.omega_desired, self.omega_desired_dot, self.k_s)
+        tau = desired_torque(pi, s, self.gamma_s, p.rho0, p.sign_mode, p.boundary_layer_width)
+        lam_alloc = np.clip(lambda_hat, p.lambda_hat_min, p.lambda_hat_max)   # guards the division
+        thrust, saturated = self.allocator.allocate(tau, p.collective_thrust, lam_alloc)
+        if self.use_observer and last is not None:
+            fault_torque = obs.fault_torque(last.thrust)
+            r, e_omega = obs.r, obs.e_omega
+        else:
+            fault_torque = self.L @ (thrust * lambda_hat)
+            r, e_omega = 1.0, np.zeros(3)
+        out = ControlOutput(t, thrust, tau, e, w_tilde, s, lambda_hat.copy(), r, e_omega, fault_torque,
+                            saturated)
+        self._last = out
+        return out

@@ -1,0 +1,227 @@
+"""The rig's plant: attitude dynamics, rotors with lag and limits, faults, IMU (pure Python, no rclpy).
+
+Contract: ``plant.step(thrust_cmd, duration)`` holds the command (zero-order hold) for ``duration`` seconds,
+integrating at ``plant_rate`` with classical RK4 on the state [q (wxyz), omega, rotor thrust]; the unit
+quaternion is renormalised after each sub-step. ``plant.measure(sample_period)`` returns an IMU sample.
+
+Signal chain per rotor: command -> clamp to [thrust_min, thrust_max] -> first-order motor lag (time
+constant ``motor_time_constant``; 0 = ideal, the rotor follows the command at once) -> fault
+(quad_ftc_fault, applied to the actual thrust) -> torque through L of eq. (3) -> eq. (5).
+
+The hot path uses plain Python floats: for 3- and 4-vectors that is several times faster than numpy.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping, NamedTuple
+
+import numpy as np
+
+from quad_ftc_fault.faults import FaultApplier, FaultSchedule
+from quad_ftc_fault.paramcheck import ParamError, fill_dataclass, require
+from quad_ftc_sim.dynamics import quat_from_rotvec_wxyz, quat_multiply_wxyz, thrust_map
+
+__all__ = ['PlantParams', 'Plant', 'ImuSample', 'ParamError']
+
+# Hover of the nominal vehicle used to state the rig's collective thrust (attitude-only rig):
+# mass 1.5 kg, g = 9.81 m/s^2 -> 14.715 N in all, 3.67875 N per rotor.
+HOVER_THRUST_PER_ROTOR = 1.5 * 9.81 / 4.0
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Plant parameters. Defaults: the paper's rig (Section 4) with ideal rotors and sensors."""
+
+    inertia: tuple = (1.34e-2, 1.31e-2, 2.54e-2)   # J = diag(J1, J2, J3) [kg m^2], Section 4
+    arm_length: float = 0.225                      # l [m], Section 4
+    yaw_coefficient: float = 0.25                  # epsilon, force-to-moment coefficient [m], Section 4
+    thrust_min: float = 0.0                        # rotor thrust lower limit [N]
+    thrust_max: float = 8.0                        # rotor thrust upper limit [N]
+    motor_time_constant: float = 0.0               # first-order rotor lag [s]; 0 = ideal
+    thrust_coefficient: float = 5.84e-6            # k_f in f = k_f n^2 [N/(rad/s)^2]
+    plant_rate: float = 1000.0                     # integration rate [Hz]
+    initial_attitude_wxyz: tuple = (1.0, 0.0, 0.0, 0.0)  # q(0), scalar first, body -> inertial
+    initial_rate: tuple = (0.0, 0.0, 0.0)          # omega(0) in {B} [rad/s]
+    initial_rotor_thrust: float = HOVER_THRUST_PER_ROTOR  # each rotor's thrust at t = 0 [N]
+    gyro_noise_density: float = 0.0                # white gyro noise [rad/s/sqrt(Hz)]
+    gyro_bias: tuple = (0.0, 0.0, 0.0)             # constant gyro bias [rad/s]
+    attitude_noise_std: float = 0.0                # attitude-estimate noise, per axis [rad]
+    disturbance_torque: tuple = (0.0, 0.0, 0.0)    # constant body torque, e.g. CoG offset [N m]
+    seed: int = 0                                  # numpy.random.default_rng seed for all noise
+
+    @classmethod
+    def from_mapping(cls, mapping: Mapping[str, Any]) -> 'PlantParams':
+        p = fill_dataclass(cls, mapping, 'plant')
+        p.validate()
+        return p
+
+    def validate(self) -> None:
+        w = 'plant'
+        require(all(j > 0 for j in self.inertia), w, 'inertia', self.inertia,
+                'three positive moments of inertia [kg m^2] (J diagonal, hence positive definite)')
+        require(self.arm_length > 0, w, 'arm_length', self.arm_length, '> 0 m')
+        require(self.yaw_coefficient > 0, w, 'yaw_coefficient', self.yaw_coefficient, '> 0 m')
+        require(0 <= self.thrust_min < self.thrust_max, w, 'thrust_min/thrust_max',
+                (self.thrust_min, self.thrust_max), '0 <= thrust_min < thrust_max [N]')
+        require(self.motor_time_constant >= 0, w, 'motor_time_constant', self.motor_time_constant, '>= 0 s')
+        require(self.thrust_coefficient > 0, w, 'thrust_coefficient', self.thrust_coefficient, '> 0')
+        require(self.plant_rate > 0, w, 'plant_rate', self.plant_rate, '> 0 Hz')
+        qn = math.sqrt(sum(x * x for x in self.initial_attitude_wxyz))
+        require(abs(qn - 1.0) < 1e-6, w, 'initial_attitude_wxyz', self.initial_attitude_wxyz,
+                'a unit quaternion [w, x, y, z] (norm 1 within 1e-6)')
+        require(self.thrust_min <= self.initial_rotor_thrust <= self.thrust_max, w, 'initial_rotor_thrust',
+                self.initial_rotor_thrust, 'within [thrust_min, thrust_max]')
+        require(self.gyro_noise_density >= 0, w, 'gyro_noise_density', self.gyro_noise_density, '>= 0')
+        require(self.attitude_noise_std >= 0, w, 'attitude_noise_std', self.attitude_noise_std, '>= 0')
+        require(self.seed >= 0, w, 'seed', self.seed, 'an integer >= 0')
+
+
+class ImuSample(NamedTuple):
+    t: float             # sample time [s]
+    q_wxyz: np.ndarray   # measured attitude, unit quaternion wxyz, body -> inertial
+    omega: np.ndarray    # measured body rate [rad/s]
+
+
+class Plant:
+    """Attitude rig. Time is kept as an integer count of plant sub-steps, so t never drifts."""
+
+    def __init__(self, params: PlantParams, fault_schedule: FaultSchedule | None = None):
+        self.params = params
+        self._dt = 1.0 / params.plant_rate
+        self._jx, self._jy, self._jz = params.inertia
+        self._L = [list(row) for row in thrust_map(params.arm_length, params.yaw_coefficient)]
+        self._tau_d = tuple(params.disturbance_torque)
+        self._faults = FaultApplier(fault_schedule, params.thrust_min, params.thrust_max)
+        self._rng = np.random.default_rng(params.seed)
+        self._steps = 0
+        self._y = [*params.initial_attitude_wxyz, *params.initial_rate, *([params.initial_rotor_thrust] * 4)]
+        self._thrust_out = [params.initial_rotor_thrust] * 4
+        self.thrust_cmd_clamped = np.full(4, params.initial_rotor_thrust)
+
+    # ----- state access ---------------------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        """Simulated time [s]."""
+        return self._steps / self.params.plant_rate
+
+    @property
+    def q_wxyz(self) -> np.ndarray:
+        return np.array(self._y[0:4])
+
+    @property
+    def omega(self) -> np.ndarray:
+        return np.array(self._y[4:7])
+
+    @property
+    def motor_thrust(self) -> np.ndarray:
+        """Thrust state of the motors before the fault acts [N]."""
+        return np.array(self._y[7:11])
+
+    @property
+    def rotor_thrust(self) -> np.ndarray:
+        """Actual thrust each rotor produces, after lag, limits and fault [N]."""
+        return np.array(self._thrust_out)
+
+    @property
+    def rotor_speed(self) -> np.ndarray:
+        """Rotor speed n = sqrt(f / k_f) of the motor thrust state [rad/s].
+
+        The speed follows the motor, not the fault: an LOE fault (e.g. a damaged propeller) makes less
+        thrust at the same speed; a float fault is modelled as a lost propeller at the same speed too.
+        """
+        return np.sqrt(np.maximum(self.motor_thrust, 0.0) / self.params.thrust_coefficient)
+
+    def set_fault_schedule(self, schedule: FaultSchedule) -> None:
+        self._faults = FaultApplier(schedule, self.params.thrust_min, self.params.thrust_max)
+
+    def substeps_for(self, duration: float) -> int:
+        """Number of plant sub-steps in ``duration`` [s]; it must be a whole multiple of the plant period."""
+        n = round(duration * self.params.plant_rate)
+        if n < 1 or abs(n - duration * self.params.plant_rate) > 1e-6:
+            raise ValueError(f'step duration {duration} s is not a whole multiple of the plant period '
+                             f'{self._dt} s')
+        return n
+
+    # ----- integration ----------------------------------------------------------------------------
+    def step(self, thrust_cmd, duration: float) -> None:
+        """Hold ``thrust_cmd`` (4 rotor thrusts [N]) for ``duration`` [s] and integrate.
+
+        Non-finite commands raise ValueError (the node rejects them before this point); commands outside
+        the rotor limits are clamped, as the rotor driver would.
+        """
+        cmd = [float(c) for c in thrust_cmd]
+        if len(cmd) != 4 or not all(math.isfinite(c) for c in cmd):
+            raise ValueError(f'thrust command must be 4 finite numbers, got {thrust_cmd!r}')
+        lo, hi = self.params.thrust_min, self.params.thrust_max
+        cmd = [min(max(c, lo), hi) for c in cmd]
+        self.thrust_cmd_clamped = np.array(cmd)
+        for _ in range(self.substeps_for(duration)):
+            self._substep(cmd)
+
+    def _substep(self, cmd: list) -> None:
+        h = self._dt
+        y = self._y
+        tau_m = self.params.motor_time_constant
+        if tau_m == 0.0:
+            y[7:11] = cmd          # ideal rotor: thrust follows the command at once
+        gain, offset = self._faults.affine(self.t, np.array(y[7:11]))
+        gain = gain.tolist()
+        offset = offset.tolist()
+        f = self._deriv
+        k1 = f(y, cmd, gain, offset, tau_m)
+        k2 = f([a + 0.5 * h * b for a, b in zip(y, k1)], cmd, gain, offset, tau_m)
+        k3 = f([a + 0.5 * h * b for a, b in zip(y, k2)], cmd, gain, offset, tau_m)
+        k4 = f([a + h * b for a, b in zip(y, k3)], cmd, gain, offset, tau_m)
+        y = [a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4)]
+        n = math.sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2] + y[3] * y[3])
+        y[0] /= n
+        y[1] /= n
+        y[2] /= n
+        y[3] /= n
+        self._y = y
+        self._steps += 1
+        self._thrust_out = [g * fi + o for g, fi, o in zip(gain, y[7:11], offset)]
+
+    def _deriv(self, y, cmd, gain, offset, tau_m):
+        q0, q1, q2, q3, wx, wy, wz = y[0:7]
+        thrust = [g * fi + o for g, fi, o in zip(gain, y[7:11], offset)]
+        L = self._L
+        tx = L[0][0] * thrust[0] + L[0][1] * thrust[1] + L[0][2] * thrust[2] + L[0][3] * thrust[3] + self._tau_d[0]
+        ty = L[1][0] * thrust[0] + L[1][1] * thrust[1] + L[1][2] * thrust[2] + L[1][3] * thrust[3] + self._tau_d[1]
+        tz = L[2][0] * thrust[0] + L[2][1] * thrust[1] + L[2][2] * thrust[2] + L[2][3] * thrust[3] + self._tau_d[2]
+        jx, jy, jz = self._jx, self._jy, self._jz
+        # eq. (1): J w' = -w x (J w) + tau
+        hx, hy, hz = jx * wx, jy * wy, jz * wz
+        dwx = (tx - (wy * hz - wz * hy)) / jx
+        dwy = (ty - (wz * hx - wx * hz)) / jy
+        dwz = (tz - (wx * hy - wy * hx)) / jz
+        # eq. (9): q0' = -1/2 qv.w ; qv' = 1/2 (qv x w + q0 w)
+        dq0 = -0.5 * (q1 * wx + q2 * wy + q3 * wz)
+        dq1 = 0.5 * ((q2 * wz - q3 * wy) + q0 * wx)
+        dq2 = 0.5 * ((q3 * wx - q1 * wz) + q0 * wy)
+        dq3 = 0.5 * ((q1 * wy - q2 * wx) + q0 * wz)
+        if tau_m > 0.0:
+            df = [(c - fi) / tau_m for c, fi in zip(cmd, y[7:11])]
+        else:
+            df = [0.0, 0.0, 0.0, 0.0]
+        return [dq0, dq1, dq2, dq3, dwx, dwy, dwz, *df]
+
+    # ----- sensing --------------------------------------------------------------------------------
+    def measure(self, sample_period: float) -> ImuSample:
+        """IMU sample at the current time: attitude and body rate with seeded noise and bias.
+
+        Gyro white noise per sample has std = gyro_noise_density / sqrt(sample_period) (the discrete
+        equivalent of a continuous density, as in common IMU noise models); attitude noise is a small
+        body-frame rotation with std ``attitude_noise_std`` per axis. Six normals are drawn every call,
+        whatever the settings, so the random stream does not depend on which noises are enabled.
+        """
+        p = self.params
+        noise = self._rng.standard_normal(6)
+        omega = np.array(self._y[4:7]) + np.asarray(p.gyro_bias) \
+            + noise[:3] * (p.gyro_noise_density / math.sqrt(sample_period))
+        q = np.array(self._y[0:4])
+        if p.attitude_noise_std > 0.0:
+            q = quat_multiply_wxyz(q, quat_from_rotvec_wxyz(noise[3:] * p.attitude_noise_std))
+            q /= np.linalg.norm(q)
+        return ImuSample(self.t, q, omega)
