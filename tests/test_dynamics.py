@@ -1,0 +1,99 @@
+"""Plant core against analytic solutions and invariants (no ROS)."""
+import numpy as np
+import pytest
+
+from quad_ftc_sim.dynamics import (quat_derivative_wxyz, quat_multiply_wxyz, rotation_body_to_inertial_wxyz,
+                                   thrust_map)
+from quad_ftc_sim.plant import Plant, PlantParams
+
+HOVER = 3.67875
+
+
+def test_torque_free_motion_conserves_energy_and_inertial_momentum():
+    # equal rotor thrusts give zero torque (L [1 1 1 1]^T = 0); tumbling about all axes
+    p = Plant(PlantParams.from_mapping({'initial_rate': [2.0, -1.0, 0.5]}))
+    J = np.array(p.params.inertia)
+
+    def invariants():
+        w = p.omega
+        return 0.5 * w @ (J * w), rotation_body_to_inertial_wxyz(p.q_wxyz) @ (J * w)
+
+    e0, h0 = invariants()
+    for _ in range(5000):           # 10 s at 2 ms command period, RK4 at 1 kHz
+        p.step([HOVER] * 4, 0.002)
+    e1, h1 = invariants()
+    assert abs(e1 - e0) / e0 < 1e-8
+    assert np.linalg.norm(h1 - h0) / np.linalg.norm(h0) < 1e-8
+    assert abs(np.linalg.norm(p.q_wxyz) - 1.0) < 1e-12
+    assert p.t == pytest.approx(10.0, abs=1e-12)
+
+
+@pytest.mark.parametrize('axis,pattern', [(0, [-1, -1, 1, 1]), (1, [-1, 1, 1, -1]), (2, [-1, 1, -1, 1])])
+def test_constant_torque_from_rest_matches_analytic(axis, pattern):
+    params = PlantParams()
+    delta = 0.05                                     # N on each rotor, +/- per pattern
+    thrust = HOVER + delta * np.array(pattern)
+    tau = thrust_map(params.arm_length, params.yaw_coefficient) @ thrust
+    assert np.count_nonzero(np.abs(tau) > 1e-12) == 1   # a pure torque about one principal axis
+    p = Plant(params)
+    T = 0.5
+    for _ in range(250):
+        p.step(thrust, 0.002)
+    J = np.array(params.inertia)
+    np.testing.assert_allclose(p.omega, tau / J * T, atol=1e-12)
+    # angle about that axis: theta = 1/2 (tau/J) t^2  ->  q = [cos(theta/2), axis sin(theta/2)]
+    theta = 0.5 * tau[axis] / J[axis] * T ** 2
+    q_expected = np.zeros(4)
+    q_expected[0] = np.cos(theta / 2)
+    q_expected[1 + axis] = np.sin(theta / 2)
+    np.testing.assert_allclose(p.q_wxyz, q_expected, atol=1e-10)
+
+
+def test_quaternion_kinematics_eq9_is_half_q_times_omega():
+    rng = np.random.default_rng(1)
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    w = rng.normal(size=3)
+    np.testing.assert_allclose(quat_derivative_wxyz(q, w), 0.5 * quat_multiply_wxyz(q, np.r_[0.0, w]), atol=1e-15)
+
+
+def test_motor_lag_is_first_order():
+    p = Plant(PlantParams.from_mapping({'motor_time_constant': 0.025}))
+    for _ in range(25):                               # 50 ms = two time constants
+        p.step([HOVER + 1.0] * 4, 0.002)
+    # RK4 at h/tau = 0.04: global error ~ (h/tau)^4 / 120 per unit time, ~1e-9 relative here
+    np.testing.assert_allclose(p.rotor_thrust, HOVER + 1.0 - np.exp(-2.0), rtol=1e-8)
+
+
+def test_thrust_limits_and_rotor_speed():
+    p = Plant(PlantParams())
+    p.step([20.0, -3.0, 4.0, 4.0], 0.002)
+    np.testing.assert_allclose(p.rotor_thrust, [8.0, 0.0, 4.0, 4.0])
+    np.testing.assert_allclose(p.rotor_speed, np.sqrt(np.array([8.0, 0.0, 4.0, 4.0]) / 5.84e-6))
+    with pytest.raises(ValueError, match='finite'):
+        p.step([np.nan, 1, 1, 1], 0.002)
+
+
+def test_noise_is_seeded_and_reproducible():
+    cfg = {'gyro_noise_density': 8.7e-5, 'attitude_noise_std': 1e-3, 'seed': 7}
+    a, b, c = (Plant(PlantParams.from_mapping({**cfg, 'seed': s})) for s in (7, 7, 8))
+    sa, sb, sc = (x.measure(0.002) for x in (a, b, c))
+    np.testing.assert_array_equal(sa.omega, sb.omega)
+    assert not np.allclose(sa.omega, sc.omega)
+    # per-sample gyro std = density / sqrt(period)
+    samples = np.array([a.measure(0.002).omega for _ in range(4000)])
+    assert np.std(samples) == pytest.approx(8.7e-5 / np.sqrt(0.002), rel=0.05)
+
+
+@pytest.mark.parametrize('key,value,needle', [
+    ('inertia', [1, -1, 1], 'inertia'),
+    ('initial_attitude_wxyz', [1, 0.1, 0, 0], 'unit quaternion'),
+    ('thrust_max', -1.0, 'thrust_min/thrust_max'),
+    ('plant_rate', 0.0, 'plant_rate'),
+    ('no_such_key', 1.0, 'unknown parameter'),
+    ('inertia', [1, 2], 'list of 3'),
+    ('arm_length', float('nan'), 'finite'),
+])
+def test_bad_parameters_are_rejected_with_their_name(key, value, needle):
+    with pytest.raises(ValueError, match=needle):
+        PlantParams.from_mapping({key: value})

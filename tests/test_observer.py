@@ -1,0 +1,80 @@
+"""I&I observer (Section 3.1) on an independently integrated plant (quad_ftc_sim RK4), no ROS."""
+import numpy as np
+import pytest
+
+from quad_ftc_control.controller import thrust_map
+from quad_ftc_control.observer import IIObserver
+from quad_ftc_fault.faults import FaultSchedule
+from quad_ftc_sim.plant import Plant, PlantParams
+
+H = 0.002                                  # control period [s]
+HOVER = 3.67875                            # N per rotor
+
+
+def run_open_loop(lam, thrust_of_t, n_steps, plant_params=None):
+    entries = [{'rotor': i + 1, 'pattern': 'loe', 'start': 0.0, 'lambda': float(l)}
+               for i, l in enumerate(lam) if l < 1.0]
+    plant = Plant(plant_params or PlantParams(), FaultSchedule.from_entries(entries))
+    obs = IIObserver(np.array(plant.params.inertia), thrust_map(0.225, 0.25))
+    obs.reset(plant.omega)
+    log = []
+    for k in range(n_steps):
+        f = np.asarray(thrust_of_t(k * H), dtype=float)
+        plant.step(f, H)
+        obs.update(plant.omega, H, f)
+        log.append((obs.lambda_hat.copy(), obs.e_omega.copy(), obs.r, f, obs.fault_torque(f)))
+    return obs, log
+
+
+def persistently_exciting(lam):
+    freqs = np.array([0.7, 1.1, 1.7, 2.3])            # Hz, distinct per rotor
+    return lambda t: HOVER / np.asarray(lam) + 0.3 * np.sin(2 * np.pi * freqs * t + np.arange(4))
+
+
+def test_torque_level_estimate_and_e_omega_converge():
+    lam = np.array([1.0, 0.8, 0.9, 1.0])
+    L = thrust_map(0.225, 0.25)
+    obs, log = run_open_loop(lam, persistently_exciting(lam), 1500)
+    first_err = np.linalg.norm(log[0][4] - L @ (log[0][3] * lam))
+    for lam_hat, e_omega, r, f, fault_torque in log[500:]:          # after 1 s
+        assert np.linalg.norm(e_omega) < 1e-4                         # rad/s
+        assert np.linalg.norm(fault_torque - L @ (f * lam)) < 1e-4    # N m
+    assert first_err > 100 * np.linalg.norm(log[-1][4] - L @ (log[-1][3] * lam))
+    # lambda itself is not identifiable from three torques: the error left lies (almost) in the null
+    # space of L diag(f), i.e. along diag(f)^-1 [1 1 1 1]
+    err = log[-1][0] - lam
+    null_dir = 1.0 / log[-1][3]
+    null_dir /= np.linalg.norm(null_dir)
+    residual = err - (err @ null_dir) * null_dir
+    assert np.linalg.norm(residual) < 0.05 * np.linalg.norm(err)
+
+
+def test_r_never_below_one_and_z_norm_never_grows():
+    lam = np.array([1.0, 1.0, 0.5, 1.0])
+    obs, log = run_open_loop(lam, persistently_exciting(lam), 1000)
+    r = np.array([row[2] for row in log])
+    z = np.array([(row[0] - lam) / row[2] for row in log])
+    assert np.all(r >= 1.0) and np.all(np.diff(r) >= 0.0)
+    z_norm = np.linalg.norm(z, axis=1)
+    # eq. (45): V_z non-increasing; the discrete scheme gives z+ = (I + h gamma Phi^T Phi)^-1 z up to
+    # the O(h^3) trapezoid error of the drift term
+    assert np.max(np.diff(z_norm)) < 1e-7
+    assert z_norm[-1] < z_norm[0]
+
+
+def test_lambda_hat_stays_finite_with_thrusts_at_the_limits_and_lambda_half():
+    lam = np.array([0.5, 1.0, 0.5, 1.0])
+    pattern = lambda t: np.where((np.arange(4) + int(t / 0.05)) % 2 == 0, 0.0, 8.0)   # bang-bang
+    obs, log = run_open_loop(lam, pattern, 500)
+    L = thrust_map(0.225, 0.25)
+    assert all(np.all(np.isfinite(row[0])) and np.all(np.isfinite(row[1])) for row in log)
+    lam_hat, _, _, f, fault_torque = log[-1]
+    np.testing.assert_allclose(fault_torque, L @ (f * lam), atol=1e-3)
+    assert np.max(np.abs(lam_hat)) < 10.0
+
+
+def test_observer_is_exact_for_a_torque_free_hover():
+    # equal thrusts, healthy rotors: lambda_hat must stay at 1 and e_omega at 0
+    obs, log = run_open_loop(np.ones(4), lambda t: np.full(4, HOVER), 200)
+    np.testing.assert_allclose(log[-1][0], np.ones(4), atol=1e-12)
+    np.testing.assert_allclose(log[-1][1], np.zeros(3), atol=1e-12)
