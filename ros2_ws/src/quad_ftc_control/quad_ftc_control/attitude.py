@@ -24,13 +24,18 @@ def skew(a: Vec) -> Vec:
                      [-a[1], a[0], 0.0]])
 
 
+def cross3(a: Vec, b: Vec) -> Vec:
+    """a x b for 3-vectors; numpy.cross costs ~10 us a call, this ~1 us."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def attitude_error_wxyz(q_wxyz: Vec, q_desired_wxyz: Vec) -> Vec:
     """e_q = [e0, e_v] of eq. (12)."""
     q0, qv = q_wxyz[0], q_wxyz[1:]
     q0d, qvd = q_desired_wxyz[0], q_desired_wxyz[1:]
     e = np.empty(4)
     e[0] = q0 * q0d + qv @ qvd
-    e[1:] = q0d * qv - q0 * qvd + np.cross(qv, qvd)
+    e[1:] = q0d * qv - q0 * qvd + cross3(qv, qvd)
     return e
 
 

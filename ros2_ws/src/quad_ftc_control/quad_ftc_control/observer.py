@@ -34,6 +34,8 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from quad_ftc_control.attitude import cross3
+
 Vec = NDArray[np.float64]
 
 
@@ -70,7 +72,7 @@ class IIObserver:
 
     def drift(self, omega: Vec) -> Vec:
         """a(omega) = -J^-1 S(omega) J omega [rad/s^2]."""
-        return -np.cross(omega, self.inertia * omega) / self.inertia
+        return -cross3(omega, self.inertia * omega) / self.inertia
 
     @property
     def beta(self) -> Vec:

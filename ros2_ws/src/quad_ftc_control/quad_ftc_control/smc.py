@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_ftc_control.attitude import skew
+from quad_ftc_control.attitude import cross3
 
 Vec = NDArray[np.float64]
 
@@ -39,9 +39,9 @@ def pi_term(inertia: Vec, omega: Vec, omega_tilde: Vec, e_wxyz: Vec, r_tilde: Ve
     """Pi of eq. (56) [N m]; J = diag(inertia)."""
     e0, ev = e_wxyz[0], e_wxyz[1:]
     wd_b = r_tilde @ omega_desired
-    return (-np.cross(omega, inertia * omega)
-            + inertia * (np.cross(omega_tilde, wd_b) - r_tilde @ omega_desired_dot)
-            + 0.5 * inertia * k_s * ((skew(ev) + e0 * np.eye(3)) @ omega_tilde))
+    return (-cross3(omega, inertia * omega)
+            + inertia * (cross3(omega_tilde, wd_b) - r_tilde @ omega_desired_dot)
+            + 0.5 * inertia * k_s * (cross3(ev, omega_tilde) + e0 * omega_tilde))
 
 
 def desired_torque(pi: Vec, s: Vec, gamma: Vec, rho0: float, mode: str, width: float) -> Vec:

@@ -284,10 +284,15 @@ class FaultApplier:
         self.thrust_max = float(thrust_max)
         self._stuck_value: dict[tuple[int, float], float] = {}
 
-    def affine(self, t: float, thrust_actual: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Gain and offset per rotor, shape (4,) each, for the sub-step starting at t [s]."""
-        gain = np.ones(N_ROTORS)
-        offset = np.zeros(N_ROTORS)
+    def affine(self, t: float, thrust_actual) -> tuple[list[float], list[float]]:
+        """Gain and offset per rotor (lists of 4) for the sub-step starting at t [s].
+
+        Plain lists: this runs at the plant rate, where numpy's per-call overhead dominates.
+        """
+        gain = [1.0, 1.0, 1.0, 1.0]
+        offset = [0.0, 0.0, 0.0, 0.0]
+        if not self.schedule.entries:
+            return gain, offset
         for i in range(N_ROTORS):
             e = self.schedule.active_entry(i, t)
             if e is None or e.pattern == 'none':
@@ -310,4 +315,4 @@ class FaultApplier:
     def apply(self, t: float, thrust_actual: np.ndarray) -> np.ndarray:
         """Thrust after the fault, f' = gain * f + offset, shape (4,) [N]."""
         gain, offset = self.affine(t, thrust_actual)
-        return gain * np.asarray(thrust_actual, dtype=float) + offset
+        return np.asarray(gain) * np.asarray(thrust_actual, dtype=float) + np.asarray(offset)

@@ -165,9 +165,7 @@ class Plant:
         tau_m = self.params.motor_time_constant
         if tau_m == 0.0:
             y[7:11] = cmd          # ideal rotor: thrust follows the command at once
-        gain, offset = self._faults.affine(self.t, np.array(y[7:11]))
-        gain = gain.tolist()
-        offset = offset.tolist()
+        gain, offset = self._faults.affine(self.t, y[7:11])
         f = self._deriv
         k1 = f(y, cmd, gain, offset, tau_m)
         k2 = f([a + 0.5 * h * b for a, b in zip(y, k1)], cmd, gain, offset, tau_m)
