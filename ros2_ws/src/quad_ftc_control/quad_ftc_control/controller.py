@@ -22,6 +22,7 @@ from quad_ftc_control.smc import desired_torque, pi_term, sliding_surface
 
 Vec = NDArray[np.float64]
 CONTROLLERS = ('iifc', 'smc')
+REGRESSORS = ('commanded', 'actuator_model')
 SIGN_MODES = ('boundary_layer', 'sign')
 QUATERNION_NORM_TOLERANCE = 1e-3   # |1 - ||q||| above this is rejected; within it q is normalised
 
@@ -60,6 +61,11 @@ class ControllerParams:
     observer_m: float = 50.0                        # m (Section 4)
     observer_r0: float = 1.0                        # r(0)
     observer_r_max: float = 1e6                     # cap on r
+    observer_null_leakage: float = 0.0              # leakage toward 1 along null(L F) [1/s]; 0 = paper
+    observer_regressor: str = 'commanded'           # thrust in Phi = J^-1 L diag(f): 'commanded' (the
+                                                    #   held command, the paper's F) or 'actuator_model'
+    actuator_time_constant: float = 0.0             # model rotor lag for 'actuator_model' [s]
+    actuator_delay_steps: int = 0                   # model transport delay, control periods
     lambda_hat_min: float = 0.05                    # allocation guard: lambda_hat clipped to
     lambda_hat_max: float = 2.0                     #   [min, max] before dividing by it
 
@@ -98,6 +104,11 @@ class ControllerParams:
         need(self.observer_p > 0, 'observer_p', '> 0')
         need(self.observer_m > 0, 'observer_m', '> 0')
         need(1 <= self.observer_r0 <= self.observer_r_max, 'observer_r0', '1 <= r0 <= observer_r_max')
+        need(self.observer_null_leakage >= 0, 'observer_null_leakage', '>= 0 1/s')
+        need(self.observer_regressor in REGRESSORS, 'observer_regressor', ' | '.join(REGRESSORS))
+        need(self.actuator_time_constant >= 0, 'actuator_time_constant', '>= 0 s')
+        need(isinstance(self.actuator_delay_steps, int) and 0 <= self.actuator_delay_steps <= 100,
+             'actuator_delay_steps', 'an integer in [0, 100]')
         need(0 < self.lambda_hat_min <= 1 <= self.lambda_hat_max, 'lambda_hat_min',
              '0 < lambda_hat_min <= 1 <= lambda_hat_max')
 
@@ -115,6 +126,8 @@ def _coerce(name: str, value: Any, default: Any) -> Any:
         return float(value)
     if isinstance(default, str) and not isinstance(value, str):
         raise bad('a string')
+    if isinstance(default, int) and (isinstance(value, bool) or not isinstance(value, int)):
+        raise bad('an integer')
     return value
 
 
@@ -160,8 +173,9 @@ class AttitudeController:
         self.use_observer = params.controller == 'iifc'
         self.observer = IIObserver(self.inertia, self.L, ObserverGains(
             params.observer_gamma, params.observer_c, params.observer_p, params.observer_m,
-            params.observer_r0, params.observer_r_max))
+            params.observer_r0, params.observer_r_max, params.observer_null_leakage))
         self._last: ControlOutput | None = None
+        self.actuator_model = ActuatorModel(params) if params.observer_regressor == 'actuator_model' else None
 
     def update(self, t: float, q_wxyz, omega) -> ControlOutput:
         q, w = validate_measurement(q_wxyz, omega)
@@ -177,7 +191,10 @@ class AttitudeController:
             if last is None:
                 obs.reset(w)
             else:
-                obs.update(w, t - last.t, last.thrust)
+                h = t - last.t
+                # thrust the rotors produced over the last interval, as the regressor sees it
+                f_interval = last.thrust if self.actuator_model is None else self.actuator_model.advance(h)
+                obs.update(w, h, f_interval)
             lambda_hat = obs.lambda_hat
         else:
             lambda_hat = np.ones(4)
@@ -189,8 +206,10 @@ class AttitudeController:
         tau = desired_torque(pi, s, self.gamma_s, p.rho0, p.sign_mode, p.boundary_layer_width)
         lam_alloc = np.clip(lambda_hat, p.lambda_hat_min, p.lambda_hat_max)   # guards the division
         thrust, saturated = self.allocator.allocate(tau, p.collective_thrust, lam_alloc)
+        if self.actuator_model is not None:
+            self.actuator_model.command(thrust)
         if self.use_observer and last is not None:
-            fault_torque = obs.fault_torque(last.thrust)
+            fault_torque = obs.fault_torque(f_interval)
             r, e_omega = obs.r, obs.e_omega
         else:
             fault_torque = self.L @ (thrust * lambda_hat)
@@ -199,3 +218,34 @@ class AttitudeController:
                             saturated)
         self._last = out
         return out
+
+
+class ActuatorModel:
+    """The controller's model of what the rotors actually produce (issue: observer on a lagging rig).
+
+    Commands act ``actuator_delay_steps`` control periods late and each rotor follows its command
+    through a first-order lag of ``actuator_time_constant``. :meth:`advance` returns the mean modelled
+    thrust over the interval just ended (the regressor held over that interval) and moves the state on.
+    """
+
+    def __init__(self, params: ControllerParams):
+        initial = np.full(4, 0.25 * params.collective_thrust)
+        self.tau = params.actuator_time_constant
+        self.pending = [initial.copy() for _ in range(params.actuator_delay_steps)]
+        self.acting = initial.copy()    # command acting on the rotors over the current interval
+        self.thrust = initial.copy()    # modelled rotor thrust at the current sample
+
+    def command(self, thrust_cmd: Vec) -> None:
+        """Register the command just issued (it starts acting after the delay)."""
+        self.pending.append(np.array(thrust_cmd, dtype=float))
+        self.acting = self.pending.pop(0)
+
+    def advance(self, h: float) -> Vec:
+        c, f0 = self.acting, self.thrust
+        if self.tau == 0.0:
+            self.thrust = c.copy()
+            return c
+        decay = math.exp(-h / self.tau)
+        mean = c + (f0 - c) * (self.tau / h) * (1.0 - decay)
+        self.thrust = c + (f0 - c) * decay
+        return mean

@@ -46,6 +46,8 @@ class ObserverGains(NamedTuple):
     m: float = 50.0       # m, eq. (43) (Section 4: 50)
     r0: float = 1.0       # r(0) >= 1 (eq. 42)
     r_max: float = 1e6    # practical cap on r (never reached with Delta = 0)
+    null_leakage: float = 0.0   # leakage of lambda_hat toward 1 along the unobservable direction [1/s];
+                                # 0 = the paper's observer (see docs/observer.md, section 6)
 
 
 class IIObserver:
@@ -109,6 +111,8 @@ class IIObserver:
         self._phi = phi
         self._omega = np.array(omega_next, dtype=float)
         self.lambda_hat = self.xi + self.beta                                    # eq. (20)
+        if g.null_leakage > 0.0:
+            self._leak_along_null_space(phi, h)
         # eq. (24) with the sign of eq. (41), K of eq. (43), backward Euler
         D = self.delta_bar ** 2
         K = g.m * self.r ** 2 + g.p * g.c * self.r ** 2 * D                      # diagonal of K
@@ -120,6 +124,17 @@ class IIObserver:
             r_new = g.r_max
             self.r_capped += 1
         self.r = r_new
+
+    def _leak_along_null_space(self, phi: Vec, h: float) -> None:
+        """Pull lambda_hat toward 1 along null(Phi) only, so L F lambda_hat (all the attitude sees) is
+        untouched. null(L) = span([1 1 1 1]) for eq. (3), so null(Phi) = span(diag(f)^-1 [1 1 1 1])."""
+        f = phi[0] / self._JinvL[0]                       # recover the thrusts from the regressor
+        if np.any(np.abs(f) < 1e-6):
+            return                                        # a rotor at zero thrust: null space differs
+        n = 1.0 / f
+        n /= np.linalg.norm(n)
+        self.lambda_hat = self.lambda_hat - (1.0 - np.exp(-self.gains.null_leakage * h)) * n * (n @ (self.lambda_hat - 1.0))
+        self.xi = self.lambda_hat - self.beta
 
     def fault_torque(self, thrust: Vec) -> Vec:
         """Torque-level estimate L diag(f) lambda_hat [N m] (the identifiable part of lambda)."""

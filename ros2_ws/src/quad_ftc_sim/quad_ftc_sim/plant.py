@@ -38,7 +38,9 @@ class PlantParams:
     yaw_coefficient: float = 0.25                  # epsilon, force-to-moment coefficient [m], Section 4
     thrust_min: float = 0.0                        # rotor thrust lower limit [N]
     thrust_max: float = 8.0                        # rotor thrust upper limit [N]
-    motor_time_constant: float = 0.0               # first-order rotor lag [s]; 0 = ideal
+    motor_time_constant: float = 0.0               # first-order rotor lag (spin-up) [s]; 0 = ideal
+    motor_time_constant_down: float = -1.0         # spin-down lag [s]; < 0 = same as spin-up
+    command_delay_steps: int = 0                   # commands act this many step() calls late (transport delay)
     thrust_coefficient: float = 5.84e-6            # k_f in f = k_f n^2 [N/(rad/s)^2]
     plant_rate: float = 1000.0                     # integration rate [Hz]
     initial_attitude_wxyz: tuple = (1.0, 0.0, 0.0, 0.0)  # q(0), scalar first, body -> inertial
@@ -65,6 +67,12 @@ class PlantParams:
         require(0 <= self.thrust_min < self.thrust_max, w, 'thrust_min/thrust_max',
                 (self.thrust_min, self.thrust_max), '0 <= thrust_min < thrust_max [N]')
         require(self.motor_time_constant >= 0, w, 'motor_time_constant', self.motor_time_constant, '>= 0 s')
+        require(self.motor_time_constant_down < 0 or (self.motor_time_constant_down > 0
+                                                      and self.motor_time_constant > 0),
+                w, 'motor_time_constant_down', self.motor_time_constant_down,
+                '< 0 (same as motor_time_constant), or > 0 together with motor_time_constant > 0')
+        require(0 <= self.command_delay_steps <= 100, w, 'command_delay_steps', self.command_delay_steps,
+                'an integer in [0, 100]')
         require(self.thrust_coefficient > 0, w, 'thrust_coefficient', self.thrust_coefficient, '> 0')
         require(self.plant_rate > 0, w, 'plant_rate', self.plant_rate, '> 0 Hz')
         qn = math.sqrt(sum(x * x for x in self.initial_attitude_wxyz))
@@ -98,6 +106,10 @@ class Plant:
         self._y = [*params.initial_attitude_wxyz, *params.initial_rate, *([params.initial_rotor_thrust] * 4)]
         self._thrust_out = [params.initial_rotor_thrust] * 4
         self.thrust_cmd_clamped = np.full(4, params.initial_rotor_thrust)
+        self._tau_up = params.motor_time_constant
+        self._tau_down = params.motor_time_constant_down if params.motor_time_constant_down > 0 else self._tau_up
+        # transport delay: a FIFO of commands, pre-filled with the initial thrust
+        self._cmd_queue = [[params.initial_rotor_thrust] * 4 for _ in range(params.command_delay_steps)]
 
     # ----- state access ---------------------------------------------------------------------------
     @property
@@ -155,6 +167,9 @@ class Plant:
             raise ValueError(f'thrust command must be 4 finite numbers, got {thrust_cmd!r}')
         lo, hi = self.params.thrust_min, self.params.thrust_max
         cmd = [min(max(c, lo), hi) for c in cmd]
+        if self._cmd_queue:
+            self._cmd_queue.append(cmd)
+            cmd = self._cmd_queue.pop(0)
         self.thrust_cmd_clamped = np.array(cmd)
         for _ in range(self.substeps_for(duration)):
             self._substep(cmd)
@@ -162,9 +177,12 @@ class Plant:
     def _substep(self, cmd: list) -> None:
         h = self._dt
         y = self._y
-        tau_m = self.params.motor_time_constant
-        if tau_m == 0.0:
+        if self._tau_up == 0.0:
             y[7:11] = cmd          # ideal rotor: thrust follows the command at once
+            tau_m = None
+        else:
+            # per rotor, spin-up or spin-down time constant, chosen at the sub-step start
+            tau_m = [self._tau_up if c >= fi else self._tau_down for c, fi in zip(cmd, y[7:11])]
         gain, offset = self._faults.affine(self.t, y[7:11])
         f = self._deriv
         k1 = f(y, cmd, gain, offset, tau_m)
@@ -199,8 +217,8 @@ class Plant:
         dq1 = 0.5 * ((q2 * wz - q3 * wy) + q0 * wx)
         dq2 = 0.5 * ((q3 * wx - q1 * wz) + q0 * wy)
         dq3 = 0.5 * ((q1 * wy - q2 * wx) + q0 * wz)
-        if tau_m > 0.0:
-            df = [(c - fi) / tau_m for c, fi in zip(cmd, y[7:11])]
+        if tau_m is not None:
+            df = [(c - fi) / tm for c, fi, tm in zip(cmd, y[7:11], tau_m)]
         else:
             df = [0.0, 0.0, 0.0, 0.0]
         return [dq0, dq1, dq2, dq3, dwx, dwy, dwz, *df]
