@@ -61,8 +61,18 @@ def test_motor_lag_is_first_order():
     p = Plant(PlantParams.from_mapping({'motor_time_constant': 0.025}))
     for _ in range(25):                               # 50 ms = two time constants
         p.step([HOVER + 1.0] * 4, 0.002)
-    # RK4 at h/tau = 0.04: global error ~ (h/tau)^4 / 120 per unit time, ~1e-9 relative here
-    np.testing.assert_allclose(p.rotor_thrust, HOVER + 1.0 - np.exp(-2.0), rtol=1e-8)
+    # the lag is integrated exactly (it is linear): only rounding remains
+    np.testing.assert_allclose(p.rotor_thrust, HOVER + 1.0 - np.exp(-2.0), rtol=1e-13)
+
+
+def test_asymmetric_lag_and_transport_delay():
+    p = Plant(PlantParams.from_mapping({'motor_time_constant': 0.0125, 'motor_time_constant_down': 0.025,
+                                        'command_delay_steps': 1}))
+    p.step([HOVER + 1.0, HOVER - 1.0, HOVER, HOVER], 0.002)     # delayed: the initial thrust acts
+    np.testing.assert_allclose(p.rotor_thrust, [HOVER] * 4, rtol=1e-13)
+    p.step([HOVER] * 4, 0.002)                                  # now the first command acts
+    np.testing.assert_allclose(p.rotor_thrust[:2], [HOVER + 1.0 - np.exp(-0.002 / 0.0125),
+                                                    HOVER - 1.0 + np.exp(-0.002 / 0.025)], rtol=1e-13)
 
 
 def test_thrust_limits_and_rotor_speed():

@@ -1,8 +1,8 @@
 """The rig's plant: attitude dynamics, rotors with lag and limits, faults, IMU (pure Python, no rclpy).
 
 Contract: ``plant.step(thrust_cmd, duration)`` holds the command (zero-order hold) for ``duration`` seconds,
-integrating at ``plant_rate`` with classical RK4 on the state [q (wxyz), omega, rotor thrust]; the unit
-quaternion is renormalised after each sub-step. ``plant.measure(sample_period)`` returns an IMU sample.
+integrating at ``plant_rate``: classical RK4 on [q (wxyz), omega], the rotor lag exactly (it is linear);
+the unit quaternion is renormalised after each sub-step. ``plant.measure(sample_period)`` returns an IMU sample.
 
 Signal chain per rotor: command -> clamp to [thrust_min, thrust_max] -> first-order motor lag (time
 constant ``motor_time_constant``; 0 = ideal, the rotor follows the command at once) -> fault
@@ -175,53 +175,72 @@ class Plant:
             self._substep(cmd)
 
     def _substep(self, cmd: list) -> None:
+        """One plant sub-step of length h.
+
+        The rotor lag is linear and decoupled, so each rotor's thrust is integrated exactly,
+        f(t0 + s) = c + (f0 - c) exp(-s / tau); the rigid body (eqs. 1 and 9) is integrated with classical
+        RK4 using the exact torque at the stage times t0, t0 + h/2, t0 + h.
+        """
         h = self._dt
         y = self._y
+        f0 = y[7:11]
+        gain, offset = self._faults.affine(self.t, f0)
         if self._tau_up == 0.0:
-            y[7:11] = cmd          # ideal rotor: thrust follows the command at once
-            tau_m = None
+            f0 = list(cmd)                 # ideal rotor: thrust follows the command at once
+            f_end = f0
+            tq0 = tq1 = tq2 = self._torque(f0, gain, offset)
         else:
             # per rotor, spin-up or spin-down time constant, chosen at the sub-step start
-            tau_m = [self._tau_up if c >= fi else self._tau_down for c, fi in zip(cmd, y[7:11])]
-        gain, offset = self._faults.affine(self.t, y[7:11])
-        f = self._deriv
-        k1 = f(y, cmd, gain, offset, tau_m)
-        k2 = f([a + 0.5 * h * b for a, b in zip(y, k1)], cmd, gain, offset, tau_m)
-        k3 = f([a + 0.5 * h * b for a, b in zip(y, k2)], cmd, gain, offset, tau_m)
-        k4 = f([a + h * b for a, b in zip(y, k3)], cmd, gain, offset, tau_m)
-        y = [a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4)]
-        n = math.sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2] + y[3] * y[3])
-        y[0] /= n
-        y[1] /= n
-        y[2] /= n
-        y[3] /= n
-        self._y = y
-        self._steps += 1
-        self._thrust_out = [g * fi + o for g, fi, o in zip(gain, y[7:11], offset)]
-
-    def _deriv(self, y, cmd, gain, offset, tau_m):
+            taus = [self._tau_up if c >= fi else self._tau_down for c, fi in zip(cmd, f0)]
+            f_half = [c + (fi - c) * math.exp(-0.5 * h / tm) for c, fi, tm in zip(cmd, f0, taus)]
+            f_end = [c + (fi - c) * math.exp(-h / tm) for c, fi, tm in zip(cmd, f0, taus)]
+            tq0 = self._torque(f0, gain, offset)
+            tq1 = self._torque(f_half, gain, offset)
+            tq2 = self._torque(f_end, gain, offset)
+        d = self._rigid_body_derivative
         q0, q1, q2, q3, wx, wy, wz = y[0:7]
-        thrust = [g * fi + o for g, fi, o in zip(gain, y[7:11], offset)]
+        a = d(q0, q1, q2, q3, wx, wy, wz, tq0)
+        hh = 0.5 * h
+        b = d(q0 + hh * a[0], q1 + hh * a[1], q2 + hh * a[2], q3 + hh * a[3],
+              wx + hh * a[4], wy + hh * a[5], wz + hh * a[6], tq1)
+        c = d(q0 + hh * b[0], q1 + hh * b[1], q2 + hh * b[2], q3 + hh * b[3],
+              wx + hh * b[4], wy + hh * b[5], wz + hh * b[6], tq1)
+        e = d(q0 + h * c[0], q1 + h * c[1], q2 + h * c[2], q3 + h * c[3],
+              wx + h * c[4], wy + h * c[5], wz + h * c[6], tq2)
+        h6 = h / 6.0
+        out = [v + h6 * (ka + 2.0 * kb + 2.0 * kc + ke) for v, ka, kb, kc, ke in zip(y[0:7], a, b, c, e)]
+        n = math.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2] + out[3] * out[3])
+        out[0] /= n
+        out[1] /= n
+        out[2] /= n
+        out[3] /= n
+        out.extend(f_end)
+        self._y = out
+        self._steps += 1
+        self._thrust_out = [g * fi + o for g, fi, o in zip(gain, f_end, offset)]
+
+    def _torque(self, motor_thrust, gain, offset) -> tuple:
+        """tau = L f' + tau_d with f' = gain * f + offset the thrust after the fault [N m]."""
+        f = [g * fi + o for g, fi, o in zip(gain, motor_thrust, offset)]
         L = self._L
-        tx = L[0][0] * thrust[0] + L[0][1] * thrust[1] + L[0][2] * thrust[2] + L[0][3] * thrust[3] + self._tau_d[0]
-        ty = L[1][0] * thrust[0] + L[1][1] * thrust[1] + L[1][2] * thrust[2] + L[1][3] * thrust[3] + self._tau_d[1]
-        tz = L[2][0] * thrust[0] + L[2][1] * thrust[1] + L[2][2] * thrust[2] + L[2][3] * thrust[3] + self._tau_d[2]
+        d = self._tau_d
+        return (L[0][0] * f[0] + L[0][1] * f[1] + L[0][2] * f[2] + L[0][3] * f[3] + d[0],
+                L[1][0] * f[0] + L[1][1] * f[1] + L[1][2] * f[2] + L[1][3] * f[3] + d[1],
+                L[2][0] * f[0] + L[2][1] * f[1] + L[2][2] * f[2] + L[2][3] * f[3] + d[2])
+
+    def _rigid_body_derivative(self, q0, q1, q2, q3, wx, wy, wz, torque) -> tuple:
+        tx, ty, tz = torque
         jx, jy, jz = self._jx, self._jy, self._jz
         # eq. (1): J w' = -w x (J w) + tau
         hx, hy, hz = jx * wx, jy * wy, jz * wz
-        dwx = (tx - (wy * hz - wz * hy)) / jx
-        dwy = (ty - (wz * hx - wx * hz)) / jy
-        dwz = (tz - (wx * hy - wy * hx)) / jz
         # eq. (9): q0' = -1/2 qv.w ; qv' = 1/2 (qv x w + q0 w)
-        dq0 = -0.5 * (q1 * wx + q2 * wy + q3 * wz)
-        dq1 = 0.5 * ((q2 * wz - q3 * wy) + q0 * wx)
-        dq2 = 0.5 * ((q3 * wx - q1 * wz) + q0 * wy)
-        dq3 = 0.5 * ((q1 * wy - q2 * wx) + q0 * wz)
-        if tau_m is not None:
-            df = [(c - fi) / tm for c, fi, tm in zip(cmd, y[7:11], tau_m)]
-        else:
-            df = [0.0, 0.0, 0.0, 0.0]
-        return [dq0, dq1, dq2, dq3, dwx, dwy, dwz, *df]
+        return (-0.5 * (q1 * wx + q2 * wy + q3 * wz),
+                0.5 * ((q2 * wz - q3 * wy) + q0 * wx),
+                0.5 * ((q3 * wx - q1 * wz) + q0 * wy),
+                0.5 * ((q1 * wy - q2 * wx) + q0 * wz),
+                (tx - (wy * hz - wz * hy)) / jx,
+                (ty - (wz * hx - wx * hz)) / jy,
+                (tz - (wx * hy - wy * hx)) / jz)
 
     # ----- sensing --------------------------------------------------------------------------------
     def measure(self, sample_period: float) -> ImuSample:
