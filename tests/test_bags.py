@@ -1,0 +1,563 @@
+"""Recording, reading, interrupting and replaying rosbag2 MCAP bags of the topic table.
+
+Publishers here are our own (the table's types, private rclpy Context, own ROS_DOMAIN_ID,
+localhost discovery), so these tests need no plant/controller nodes. Subprocesses run in their own
+process group and are always reaped.
+"""
+
+import json
+import math
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / 'scripts'))
+
+DOMAIN_ID = str(150 + os.getpid() % 60)  # own domain, away from the launcher's and other tests'
+PY = sys.executable
+
+import rclpy  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+
+from hils import bag_io, topics  # noqa: E402
+from hils.recorder import Recorder  # noqa: E402
+
+from builtin_interfaces.msg import Time as TimeMsg  # noqa: E402
+
+
+@pytest.fixture(scope='module', autouse=True)
+def ros_env():
+    saved = {k: os.environ.get(k) for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE')}
+    os.environ['ROS_DOMAIN_ID'] = DOMAIN_ID
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    yield
+    for k, v in saved.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+
+
+@pytest.fixture
+def ctx():
+    c = Context()
+    rclpy.init(context=c)
+    yield c
+    rclpy.try_shutdown(context=c)
+
+
+def child_env():
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = DOMAIN_ID
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.setdefault('AMENT_PREFIX_PATH', str(ROOT / '.venv'))
+    env['QUAD_FTC_HILS_ENV'] = str(ROOT)  # already in .venv: scripts skip the bootstrap re-exec
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+# -- synthetic session ----------------------------------------------------------------------------
+SCHEDULE = {'faults': [{'rotor': 3, 'pattern': 'loe', 'start': 5.0, 'lambda': 0.9}]}
+LAMBDA = lambda t: [1.0, 1.0, 0.9 if t >= 5.0 else 1.0, 1.0]  # noqa: E731
+
+
+def stamp(t: float) -> TimeMsg:
+    sec = int(math.floor(t))
+    return TimeMsg(sec=sec, nanosec=int(round((t - sec) * 1e9)))
+
+
+def quat_xyzw(i: int):
+    """A known unit quaternion per step (xyzw): rotation of 0.001*i rad about (1, 2, 2)/3."""
+    h = 0.0005 * i
+    ax = np.array([1.0, 2.0, 2.0]) / 3.0
+    v = math.sin(h) * ax
+    return [v[0], v[1], v[2], math.cos(h)]
+
+
+def make_messages(i: int, t: float):
+    """One control step of every table topic except fault/schedule (which is latched, once)."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import Imu, JointState
+
+    st = stamp(t)
+    out = {'/clock': Clock(clock=st)}
+    imu = Imu()
+    imu.header.stamp, imu.header.frame_id = st, 'base_link'
+    x, y, z, w = quat_xyzw(i)
+    imu.orientation.x, imu.orientation.y, imu.orientation.z, imu.orientation.w = x, y, z, w
+    imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = 0.1 * i, -0.2, 0.3
+    imu.linear_acceleration_covariance[0] = -1.0
+    out['imu'] = imu
+    names = [f'rotor_{k}' for k in range(1, 5)]
+
+    def js(**kw):
+        m = JointState()
+        m.header.stamp = st
+        m.name = list(names)
+        for key, val in kw.items():
+            setattr(m, key, [float(v) for v in val])
+        return m
+
+    out['rotors/thrust_cmd'] = js(effort=[3.0 + 0.001 * i, 3.1, 3.2, 3.3])
+    out['rotors/state'] = js(velocity=[400.0 + i, 401, 402, 403], effort=[2.9, 3.0, 3.1, 3.2])
+    out['fault/lambda'] = js(position=LAMBDA(t))
+    out['observer/lambda_hat'] = js(position=[1.0, 1.0, 1.0 - 0.01 * (t >= 5.0), 1.0])
+    sc = JointState()
+    sc.header.stamp, sc.name, sc.position = st, ['r'], [1.0 + 0.5 * t]
+    out['observer/scaling'] = sc
+    q = QuaternionStamped()
+    q.header.stamp = st
+    q.quaternion.x, q.quaternion.y, q.quaternion.z, q.quaternion.w = quat_xyzw(i)
+    out['control/attitude_error'] = q
+    for k, name in enumerate(('control/omega_error', 'control/sliding_surface',
+                              'control/torque_cmd', 'observer/omega_error',
+                              'observer/fault_torque')):
+        v = Vector3Stamped()
+        v.header.stamp = st
+        v.vector.x, v.vector.y, v.vector.z = float(k), float(i), -float(k)
+        out[name] = v
+    for name in ('fault/state', 'diagnostics'):
+        d = DiagnosticArray()
+        d.header.stamp = st
+        d.status = [DiagnosticStatus(name=name, hardware_id='rotor_3', message=f'step {i}',
+                                     values=[KeyValue(key='i', value=str(i))])]
+        out[name] = d
+    return out
+
+
+class TablePublishers:
+    """One publisher per table topic on a node of the given context."""
+
+    def __init__(self, context, namespace='', depth=1000):
+        from std_msgs.msg import String
+        self.node = rclpy.create_node('table_pub', namespace=namespace or None, context=context)
+        self.pubs = {}
+        for spec in topics.TOPICS:
+            latched = spec.latched
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1 if latched else depth,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                             else DurabilityPolicy.VOLATILE)
+            self.pubs[spec.name] = self.node.create_publisher(
+                topics.message_class(spec.msgtype), spec.name, qos)
+        self.pubs['fault/schedule'].publish(String(data=json.dumps(SCHEDULE, sort_keys=True)))
+        self.published = Counter({'fault/schedule': 1})
+
+    def wait_matched(self, n=1, timeout=10.0, spin=None):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if all(p.get_subscription_count() >= n for p in self.pubs.values()):
+                return True
+            if spin:
+                spin()
+            else:
+                time.sleep(0.01)
+        return False
+
+    def step(self, i, t):
+        for name, msg in make_messages(i, t).items():
+            self.pubs[name].publish(msg)
+            self.published[name] += 1
+
+    def destroy(self):
+        self.node.destroy_node()
+
+
+# -- readers --------------------------------------------------------------------------------------
+def read_anyreader(bag):
+    from rosbags.highlevel import AnyReader
+    counts, types, values = Counter(), {}, {}
+    with AnyReader([Path(bag)]) as reader:
+        for conn, log_ns, raw in reader.messages():
+            counts[conn.topic] += 1
+            types[conn.topic] = conn.msgtype
+            if conn.topic.endswith('/imu'):
+                values.setdefault('imu', []).append(reader.deserialize(raw, conn.msgtype))
+                values.setdefault('imu_log', []).append(log_ns)
+    return counts, types, values
+
+
+def read_mcap(bag, tolerant=False):
+    """mcap's reader + mcap_ros2 decoding. tolerant: linear reader, stop at a truncated tail."""
+    from mcap.exceptions import McapError
+    from mcap.reader import NonSeekingReader, make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    mcap_file = next(Path(bag).glob('*.mcap'))
+    counts, types, imu_stamps = Counter(), {}, []
+    with open(mcap_file, 'rb') as fh:
+        if tolerant:
+            reader = NonSeekingReader(fh, decoder_factories=[DecoderFactory()])
+        else:
+            reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        it = reader.iter_decoded_messages(log_time_order=False)
+        truncated = False
+        while True:
+            try:
+                schema, channel, message, msg = next(it)
+            except StopIteration:
+                break
+            except McapError:
+                truncated = True
+                break
+            counts[channel.topic] += 1
+            types[channel.topic] = schema.name
+            if channel.topic.endswith('/imu'):
+                imu_stamps.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+    return counts, types, imu_stamps, truncated
+
+
+def read_metadata(bag):
+    from ruamel.yaml import YAML
+    doc = YAML(typ='safe').load((Path(bag) / 'metadata.yaml').read_text())
+    return doc['rosbag2_bagfile_information']
+
+
+# -- tests: in-process recording --------------------------------------------------------------------
+DT = 0.01  # 100 Hz steps
+STEPS = 1000  # 10 s of sim time, a fault at 5 s
+
+
+def test_record_short_scenario_in_process_and_read_back_with_both_readers(ctx, tmp_path):
+    ns = '/rec_t1'
+    pubs = TablePublishers(ctx, namespace=ns)
+    bag = tmp_path / 'iifc' / 'bag'
+    rec = Recorder(bag, namespace=ns, context=ctx, flush_period=0.2,
+                   parameter_overrides=[Parameter('use_sim_time', value=True)],
+                   custom_data={'hils.controller': 'iifc'})
+    try:
+        missing = rec.setup([s.name for s in topics.TOPICS], timeout=10.0)
+        assert missing == []
+        # the readiness contract: imu was subscribed last
+        assert list(rec._subs)[-1] == 'imu'
+        assert pubs.wait_matched(1, 10.0, spin=lambda: rec.spin_once(0.01))
+        # the latched schedule arrives without being re-published
+        deadline = time.monotonic() + 5
+        while rec.stats['fault/schedule'].count < 1 and time.monotonic() < deadline:
+            rec.spin_once(0.01)
+        t0 = time.perf_counter()
+        per_step = len(topics.TOPICS) - 1
+        for i in range(STEPS):
+            pubs.step(i, i * DT)
+            target = 1 + (i + 1) * per_step
+            deadline = time.monotonic() + 5
+            while rec.total < target and time.monotonic() < deadline:
+                rec.spin_once(0.01)  # lockstep-like: each step is written before the next
+            assert rec.total == target, f'step {i}: {rec.total} of {target}'
+        wall = time.perf_counter() - t0
+        rec.close()
+    finally:
+        rec.destroy_node()
+        pubs.destroy()
+    expected = {topics.resolve(k, ns): v for k, v in pubs.published.items()}
+    assert sum(expected.values()) == 1 + STEPS * (len(topics.TOPICS) - 1)
+    print(f'\nin-process lockstep recording: {sum(expected.values())} messages in {wall:.2f} s')
+
+    types = {topics.resolve(s.name, ns): s.msgtype for s in topics.TOPICS}
+    counts, rtypes, values = read_anyreader(bag)
+    assert dict(counts) == expected
+    assert rtypes == types
+    mcounts, mtypes, stamps, truncated = read_mcap(bag)
+    assert not truncated
+    assert dict(mcounts) == expected
+    assert mtypes == types
+    assert_allclose(stamps, np.arange(STEPS) * DT, atol=1e-9)
+    meta = read_metadata(bag)
+    assert meta['message_count'] == sum(expected.values())
+    assert meta['storage_identifier'] == 'mcap'
+    assert {t['topic_metadata']['name']: t['message_count']
+            for t in meta['topics_with_message_count']} == expected
+    # log time = receive time on the node's clock = sim time (the step's /clock)
+    assert_allclose(np.array(values['imu_log']) * 1e-9, np.arange(STEPS) * DT, atol=1e-9)
+    # chunks are zstd-compressed
+    from mcap.reader import make_reader
+    with open(next(bag.glob('*.mcap')), 'rb') as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary.chunk_indexes and {c.compression for c in summary.chunk_indexes} == {'zstd'}
+
+    # the loader: arrays by topic, wxyz, stamps, fault times from the schedule
+    run = bag_io.load_run(bag)
+    assert run.complete and run.controller == 'iifc'
+    assert run.fault_times == [5.0]
+    assert run.counts['imu'] == STEPS and run.counts['/clock'] == STEPS
+    assert_allclose(run.imu.t, np.arange(STEPS) * DT, atol=1e-9)
+    q = np.array([quat_xyzw(i) for i in range(STEPS)])
+    assert_allclose(run.imu.q_wxyz, q[:, [3, 0, 1, 2]], atol=1e-15)
+    assert_allclose(run.imu.omega[:, 0], 0.1 * np.arange(STEPS))
+    assert_allclose(run.attitude_error.e_q_wxyz, q[:, [3, 0, 1, 2]], atol=1e-15)
+    lam = run.fault_lambda.lam
+    assert lam.shape == (STEPS, 4)
+    assert_allclose(lam[:, 2], np.where(np.arange(STEPS) * DT >= 5.0, 0.9, 1.0))
+    assert_allclose(run.thrust_cmd.thrust[:, 0], 3.0 + 0.001 * np.arange(STEPS))
+    assert_allclose(run.rotors.speed[:, 0], 400.0 + np.arange(STEPS))
+    assert run.rotors.thrust.shape == (STEPS, 4)
+    assert_allclose(run.scaling.r, 1.0 + 0.5 * np.arange(STEPS) * DT)
+    assert run.e_omega.e_omega.shape == (STEPS, 3)
+    assert run.fault_torque.fault_torque.shape == (STEPS, 3)
+    assert_allclose(run['/clock'].t, np.arange(STEPS) * DT, atol=1e-9)
+    assert {d['topic'] for d in run.diagnostics} == {'fault/state', 'diagnostics'}
+
+
+# -- tests: recorder subprocess, SIGINT and kill -9 ------------------------------------------------
+class Proc:
+    """A child in its own process group with its stdout lines on a queue; always reaped."""
+
+    def __init__(self, cmd):
+        self.p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                  env=child_env(), cwd=ROOT, start_new_session=True)
+        self.lines = queue.Queue()
+        self.all = []
+        threading.Thread(target=self._pump, daemon=True).start()
+
+    def _pump(self):
+        for line in self.p.stdout:
+            self.all.append(line.rstrip('\n'))
+            self.lines.put(line.rstrip('\n'))
+
+    def wait_line(self, prefix, timeout):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                line = self.lines.get(timeout=0.05)
+            except queue.Empty:
+                if self.p.poll() is not None and self.lines.empty():
+                    return None
+                continue
+            if line.startswith(prefix):
+                return line
+        return None
+
+    def signal(self, sig):
+        os.killpg(self.p.pid, sig)
+
+    def reap(self, timeout=15.0):
+        try:
+            return self.p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(self.p.pid, signal.SIGKILL)
+            self.p.wait()
+            raise
+
+    def kill(self):
+        if self.p.poll() is None:
+            try:
+                os.killpg(self.p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        self.p.wait()
+
+
+RATE = 400.0  # steps per second of the streaming publisher (x 15 topics = 6000 msg/s)
+
+
+def stream_until(pubs, stop_at, i0=0):
+    """Publish steps at RATE (wall) until ``stop_at()``; returns the next index."""
+    i = i0
+    t0 = time.perf_counter()
+    while not stop_at(i):
+        pubs.step(i, i / RATE)
+        i += 1
+        target = t0 + (i - i0) / RATE
+        while time.perf_counter() < target:
+            time.sleep(0.0005)
+    return i
+
+
+def start_recorder(bag, ns, *extra):
+    return Proc([PY, str(ROOT / 'scripts' / 'hils' / 'recorder.py'), '--output', str(bag),
+                 '--namespace', ns, '--wait-timeout', '10', *extra])
+
+
+def test_sigint_mid_stream_leaves_a_complete_bag_with_everything_before_it(ctx, tmp_path):
+    ns = '/rec_t2'
+    bag = tmp_path / 'smc' / 'bag'
+    pubs = TablePublishers(ctx, namespace=ns)
+    rec = start_recorder(bag, ns, '--controller', 'iifc')
+    try:
+        assert rec.wait_line('recorder: ready', 20) is not None, rec.all
+        assert pubs.wait_matched(1, 10.0)
+        t_start = time.monotonic()
+        n_before = stream_until(pubs, lambda i: i >= int(1.5 * RATE))
+        rec.signal(signal.SIGINT)  # mid-stream: keep publishing while it drains
+        n_after = stream_until(pubs, lambda i: i >= n_before + int(0.3 * RATE), i0=n_before)
+        rc = rec.reap()
+        wall = time.monotonic() - t_start
+    finally:
+        rec.kill()
+        pubs.destroy()
+    assert rc == 0, rec.all
+    wrote = [ln for ln in rec.all if ln.startswith('recorder: wrote')]
+    assert wrote, rec.all
+    n_written = int(wrote[0].split()[2])
+    meta = read_metadata(bag)
+    assert meta['message_count'] == n_written
+    counts, types, _ = read_anyreader(bag)
+    mcounts, mtypes, stamps, truncated = read_mcap(bag)
+    assert not truncated and dict(mcounts) == dict(counts) and mtypes == types
+    assert sum(counts.values()) == n_written
+    # per-topic counts printed by the recorder = bag counts = metadata counts
+    printed = {ln.split()[1]: int(ln.split()[2]) for ln in rec.all
+               if ln.startswith('recorder: /')}
+    assert printed == {t['topic_metadata']['name']: t['message_count']
+                       for t in meta['topics_with_message_count']}
+    assert {k: v for k, v in printed.items() if v} == dict(counts)
+    # everything published before the SIGINT is there, in order, without a gap
+    idx = np.rint(np.array(stamps) * RATE).astype(int)
+    assert idx[0] == 0 and np.all(np.diff(idx) == 1)
+    assert n_before <= len(idx) <= n_after
+    for spec in topics.TOPICS:
+        if spec.name != 'fault/schedule':
+            assert counts[topics.resolve(spec.name, ns)] >= n_before, spec.name
+    assert counts[topics.resolve('fault/schedule', ns)] == 1
+    gaps = [ln for ln in rec.all if ln.startswith('recorder: /') and 'sequence gaps 0' not in ln]
+    assert gaps == []
+    print(f'\nSIGINT test: {n_written} messages ({n_before} steps before SIGINT), {wall:.1f} s')
+
+
+def test_kill9_loses_at_most_the_last_flush_period(ctx, tmp_path):
+    ns = '/rec_t3'
+    bag = tmp_path / 'bag'
+    flush = 0.25
+    pubs = TablePublishers(ctx, namespace=ns)
+    rec = start_recorder(bag, ns, '--flush-period', str(flush))
+    try:
+        assert rec.wait_line('recorder: ready', 20) is not None, rec.all
+        assert pubs.wait_matched(1, 10.0)
+        n_kill = stream_until(pubs, lambda i: i >= int(1.6 * RATE))
+        rec.signal(signal.SIGKILL)
+        rc = rec.reap()
+    finally:
+        rec.kill()
+        pubs.destroy()
+    assert rc == -signal.SIGKILL
+    assert not (bag / 'metadata.yaml').exists()
+    counts, types, stamps, truncated = read_mcap(bag, tolerant=True)
+    idx = np.rint(np.array(stamps) * RATE).astype(int)
+    assert idx[0] == 0 and np.all(np.diff(idx) == 1)  # a gap-free prefix of the stream
+    lost = n_kill - len(idx)
+    # bound: what arrived after the last flush (<= flush period) + what was in flight
+    bound = int((flush + 0.25) * RATE)
+    print(f'\nkill -9: {len(idx)} of {n_kill} imu steps readable, {lost} lost '
+          f'({lost / RATE * 1000:.0f} ms of data; bound {bound} = flush {flush} s + 0.25 s)')
+    assert 0 <= lost <= bound
+    assert types[topics.resolve('imu', ns)] == 'sensor_msgs/msg/Imu'
+    assert counts[topics.resolve('fault/schedule', ns)] == 1
+    # the loader reads it too, and repair_bag makes a bag AnyReader opens
+    run = bag_io.load_run(bag)
+    assert not run.complete and run.counts['imu'] == len(idx)
+    assert run.fault_times == [5.0]
+    fixed = tmp_path / 'repaired'
+    rcounts = bag_io.repair_bag(bag, fixed)
+    acounts, atypes, _ = read_anyreader(fixed)
+    assert dict(acounts) == dict(counts) == rcounts
+    assert read_metadata(fixed)['message_count'] == sum(counts.values())
+
+
+# -- tests: replay and offline re-run --------------------------------------------------------------
+def test_replay_republishes_every_message_with_recorded_timing(ctx, tmp_path):
+    from rclpy.executors import SingleThreadedExecutor
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import Imu
+    n, dt = 200, 0.005  # 1 s of sim time
+    msgs = []
+    for i in range(n):
+        m = make_messages(i, i * dt)
+        msgs += [('/clock', round(i * dt * 1e9), m['/clock']), ('imu', round(i * dt * 1e9), m['imu'])]
+    bag = tmp_path / 'bag'
+    bag_io.write_bag(bag, msgs, namespace='/src_ns')
+    node = rclpy.create_node('replay_sink', context=ctx)
+    got = {'imu': [], 'clock': []}
+    reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    node.create_subscription(Imu, '/dst_ns/imu', lambda m: got['imu'].append(
+        (time.monotonic(), m.header.stamp.sec + m.header.stamp.nanosec * 1e-9)), reliable)
+    node.create_subscription(Clock, '/clock', lambda m: got['clock'].append(m), reliable)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    rate = 2.0
+    proc = Proc([PY, str(ROOT / 'scripts' / 'replay_bag.py'), str(bag), '--rate', str(rate),
+                 '--namespace', '/dst_ns', '--wait-subscribers', '1'])
+    try:
+        deadline = time.monotonic() + 30
+        while (len(got['imu']) < n or len(got['clock']) < n) and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.01)
+        rc = proc.reap(timeout=15)
+    finally:
+        proc.kill()
+        ex.shutdown()
+        node.destroy_node()
+    assert rc == 0, proc.all
+    assert len(got['imu']) == n and len(got['clock']) == n
+    assert_allclose([s for _, s in got['imu']], np.arange(n) * dt, atol=1e-9)
+    assert any(ln == 'replay: published 400 messages in 1 pass(es)' for ln in proc.all), proc.all
+    # paced by the recorded log times / rate: 199 * 5 ms / 2 = 0.4975 s between first and last
+    span = got['imu'][-1][0] - got['imu'][0][0]
+    assert 0.45 < span < 0.8, span
+
+
+def _control_available():
+    try:
+        sys.path.insert(0, str(ROOT / 'ros2_ws' / 'src' / 'quad_ftc_control'))
+        import quad_ftc_control.controller  # noqa: F401
+        return True
+    except ImportError:
+        return False
+
+
+def test_rerun_controller_matches_recorded_commands_and_finds_a_change(tmp_path):
+    assert _control_available(), 'quad_ftc_control core not importable'
+    import importlib.util
+
+    from quad_ftc_control.controller import AttitudeController
+    spec = importlib.util.spec_from_file_location('replay_bag', ROOT / 'scripts' / 'replay_bag.py')
+    replay = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(replay)
+    from sensor_msgs.msg import Imu, JointState
+
+    params = replay.load_controller_params([replay.DEFAULT_PARAMS], 'iifc')
+    ctrl = AttitudeController(params)
+    msgs, dt = [], 0.002
+    rng = np.random.default_rng(1)
+    for i in range(300):
+        t = i * dt
+        x, y, z, w = quat_xyzw(i)
+        omega = rng.normal(0, 0.05, 3)
+        imu = Imu()
+        imu.header.stamp = stamp(t)
+        imu.orientation.x, imu.orientation.y, imu.orientation.z, imu.orientation.w = x, y, z, w
+        imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = omega
+        out = ctrl.update(t, [w, x, y, z], omega)
+        cmd = JointState()
+        cmd.header.stamp = stamp(t)
+        cmd.name = [f'rotor_{k}' for k in range(1, 5)]
+        cmd.effort = [float(f) for f in out.thrust]
+        if i == 123:
+            cmd.effort[2] += 0.25  # a "controller change" on one command
+        ns = round(t * 1e9)
+        msgs += [('imu', ns, imu), ('rotors/thrust_cmd', ns, cmd)]
+    bag = tmp_path / 'iifc' / 'bag'
+    bag_io.write_bag(bag, msgs)
+    res = replay.rerun_controller(bag, 'iifc')
+    assert res['n_matched'] == 300 and res['rejected'] == 0
+    assert_allclose(res['max_abs_diff'], 0.25, atol=1e-9)
+    assert res['rotor'] == 3 and abs(res['at_t'] - 123 * dt) < 1e-9
+    # the unchanged recording matches (float64 end to end; x + 0.25 - 0.25 is not exactly x)
+    msgs[2 * 123 + 1][2].effort[2] -= 0.25
+    bag2 = tmp_path / 'iifc2' / 'bag'
+    bag_io.write_bag(bag2, msgs)
+    assert replay.rerun_controller(bag2, 'iifc')['max_abs_diff'] < 1e-9
+    # the other controller on the same flight differs
+    assert replay.rerun_controller(bag2, 'smc')['max_abs_diff'] > 1e-6
