@@ -78,3 +78,45 @@ def test_observer_is_exact_for_a_torque_free_hover():
     obs, log = run_open_loop(np.ones(4), lambda t: np.full(4, HOVER), 200)
     np.testing.assert_allclose(log[-1][0], np.ones(4), atol=1e-12)
     np.testing.assert_allclose(log[-1][1], np.zeros(3), atol=1e-12)
+
+
+def test_actuator_model_tracks_the_plant_rotor_thrust():
+    """The controller's actuator model (first-order lag + transport delay) reproduces the plant's rotor
+    thrust at every sample when its constants match the plant's (symmetric lag)."""
+    from quad_ftc_control.controller import ActuatorModel, ControllerParams
+    plant = Plant(PlantParams.from_mapping({'motor_time_constant': 0.02, 'command_delay_steps': 1,
+                                            'initial_rotor_thrust': 1.5 * 9.81 / 4}))
+    model = ActuatorModel(ControllerParams.from_mapping({'actuator_time_constant': 0.02,
+                                                         'actuator_delay_steps': 1}))
+    rng = np.random.default_rng(3)
+    for k in range(200):
+        cmd = HOVER + rng.uniform(-1, 1, size=4)
+        model.command(cmd)
+        plant.step(cmd, H)
+        model.advance(H)
+        np.testing.assert_allclose(model.thrust, plant.rotor_thrust, rtol=1e-12)
+
+
+def test_null_space_leakage_removes_an_unobservable_offset_at_its_rate():
+    """An error along n = diag(f)^-1 [1 1 1 1] / ||.|| is invisible to the attitude (L F n = 0): the
+    paper's observer keeps it for ever; with leakage sigma it decays as exp(-sigma t) while the
+    torque-level estimate stays exact."""
+    from quad_ftc_control.observer import ObserverGains
+    L = thrust_map(0.225, 0.25)
+    f = np.array([3.5, 3.9, 3.6, 3.8])                     # a fixed input (the body spins up)
+    n = 1.0 / f
+    n /= np.linalg.norm(n)
+    offsets, torques = {}, {}
+    for sigma in (0.0, 2.0):
+        plant = Plant(PlantParams())
+        obs = IIObserver(np.array(plant.params.inertia), L, ObserverGains(null_leakage=sigma))
+        obs.reset(plant.omega, lambda_hat=np.ones(4) + 0.3 * n)
+        for k in range(500):                               # 1 s
+            plant.step(f, H)
+            obs.update(plant.omega, H, f)
+        offsets[sigma] = n @ (obs.lambda_hat - 1.0)
+        torques[sigma] = obs.fault_torque(f)
+        np.testing.assert_allclose(torques[sigma], L @ f, atol=1e-5)     # integration accuracy
+    np.testing.assert_allclose(torques[2.0], torques[0.0], atol=1e-12)   # leakage leaves L F lambda_hat
+    assert offsets[0.0] == pytest.approx(0.3, abs=1e-6)
+    assert offsets[2.0] == pytest.approx(0.3 * np.exp(-2.0), rel=1e-6)
