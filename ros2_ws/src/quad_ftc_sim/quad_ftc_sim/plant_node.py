@@ -1,0 +1,459 @@
+"""ROS 2 node of the rig's plant: ``ros2 run quad_ftc_sim plant_node``.
+
+Thin wrapper around :class:`quad_ftc_sim.plant.Plant`: reads parameters, converts messages, steps
+the core, publishes. Two time modes (parameter ``time_mode``):
+
+``lockstep`` (default)
+    The plant owns ``/clock``. Step k: publish ``/clock`` = t_k, ``imu`` stamped t_k and
+    ``rotors/state``; wait for the ``rotors/thrust_cmd`` whose ``header.stamp`` equals t_k; then
+    ``plant.step(cmd, 1 / control_rate)``. A run is deterministic and as fast as the round trip
+    allows. If no answer comes within ``lockstep_resend_s`` the same IMU sample is re-published (the
+    controller answers a repeated stamp with its cached command); after ``lockstep_timeout_s`` the
+    node exits with an error naming the missing peer.
+``realtime``
+    Wall-clock timer at ``plant_rate``; plant time is locked to the wall clock (late ticks catch up
+    with several sub-steps), IMU published once per control period, the latest valid command held
+    (zero-order hold; the initial command is ``initial_rotor_thrust`` on every rotor).
+
+Both modes first wait (up to ``startup_timeout_s``) for the fault schedule on ``fault/schedule``
+(if ``wait_for_fault_schedule``) and for matching: ``imu`` subscribers >= ``min_imu_subscribers``
+and a ``rotors/thrust_cmd`` publisher. ``duration`` > 0 ends the run: the node logs ``done`` and
+exits 0.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import String
+
+from quad_ftc_fault.faults import FaultSchedule, FaultScheduleError
+from quad_ftc_sim import ros_conv
+from quad_ftc_sim.plant import ParamError, Plant, PlantParams
+
+LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+# Node-level parameters (PlantParams fields are declared from the dataclass itself).
+NODE_DEFAULTS = {
+    'time_mode': 'lockstep',          # 'lockstep' | 'realtime'
+    'control_rate': 500.0,            # IMU / control rate [Hz]; IMU published once per period
+    'duration': 0.0,                  # sim time to run [s]; 0 = forever
+    'wait_for_fault_schedule': True,  # hold the first step until fault/schedule arrived
+    'min_imu_subscribers': 1,         # matching before the first step (2 with a recorder)
+    'lockstep_resend_s': 0.5,         # re-publish the IMU sample after this wall time [s]
+    'lockstep_timeout_s': 10.0,       # give up waiting for a command after this wall time [s]
+    'startup_timeout_s': 60.0,        # give up waiting for schedule / matching [s]
+    'frame_id': 'base_link',          # Imu header.frame_id (body frame, FLU)
+    'progress_period': 1.0,           # log sim time every this many sim seconds (0 = never)
+}
+# Parameters every rclpy node may receive from the command line / launcher.
+_ALWAYS_ACCEPTED = {'use_sim_time', 'start_type_description_service'}
+
+
+class StartupError(RuntimeError):
+    """A parameter or the start-up handshake failed; the message is one line for the user."""
+
+
+class SubscriptionWaiter:
+    """Wait on one subscription and take its messages without the executor's overhead.
+
+    ``executor.spin_once`` costs about 150 us of Python per call even when idle (it rebuilds a
+    wait set over every entity and wraps each callback in a Task); the hot loop of the lockstep
+    needs only one subscription. This uses rclpy's own wait set binding (the same calls the
+    executor makes: ``_rclpy.WaitSet``, ``handle.take_message``), about 30 us per message. The
+    callback is the subscription's own, so messages taken here or by the executor are handled
+    identically. ``available`` is False when the binding is not there (then use the executor).
+    """
+
+    def __init__(self, context, subscription):
+        self.sub = subscription
+        try:
+            from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+            with context.handle:
+                self._ws = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, context.handle)
+            self.available = True
+        except Exception:  # noqa: BLE001 - any binding mismatch means: fall back to the executor
+            self._ws = None
+            self.available = False
+
+    def wait_and_take(self, timeout_ns: int) -> bool:
+        """Wait up to ``timeout_ns`` for a message; run the callback on it. True if one came."""
+        sub = self.sub
+        ws = self._ws
+        with sub.handle:
+            ws.clear_entities()
+            ws.add_subscription(sub.handle)
+            ws.wait(timeout_ns)
+            if not ws.get_ready_entities('subscription'):
+                return False
+            taken = sub.handle.take_message(sub.msg_type, sub.raw)
+        if taken is None:
+            return False
+        sub.callback(taken[0])
+        return True
+
+
+def _ros_value(value):
+    """A dataclass default as a ROS parameter value (tuples -> lists)."""
+    if isinstance(value, tuple):
+        return [float(v) for v in value]
+    return value
+
+
+def _plain(value):
+    """A ROS parameter value as plain Python (array.array / numpy -> list)."""
+    if hasattr(value, 'tolist'):
+        return value.tolist()
+    if not isinstance(value, (str, bytes, bool, int, float)) and hasattr(value, '__iter__'):
+        return list(value)
+    return value
+
+
+def unknown_overrides(node: Node, declared: set[str]) -> list[str]:
+    """Parameter overrides given to ``node`` (params file, -p, parameter_overrides) never declared."""
+    overrides = getattr(node, '_parameter_overrides', {}) or {}
+    return sorted(n for n in overrides
+                  if n not in declared and n not in _ALWAYS_ACCEPTED and not n.startswith('qos_overrides.'))
+
+
+class PlantNode(Node):
+    """Plant node; see the module docstring. ``kwargs`` go to :class:`rclpy.node.Node`."""
+
+    def __init__(self, node_name: str = 'plant', **kwargs):
+        super().__init__(node_name, **kwargs)
+        dyn = ParameterDescriptor(dynamic_typing=True)
+        plant_fields = {f.name: f.default for f in dataclasses.fields(PlantParams)}
+        for name, default in {**NODE_DEFAULTS, **plant_fields}.items():
+            self.declare_parameter(name, _ros_value(default), dyn)
+        unknown = unknown_overrides(self, set(NODE_DEFAULTS) | set(plant_fields))
+        if unknown:
+            raise StartupError(f'plant: unknown parameter(s) {unknown}; accepted: '
+                               f'{sorted(set(NODE_DEFAULTS) | set(plant_fields))}')
+        cfg = {n: _plain(self.get_parameter(n).value) for n in NODE_DEFAULTS}
+        self.cfg = self._validate_node_params(cfg)
+        try:
+            self.params = PlantParams.from_mapping(
+                {n: _plain(self.get_parameter(n).value) for n in plant_fields})
+        except ParamError as exc:
+            raise StartupError(str(exc)) from None
+        self.plant = Plant(self.params)
+        self.control_period = 1.0 / self.cfg['control_rate']
+        try:
+            self.plant.substeps_for(self.control_period)
+        except ValueError:
+            raise StartupError(
+                f"plant: control_rate={self.cfg['control_rate']} must divide plant_rate="
+                f'{self.params.plant_rate} (the control period must be whole plant sub-steps)') from None
+        self.period_ns = ros_conv.ns_from_sec(self.control_period)
+
+        self._pub_clock = self.create_publisher(Clock, '/clock', 10)
+        self._pub_imu = self.create_publisher(Imu, 'imu', LOCKSTEP_QOS)
+        self._pub_state = self.create_publisher(JointState, 'rotors/state', LOCKSTEP_QOS)
+        self._pub_diag = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
+        self._sub_cmd = self.create_subscription(JointState, 'rotors/thrust_cmd', self._on_cmd,
+                                                 LOCKSTEP_QOS)
+        self._sub_schedule = self.create_subscription(String, 'fault/schedule', self._on_schedule,
+                                                      LATCHED_QOS)
+
+        p = self.params
+        sample_rate = self.cfg['control_rate']
+        gyro_var = (p.gyro_noise_density ** 2) * sample_rate  # per-sample variance [(rad/s)^2]
+        att_var = p.attitude_noise_std ** 2
+        self._imu = ros_conv.make_imu(self.cfg['frame_id'], [att_var] * 3, [gyro_var] * 3)
+        self._state = ros_conv.make_rotor_state()
+        self._clock = Clock()
+
+        # command bookkeeping
+        self._expect_ns: int | None = None   # lockstep: stamp of the IMU sample awaiting its answer
+        self._cmd = np.full(4, p.initial_rotor_thrust)
+        self._cmd_ns = -1                    # stamp of the last accepted command
+        self.counters = {'rejected_cmd': 0, 'stale_cmd': 0, 'future_cmd': 0, 'imu_resent': 0,
+                         'schedules': 0}
+        self.schedule: FaultSchedule | None = None
+        self.done = False
+        self.exit_code = 0
+        self.steps = 0
+        self._rt_timer = None
+        self._next_progress = self.cfg['progress_period']
+
+    # ----- parameters -------------------------------------------------------------------------
+    @staticmethod
+    def _validate_node_params(cfg: dict) -> dict:
+        def bad(name, accepted):
+            raise StartupError(f'plant: {name}={cfg[name]!r} is invalid; accepted: {accepted}')
+
+        if cfg['time_mode'] not in ('lockstep', 'realtime'):
+            bad('time_mode', "'lockstep' or 'realtime'")
+        for name in ('control_rate', 'lockstep_resend_s', 'lockstep_timeout_s', 'startup_timeout_s'):
+            v = cfg[name]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                bad(name, 'a number > 0')
+            cfg[name] = float(v)
+        for name in ('duration', 'progress_period'):
+            v = cfg[name]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                bad(name, 'a number >= 0 (0 = off)')
+            cfg[name] = float(v)
+        v = cfg['min_imu_subscribers']
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            bad('min_imu_subscribers', 'an integer >= 0')
+        if not isinstance(cfg['wait_for_fault_schedule'], bool):
+            bad('wait_for_fault_schedule', 'true or false')
+        if not isinstance(cfg['frame_id'], str) or not cfg['frame_id']:
+            bad('frame_id', 'a non-empty string')
+        return cfg
+
+    # ----- callbacks --------------------------------------------------------------------------
+    def _on_schedule(self, msg: String) -> None:
+        try:
+            schedule = FaultSchedule.from_json(msg.data)
+        except FaultScheduleError as exc:
+            self.counters['rejected_schedule'] = self.counters.get('rejected_schedule', 0) + 1
+            self.get_logger().error(f'rejected fault schedule: {exc}')
+            return
+        self.schedule = schedule
+        self.plant.set_fault_schedule(schedule)
+        self.counters['schedules'] += 1
+        self.get_logger().info(f'fault schedule received: {len(schedule.entries)} entries, '
+                               f'transitions at {schedule.transition_times()} s')
+
+    def _on_cmd(self, msg: JointState) -> None:
+        ns = ros_conv.ns_from_stamp(msg.header.stamp)
+        try:
+            cmd = ros_conv.thrust_from_joint_state(msg)
+        except ValueError as exc:
+            self._reject('rejected_cmd', f'rejected thrust_cmd: {exc}')
+            return
+        if not np.all(np.isfinite(cmd)):
+            self._reject('rejected_cmd', 'rejected thrust_cmd: non-finite thrust')
+            return
+        if self._expect_ns is not None:          # lockstep: only the answer to the pending sample
+            if ns == self._expect_ns:
+                self._cmd = cmd
+                self._cmd_ns = ns
+            elif ns < self._expect_ns:
+                self.counters['stale_cmd'] += 1  # e.g. the second answer to a re-sent sample
+            else:
+                self._reject('future_cmd', f'rejected thrust_cmd stamped {ns} ns, ahead of the '
+                                           f'pending sample {self._expect_ns} ns')
+        elif ns >= self._cmd_ns:                 # realtime: latest command wins (ZOH)
+            self._cmd = cmd
+            self._cmd_ns = ns
+        else:
+            self.counters['stale_cmd'] += 1
+
+    def _reject(self, key: str, text: str) -> None:
+        self.counters[key] += 1
+        self.get_logger().warning(text, throttle_duration_sec=1.0)
+
+    # ----- publishing -------------------------------------------------------------------------
+    def _publish_sample(self, t_ns: int) -> None:
+        """Publish /clock (lockstep), imu and rotors/state for the current plant state at t_ns."""
+        # imu first: the controller answers it while /clock and rotors/state are still going out
+        sample = self.plant.measure(self.control_period)
+        ros_conv.fill_imu(self._imu, t_ns, sample.q_wxyz, sample.omega)
+        self._pub_imu.publish(self._imu)
+        if self.cfg['time_mode'] == 'lockstep':
+            ros_conv.stamp_from_ns(t_ns, self._clock.clock)
+            self._pub_clock.publish(self._clock)
+        ros_conv.fill_rotor_state(self._state, t_ns, self.plant.rotor_speed, self.plant.rotor_thrust)
+        self._pub_state.publish(self._state)
+
+    def publish_diagnostics(self, t_ns: int) -> None:
+        msg = DiagnosticArray()
+        ros_conv.stamp_from_ns(t_ns, msg.header.stamp)
+        st = DiagnosticStatus(name=f'{self.get_name()}: plant', hardware_id='quad_ftc_rig')
+        bad = self.counters['rejected_cmd'] + self.counters['future_cmd']
+        st.level = DiagnosticStatus.WARN if bad else DiagnosticStatus.OK
+        st.message = f'{bad} commands rejected' if bad else 'ok'
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in sorted(self.counters.items())]
+        st.values.append(KeyValue(key='steps', value=str(self.steps)))
+        msg.status.append(st)
+        self._pub_diag.publish(msg)
+
+    def _progress(self, t: float) -> None:
+        period = self.cfg['progress_period']
+        if period > 0 and t + 1e-9 >= self._next_progress:
+            self.get_logger().info(f'progress t={t:.3f} s')
+            self.publish_diagnostics(ros_conv.ns_from_sec(t))
+            self._next_progress += period
+
+    # ----- start-up ---------------------------------------------------------------------------
+    def missing_peers(self) -> list[str]:
+        """What the start-up handshake still waits for (empty = ready)."""
+        missing = []
+        if self.cfg['wait_for_fault_schedule'] and self.schedule is None:
+            missing.append('the fault schedule on fault/schedule (is the injector running?)')
+        n_sub = self._pub_imu.get_subscription_count()
+        if n_sub < self.cfg['min_imu_subscribers']:
+            missing.append(f'imu subscribers: {n_sub} of {self.cfg["min_imu_subscribers"]} '
+                           f'(controller, recorder?)')
+        if self._sub_cmd.get_publisher_count() < 1:
+            missing.append('a publisher on rotors/thrust_cmd (is the controller running?)')
+        return missing
+
+    def wait_for_peers(self, executor, timeout: float | None = None) -> None:
+        """Spin ``executor`` until :meth:`missing_peers` is empty; StartupError after timeout."""
+        timeout = self.cfg['startup_timeout_s'] if timeout is None else timeout
+        deadline = time.monotonic() + timeout
+        while True:
+            missing = self.missing_peers()
+            if not missing:
+                return
+            if time.monotonic() > deadline:
+                raise StartupError(f'plant: still waiting after {timeout:.1f} s for ' + '; '.join(missing))
+            executor.spin_once(timeout_sec=0.05)
+
+    # ----- lockstep ---------------------------------------------------------------------------
+    def run_lockstep(self, executor, max_steps: int | None = None, fast: bool = False) -> None:
+        """Run lockstep steps on ``executor`` until ``duration`` (or ``max_steps``) is reached.
+
+        ``executor`` must contain this node (in-process tests add the peers to it too). With
+        ``fast`` (only valid when the peers run elsewhere, as with ``ros2 run``) the command is
+        awaited through a :class:`SubscriptionWaiter` and the executor only services the other
+        entities (fault schedule, parameter services) about every 50 ms of wall time.
+        Raises StartupError when a command does not arrive within ``lockstep_timeout_s``.
+        """
+        resend = self.cfg['lockstep_resend_s']
+        timeout = self.cfg['lockstep_timeout_s']
+        duration = self.cfg['duration']
+        spin_once = executor.spin_once
+        waiter = SubscriptionWaiter(self.context, self._sub_cmd) if fast else None
+        if waiter is not None and not waiter.available:
+            waiter = None
+        period_ns = self.period_ns
+        dt = self.control_period
+        wall0 = time.monotonic()
+        next_service = wall0 + 0.05
+        steps0 = self.steps
+        monotonic = time.monotonic
+        while max_steps is None or self.steps - steps0 < max_steps:
+            t_ns = self.steps * period_ns
+            self._expect_ns = t_ns
+            self._publish_sample(t_ns)
+            if duration > 0 and t_ns * 1e-9 >= duration - 1e-9:
+                self._finish(t_ns, monotonic() - wall0, self.steps - steps0)
+                break
+            start = monotonic()
+            next_resend = start + resend
+            while self._cmd_ns != t_ns:
+                if waiter is not None:
+                    waiter.wait_and_take(20_000_000)
+                else:
+                    spin_once(timeout_sec=0.002)
+                if self._cmd_ns == t_ns:
+                    break
+                now = monotonic()
+                if now >= next_resend:
+                    if now - start >= timeout:
+                        raise StartupError(
+                            f'plant: no rotors/thrust_cmd for the IMU sample at t={t_ns * 1e-9:.3f} s within '
+                            f'{timeout:.1f} s (controller dead or not answering; thrust_cmd publishers: '
+                            f'{self._sub_cmd.get_publisher_count()})')
+                    self.counters['imu_resent'] += 1
+                    self._pub_imu.publish(self._imu)
+                    next_resend = now + resend
+                if waiter is not None and now >= next_service:
+                    spin_once(timeout_sec=0)
+                    next_service = now + 0.05
+            self.plant.step(self._cmd, dt)
+            self.steps += 1
+            self._progress(self.steps * period_ns * 1e-9)
+            if waiter is not None:
+                now = monotonic()
+                if now >= next_service:
+                    spin_once(timeout_sec=0)
+                    next_service = now + 0.05
+        self._expect_ns = None
+
+    def _finish(self, t_ns: int, wall: float, steps: int) -> None:
+        self.publish_diagnostics(t_ns)
+        q = self.plant.q_wxyz
+        rate = steps / wall if wall > 0 else float('nan')
+        rtf = steps * self.control_period / wall if wall > 0 else float('nan')
+        self.get_logger().info(
+            f'done t={t_ns * 1e-9:.3f} s steps={steps} wall={wall:.2f} s steps_per_s={rate:.0f} '
+            f'rtf={rtf:.2f} q_wxyz=[{q[0]:.9f}, {q[1]:.9f}, {q[2]:.9f}, {q[3]:.9f}]')
+        self.done = True
+
+    # ----- realtime ---------------------------------------------------------------------------
+    def start_realtime(self) -> None:
+        """Start the wall-clock timer (call after :meth:`wait_for_peers`)."""
+        self._rt_t0 = time.monotonic()
+        self._rt_ns0 = self.get_clock().now().nanoseconds
+        self._rt_substeps = 0
+        self._rt_per_control = self.plant.substeps_for(self.control_period)
+        self._rt_dt = 1.0 / self.params.plant_rate
+        self._publish_sample(self._rt_ns0)
+        self._rt_timer = self.create_timer(1.0 / self.params.plant_rate, self._on_rt_tick)
+
+    def _on_rt_tick(self) -> None:
+        due = int((time.monotonic() - self._rt_t0) * self.params.plant_rate)
+        while self._rt_substeps < due and not self.done:
+            self.plant.step(self._cmd, self._rt_dt)
+            self._rt_substeps += 1
+            if self._rt_substeps % self._rt_per_control == 0:
+                self.steps += 1
+                t = self.steps * self.control_period
+                # stamp: wall ROS time of the sample (the controller's answer latency is measurable)
+                self._publish_sample(self._rt_ns0 + self.steps * self.period_ns)
+                self._progress(t)
+                if self.cfg['duration'] > 0 and t >= self.cfg['duration'] - 1e-9:
+                    self._rt_timer.cancel()
+                    self._finish(ros_conv.ns_from_sec(t), time.monotonic() - self._rt_t0, self.steps)
+
+
+def run(node: PlantNode, executor) -> int:
+    """Drive ``node`` in its configured time mode until done; returns the exit code."""
+    node.wait_for_peers(executor)
+    node.get_logger().info(f'peers ready; starting {node.cfg["time_mode"]} run '
+                           f'(control {node.cfg["control_rate"]:g} Hz, plant {node.params.plant_rate:g} Hz, '
+                           f'duration {node.cfg["duration"]:g} s)')
+    if node.cfg['time_mode'] == 'lockstep':
+        node.run_lockstep(executor, fast=list(executor.get_nodes()) == [node])
+    else:
+        node.start_realtime()
+        while not node.done:
+            executor.spin_once(timeout_sec=0.1)
+    return node.exit_code
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = PlantNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        code = run(node, executor)
+    except StartupError as exc:
+        print(f'plant_node: error: {exc}', file=sys.stderr, flush=True)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,111 @@
+"""Message <-> numpy conversion for the plant node (the only place that knows ROS layouts).
+
+Quaternion order: the cores use scalar-first ``wxyz`` (paper's q = [q0, qv]); ROS messages store
+``x, y, z, w``. The function names say which order they take and return.
+Time: stamps are handled as integer nanoseconds so that the lockstep comparison of an IMU stamp
+with the stamp of the command answering it is exact.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Quaternion
+from sensor_msgs.msg import Imu, JointState
+
+ROTOR_NAMES = ('rotor_1', 'rotor_2', 'rotor_3', 'rotor_4')
+_NS = 1_000_000_000
+
+
+def stamp_from_ns(ns: int, msg: Time | None = None) -> Time:
+    """builtin_interfaces/Time from integer nanoseconds (``msg`` is filled in place if given)."""
+    msg = Time() if msg is None else msg
+    msg.sec, msg.nanosec = divmod(int(ns), _NS)
+    return msg
+
+
+def ns_from_stamp(stamp: Time) -> int:
+    """Integer nanoseconds of a builtin_interfaces/Time."""
+    return stamp.sec * _NS + stamp.nanosec
+
+
+def sec_from_stamp(stamp: Time) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def ns_from_sec(t: float) -> int:
+    """Nearest integer nanoseconds of a time in seconds."""
+    return int(round(float(t) * _NS))
+
+
+def quat_wxyz_from_msg(msg: Quaternion) -> np.ndarray:
+    """ROS ``x, y, z, w`` quaternion message -> numpy ``[w, x, y, z]``."""
+    return np.array([msg.w, msg.x, msg.y, msg.z], dtype=float)
+
+
+def quat_msg_from_wxyz(q_wxyz: Sequence[float], msg: Quaternion | None = None) -> Quaternion:
+    """numpy ``[w, x, y, z]`` -> ROS quaternion message (``x, y, z, w``)."""
+    msg = Quaternion() if msg is None else msg
+    msg.w, msg.x, msg.y, msg.z = (float(v) for v in q_wxyz)
+    return msg
+
+
+def make_imu(frame_id: str, orientation_var: Sequence[float], gyro_var: Sequence[float]) -> Imu:
+    """An Imu message to be re-filled every sample, covariances set per the message convention.
+
+    ``orientation_var`` / ``gyro_var`` are per-axis variances [rad^2], [(rad/s)^2] on the diagonal
+    (all zero is, by the convention, "covariance unknown": that is the ideal, noise-free sensor).
+    Linear acceleration is not provided: ``linear_acceleration_covariance[0] = -1``.
+    """
+    msg = Imu()
+    msg.header.frame_id = frame_id
+    msg.orientation_covariance = np.diag(np.asarray(orientation_var, dtype=float)).ravel()
+    msg.angular_velocity_covariance = np.diag(np.asarray(gyro_var, dtype=float)).ravel()
+    acc = np.zeros(9)
+    acc[0] = -1.0
+    msg.linear_acceleration_covariance = acc
+    return msg
+
+
+def fill_imu(msg: Imu, t_ns: int, q_wxyz: Sequence[float], omega: Sequence[float]) -> Imu:
+    """Write a sample into ``msg``: stamp, orientation (base_link -> world), body rate [rad/s]."""
+    stamp_from_ns(t_ns, msg.header.stamp)
+    quat_msg_from_wxyz(q_wxyz, msg.orientation)
+    av = msg.angular_velocity
+    av.x, av.y, av.z = (float(v) for v in omega)
+    return msg
+
+
+def make_rotor_state() -> JointState:
+    msg = JointState()
+    msg.name = list(ROTOR_NAMES)
+    return msg
+
+
+def fill_rotor_state(msg: JointState, t_ns: int, speed: Sequence[float],
+                     thrust: Sequence[float]) -> JointState:
+    """rotors/state: velocity = rotor speed [rad/s], effort = actual thrust [N]."""
+    stamp_from_ns(t_ns, msg.header.stamp)
+    msg.velocity = [float(v) for v in speed]
+    msg.effort = [float(v) for v in thrust]
+    return msg
+
+
+def thrust_from_joint_state(msg: JointState) -> np.ndarray:
+    """rotors/thrust_cmd -> thrust [N] ordered rotor_1..rotor_4.
+
+    Names, when given, must be exactly the four rotor names (any order); without names the
+    effort array is taken in rotor order. Raises ValueError on a malformed message.
+    """
+    effort = np.asarray(msg.effort, dtype=float)
+    if effort.shape != (4,):
+        raise ValueError(f'thrust_cmd effort has {effort.size} entries, expected 4')
+    if len(msg.name) == 0:
+        return effort
+    names = list(msg.name)
+    if sorted(names) != sorted(ROTOR_NAMES) or len(names) != 4:
+        raise ValueError(f'thrust_cmd names {names}, expected {list(ROTOR_NAMES)}')
+    if names == list(ROTOR_NAMES):
+        return effort
+    return np.array([effort[names.index(n)] for n in ROTOR_NAMES])
