@@ -310,6 +310,13 @@ def test_record_short_scenario_in_process_and_read_back_with_both_readers(ctx, t
     assert run.fault_torque.fault_torque.shape == (STEPS, 3)
     assert_allclose(run['/clock'].t, np.arange(STEPS) * DT, atol=1e-9)
     assert {d['topic'] for d in run.diagnostics} == {'fault/state', 'diagnostics'}
+    # the numpy fast path decodes exactly what rosbags' deserialiser gives, message by message
+    slow = bag_io.load_run(bag, fast=False)
+    assert sorted(slow.series) == sorted(run.series)
+    for name, ser in run.series.items():
+        assert np.array_equal(ser.t, slow.series[name].t), name
+        for key, val in ser.fields.items():
+            assert np.array_equal(val, slow.series[name].fields[key], equal_nan=True), (name, key)
 
 
 # -- tests: recorder subprocess, SIGINT and kill -9 ------------------------------------------------

@@ -13,7 +13,6 @@ time (``log_t``, always present); quaternions converted from ROS ``xyzw`` to sca
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,66 +23,206 @@ from hils.topics import BY_NAME, TOPIC_TYPES, relative
 NS = 1e-9
 
 
-# -- per-topic field extraction (duck-typed: works on rosbags and mcap_ros2 message objects) --------
-def _stamp(msg) -> float:
-    st = msg.header.stamp
-    return st.sec + st.nanosec * NS
+# -- decoding ------------------------------------------------------------------------------------
+# Each topic's messages are decoded into "generic" arrays by message field (stamp, orientation,
+# angular_velocity, vector, quaternion, position, velocity, effort), then named per topic below.
+# Fast path: messages of one topic with the same byte layout (same length, frame_id, names and
+# sequence lengths: the normal case) are decoded at once with numpy views on the stacked bytes;
+# anything else goes through rosbags' deserialiser message by message. Both give equal arrays.
 
+def _named(generic: dict, name: str) -> dict:
+    g = generic
 
-def _vec3(v) -> list[float]:
-    return [v.x, v.y, v.z]
-
-
-def _quat_wxyz(q) -> list[float]:
-    return [q.w, q.x, q.y, q.z]  # ROS xyzw -> wxyz
-
-
-def _four(seq) -> list[float]:
-    vals = [float(x) for x in seq]
-    if len(vals) == 4:
-        return vals
-    return (vals + [math.nan] * 4)[:4]
-
-
-def _imu(m):
-    return {'q_wxyz': _quat_wxyz(m.orientation), 'omega': _vec3(m.angular_velocity)}
-
-
-def _vec_field(name):
-    def f(m):
-        return {name: _vec3(m.vector)}
-    return f
-
-
-def _joint(**wanted):
-    def f(m):
-        out = {}
-        for key, attr in wanted.items():
-            out[key] = _four(getattr(m, attr))
+    def four(a):
+        a = np.asarray(a, dtype=float)
+        if a.ndim != 2:
+            return np.full((len(g['stamp']), 4), np.nan)
+        if a.shape[1] == 4:
+            return a
+        out = np.full((a.shape[0], 4), np.nan)
+        out[:, :min(4, a.shape[1])] = a[:, :4]
         return out
-    return f
+
+    if name == 'imu':
+        return {'q_wxyz': g['orientation'][:, [3, 0, 1, 2]], 'omega': g['angular_velocity']}
+    if name == 'rotors/thrust_cmd':
+        return {'thrust': four(g['effort'])}
+    if name == 'rotors/state':
+        return {'thrust': four(g['effort']), 'speed': four(g['velocity'])}
+    if name == 'fault/lambda':
+        return {'lam': four(g['position'])}
+    if name == 'observer/lambda_hat':
+        return {'lambda_hat': four(g['position'])}
+    if name == 'observer/scaling':
+        pos = g['position']
+        return {'r': pos[:, 0] if pos.ndim == 2 and pos.shape[1] else np.full(len(pos), np.nan)}
+    if name == 'control/attitude_error':
+        return {'e_q_wxyz': g['quaternion'][:, [3, 0, 1, 2]]}  # ROS xyzw -> wxyz
+    vec = {'control/omega_error': 'omega_tilde', 'control/sliding_surface': 's',
+           'control/torque_cmd': 'tau', 'observer/omega_error': 'e_omega',
+           'observer/fault_torque': 'fault_torque'}
+    if name in vec:
+        return {vec[name]: g['vector']}
+    return {}
 
 
-def _scaling(m):
-    pos = list(m.position)
-    return {'r': float(pos[0]) if pos else math.nan}
+DECODED_TOPICS = ('imu', 'rotors/thrust_cmd', 'rotors/state', 'fault/lambda',
+                  'control/attitude_error', 'control/omega_error', 'control/sliding_surface',
+                  'control/torque_cmd', 'observer/lambda_hat', 'observer/omega_error',
+                  'observer/scaling', 'observer/fault_torque', '/clock')
+FAST_TYPES = ('sensor_msgs/msg/Imu', 'sensor_msgs/msg/JointState',
+              'geometry_msgs/msg/Vector3Stamped', 'geometry_msgs/msg/QuaternionStamped',
+              'rosgraph_msgs/msg/Clock')
 
 
-DECODERS = {
-    'imu': _imu,
-    'rotors/thrust_cmd': _joint(thrust=('effort')),
-    'rotors/state': _joint(thrust='effort', speed='velocity'),
-    'fault/lambda': _joint(lam='position'),
-    'control/attitude_error': lambda m: {'e_q_wxyz': _quat_wxyz(m.quaternion)},
-    'control/omega_error': _vec_field('omega_tilde'),
-    'control/sliding_surface': _vec_field('s'),
-    'control/torque_cmd': _vec_field('tau'),
-    'observer/lambda_hat': _joint(lambda_hat='position'),
-    'observer/omega_error': _vec_field('e_omega'),
-    'observer/scaling': _scaling,
-    'observer/fault_torque': _vec_field('fault_torque'),
-}
-HEADERLESS = {'/clock', 'fault/schedule'}
+def _align(p: int, n: int) -> int:
+    """CDR alignment, relative to the payload after the 4-byte encapsulation header."""
+    return 4 + ((p - 4 + n - 1) // n) * n
+
+
+def cdr_layout(msgtype: str, raw) -> tuple[dict, list] | None:
+    """Byte layout of one little-endian CDR message of a FAST_TYPES type.
+
+    Returns ``(fields, structure)``: ``fields`` maps a generic field name to (offset, count) of
+    float64 values (``stamp`` to the offset of int32 sec + uint32 nanosec); ``structure`` lists the
+    (start, end) byte ranges that must be equal in every message sharing the layout (frame_id,
+    names, sequence lengths; not padding, which DDS leaves uninitialised). None if not handled.
+    """
+    raw = memoryview(raw)
+    if len(raw) < 12 or raw[1] != 1 or msgtype not in FAST_TYPES:
+        return None
+    u32 = lambda p: int.from_bytes(raw[p:p + 4], 'little')  # noqa: E731
+    fields: dict = {'stamp': (4, 1)}
+    if msgtype == 'rosgraph_msgs/msg/Clock':
+        return (fields, []) if len(raw) >= 12 else None
+    structure = []
+    n = u32(12)  # frame_id length incl. NUL
+    p = 16 + n
+    structure.append((12, p))
+    if msgtype == 'sensor_msgs/msg/JointState':
+        p = _align(p, 4)
+        count = u32(p)
+        structure.append((p, p + 4))
+        p += 4
+        for _ in range(count):
+            p = _align(p, 4)
+            ln = u32(p)
+            structure.append((p, p + 4 + ln))
+            p += 4 + ln
+        for key in ('position', 'velocity', 'effort'):
+            p = _align(p, 4)
+            k = u32(p)
+            structure.append((p, p + 4))
+            p += 4
+            if k:
+                p = _align(p, 8)
+            fields[key] = (p, k)
+            p += 8 * k
+    else:
+        p = _align(p, 8)
+        if msgtype == 'geometry_msgs/msg/Vector3Stamped':
+            fields['vector'] = (p, 3)
+            p += 24
+        elif msgtype == 'geometry_msgs/msg/QuaternionStamped':
+            fields['quaternion'] = (p, 4)
+            p += 32
+        else:  # Imu: orientation, cov, angular_velocity, cov, linear_acceleration, cov
+            for key, k in (('orientation', 4), ('orientation_covariance', 9),
+                           ('angular_velocity', 3), ('angular_velocity_covariance', 9),
+                           ('linear_acceleration', 3), ('linear_acceleration_covariance', 9)):
+                fields[key] = (p, k)
+                p += 8 * k
+    if p > len(raw) or len(raw) - p > 7:
+        return None
+    return fields, structure
+
+
+def _decode_fast(msgtype: str, raws: list) -> dict | None:
+    """Generic arrays for messages with one common layout, or None (use the slow path)."""
+    lay = cdr_layout(msgtype, raws[0])
+    if lay is None:
+        return None
+    fields, structure = lay
+    length = len(raws[0])
+    if any(len(r) != length for r in raws):
+        return None
+    arr = np.frombuffer(b''.join(bytes(r) for r in raws), dtype=np.uint8).reshape(len(raws), length)
+    if np.any(arr[:, 1] != 1):
+        return None
+    for a, b in structure:
+        if b > a and not np.array_equal(arr[:, a:b], np.broadcast_to(arr[0, a:b], (len(raws), b - a))):
+            return None
+    out = {}
+    sec = np.ascontiguousarray(arr[:, 4:8]).view('<i4')[:, 0].astype(np.int64)
+    nsec = np.ascontiguousarray(arr[:, 8:12]).view('<u4')[:, 0].astype(np.int64)
+    out['stamp'] = sec * 1_000_000_000 + nsec
+    for key, (off, k) in fields.items():
+        if key == 'stamp':
+            continue
+        out[key] = np.ascontiguousarray(arr[:, off:off + 8 * k]).view('<f8').reshape(len(raws), k)
+    return out
+
+
+def deserialize_lenient(typestore, raw, msgtype: str):
+    """rosbags CDR deserialisation without its exact-size check (tolerates trailing padding)."""
+    msgdef = typestore.get_msgdef(msgtype)
+    func = msgdef.deserialize_cdr_le if raw[1] else msgdef.deserialize_cdr_be
+    msg, _pos = func(memoryview(raw)[4:], 0, msgdef.cls, typestore)
+    return msg
+
+
+def _decode_slow(msgtype: str, raws: list, typestore) -> dict:
+    rows: dict[str, list] = {}
+    for raw in raws:
+        m = deserialize_lenient(typestore, raw, msgtype)
+        if msgtype == 'rosgraph_msgs/msg/Clock':
+            st = m.clock
+        else:
+            st = m.header.stamp
+        rows.setdefault('stamp', []).append(st.sec * 1_000_000_000 + st.nanosec)
+        for key in ('orientation', 'angular_velocity', 'vector', 'quaternion'):
+            v = getattr(m, key, None)
+            if v is not None:
+                vals = [v.x, v.y, v.z] + ([v.w] if hasattr(v, 'w') else [])
+                rows.setdefault(key, []).append(vals)
+        for key in ('position', 'velocity', 'effort'):
+            v = getattr(m, key, None)
+            if v is not None:
+                rows.setdefault(key, []).append([float(x) for x in v])
+    out = {'stamp': np.asarray(rows.get('stamp', []), dtype=np.int64)}
+    for key, vals in rows.items():
+        if key == 'stamp':
+            continue
+        width = max((len(v) for v in vals), default=0)
+        a = np.full((len(vals), width), np.nan)
+        for i, v in enumerate(vals):
+            a[i, :len(v)] = v
+        out[key] = a
+    return out
+
+
+def decode_topic(msgtype: str, raws: list, typestore=None, fast: bool = True) -> dict:
+    """Generic arrays (see module notes) of one topic's raw CDR messages."""
+    if not raws:
+        return {'stamp': np.zeros(0, dtype=np.int64)}
+    if fast:
+        got = _decode_fast(msgtype, raws)
+        if got is not None:
+            return got
+    if typestore is None:
+        typestore = _typestore()
+    return _decode_slow(msgtype, raws, typestore)
+
+
+_TYPESTORE = None
+
+
+def _typestore():
+    global _TYPESTORE
+    if _TYPESTORE is None:
+        from rosbags.typesys import Stores, get_typestore
+        _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+    return _TYPESTORE
 
 
 @dataclass
@@ -221,56 +360,48 @@ def _diag_to_dicts(m) -> list[dict]:
 
 
 class _Accumulator:
-    def __init__(self, namespace: str):
+    """Collects raw messages by topic while a bag is read; decodes at the end."""
+
+    def __init__(self, namespace: str, fast: bool = True):
         self.namespace = namespace
-        self.rows: dict[str, list] = {}
-        self.times: dict[str, list] = {}
-        self.log_times: dict[str, list] = {}
+        self.fast = fast
+        self.raws: dict[str, list] = {}
+        self.log_ns: dict[str, list] = {}
         self.counts: dict[str, int] = {}
         self.types: dict[str, str] = {}
         self.schedule: str | None = None
         self.diag_last: dict[tuple, dict] = {}
+        self._names: dict[str, str] = {}
 
-    def wants_decode(self, topic: str) -> bool:
-        name = relative(topic, self.namespace)
-        return name in DECODERS or name in HEADERLESS or name in ('diagnostics', 'fault/state')
-
-    def add(self, topic: str, msgtype: str, log_ns: int, msg) -> None:
-        name = relative(topic, self.namespace)
+    def add(self, topic: str, msgtype: str, log_ns: int, raw) -> None:
+        name = self._names.get(topic)
+        if name is None:
+            name = self._names[topic] = relative(topic, self.namespace)
         self.counts[name] = self.counts.get(name, 0) + 1
         self.types[name] = msgtype
-        if msg is None:
-            return
-        if name == 'fault/schedule':
-            self.schedule = msg.data
-        if name in ('diagnostics', 'fault/state'):
-            for d in _diag_to_dicts(msg):
-                self.diag_last[(name, d['hardware_id'], d['name'])] = dict(d, topic=name)
-            return
-        dec = DECODERS.get(name)
-        if dec is None and name not in HEADERLESS:
-            return
-        if name == '/clock':
-            t = msg.clock.sec + msg.clock.nanosec * NS
-        elif hasattr(msg, 'header'):
-            t = _stamp(msg)
-        else:
-            t = log_ns * NS
-        self.times.setdefault(name, []).append(t)
-        self.log_times.setdefault(name, []).append(log_ns * NS)
-        if dec is not None:
-            self.rows.setdefault(name, []).append(dec(msg))
+        if name in DECODED_TOPICS:
+            self.raws.setdefault(name, []).append(raw)
+            self.log_ns.setdefault(name, []).append(log_ns)
+        elif name == 'fault/schedule':
+            self.schedule = deserialize_lenient(_typestore(), raw, msgtype).data
+        elif name in ('diagnostics', 'fault/state'):
+            self.raws.setdefault(name, [None])[0] = raw  # keep the last one per topic
+            m = deserialize_lenient(_typestore(), raw, msgtype) if msgtype.endswith(
+                'DiagnosticArray') else None
+            if m is not None:
+                for d in _diag_to_dicts(m):
+                    self.diag_last[(name, d['hardware_id'], d['name'])] = dict(d, topic=name)
 
     def series(self) -> dict[str, Series]:
         out = {}
-        for name, times in self.times.items():
-            rows = self.rows.get(name, [])
-            fields = {}
-            if rows:
-                for key in rows[0]:
-                    fields[key] = np.asarray([r[key] for r in rows], dtype=float)
-            t = np.asarray(times, dtype=float)
-            log_t = np.asarray(self.log_times[name], dtype=float)
+        for name in DECODED_TOPICS:
+            raws = self.raws.get(name)
+            if not raws:
+                continue
+            gen = decode_topic(self.types[name], raws, fast=self.fast)
+            t = gen['stamp'] * NS
+            log_t = np.asarray(self.log_ns[name], dtype=np.int64) * NS
+            fields = _named(gen, name)
             order = np.argsort(t, kind='stable')
             if np.any(order != np.arange(len(t))):
                 t, log_t = t[order], log_t[order]
@@ -292,8 +423,7 @@ def _load_anyreader(bag_dir: Path, acc: _Accumulator) -> None:
     from rosbags.highlevel import AnyReader
     with AnyReader([bag_dir]) as reader:
         for conn, log_ns, raw in reader.messages():
-            msg = reader.deserialize(raw, conn.msgtype) if acc.wants_decode(conn.topic) else None
-            acc.add(conn.topic, conn.msgtype, log_ns, msg)
+            acc.add(conn.topic, conn.msgtype, log_ns, raw)
 
 
 def iter_mcap_tolerant(mcap_path: Path, decode: bool = True):
@@ -340,16 +470,17 @@ def mcap_is_complete(mcap_path: Path) -> bool:
         return fh.read(8) == b'\x89MCAP0\r\n'
 
 
-def _load_mcap(mcap_path: Path, acc: _Accumulator, wants=None) -> None:
-    for topic, msgtype, log_ns, msg, _raw in iter_mcap_tolerant(mcap_path):
-        acc.add(topic, msgtype, log_ns, msg if acc.wants_decode(topic) else None)
+def _load_mcap(mcap_path: Path, acc: _Accumulator) -> None:
+    for topic, msgtype, log_ns, _msg, raw in iter_mcap_tolerant(mcap_path, decode=False):
+        acc.add(topic, msgtype, log_ns, raw)
 
 
-def load_run(bag_path, namespace: str | None = None) -> Run:
+def load_run(bag_path, namespace: str | None = None, fast: bool = True) -> Run:
     """Load a recorded run into numpy arrays by topic (see :class:`Run`).
 
     ``bag_path``: a rosbag2 directory, or an ``.mcap`` file. ``namespace``: the run's namespace
     (default: from metadata custom_data ``hils.namespace``, else inferred from the ``imu`` topic).
+    ``fast=False`` decodes every message with rosbags (the reference for the numpy fast path).
     """
     bag_dir, mcap_path = _bag_dir_and_mcap(Path(bag_path))
     meta = _read_metadata(bag_dir)
@@ -359,7 +490,7 @@ def load_run(bag_path, namespace: str | None = None) -> Run:
     complete = bool(meta) and mcap_path is not None and mcap_is_complete(mcap_path)
     if namespace is None:
         namespace = _infer_namespace(meta, mcap_path)
-    acc = _Accumulator(namespace or '')
+    acc = _Accumulator(namespace or '', fast=fast)
     if complete:
         _load_anyreader(bag_dir, acc)
     elif mcap_path is not None:

@@ -16,7 +16,9 @@ here and printed in every report):
   [t_fault, min(next fault, t_fault + horizon, end of data)); ``inf`` (shown ``>H s``) if the error
   is outside the band at the end of that window. The crossing is linearly interpolated.
 * RMS over [t0, t1]: sqrt of the sample mean of err**2 (for several columns, of the row norm
-  squared). Uniform sampling assumed, as in a fixed-rate rig.
+  squared). Uniform sampling assumed, as in a fixed-rate rig. Table 1's RMS row is the largest of
+  the roll, pitch and yaw RMS (like its MAX row, the worst axis); the RMS of the error angle, which
+  is about the norm of the three, is given beside it.
 * RMS windows: the paper's 85-115 s and 130-160 s are its fault times 80 s and 125 s plus
   5..35 s; we derive them as t_fault + 5 .. t_fault + 35 s (cut at the next fault and at the end
   of data) so they generalise to any scenario.
@@ -255,7 +257,8 @@ def table1(t, euler_deg, angle_deg, fault_times, band: float = DEFAULT_BAND,
     list of Row
         For each fault k (in this order): k-th MAX offset (max |roll|,|pitch|,|yaw|; detail has
         each axis and the error angle), then k-th Regulating time (error angle vs band), then
-        k-th RMS errors (RMS of the error angle over the derived window; detail has each axis).
+        k-th RMS errors (largest per-axis RMS of roll/pitch/yaw over the derived window, the same
+        "worst axis" reading as the MAX row; detail has each axis and the RMS of the error angle).
         Ordered like the paper: all MAX rows, then all regulating rows, then all RMS rows.
     """
     t, euler = _check(t, euler_deg)
@@ -278,8 +281,9 @@ def table1(t, euler_deg, angle_deg, fault_times, band: float = DEFAULT_BAND,
                             (tf, min(te, tf + horizon) if horizon is not None else te),
                             {'band_deg': band, 'horizon_s': horizon if horizon is not None
                              else math.inf, 'until_next_fault': rt_all}))
-        rv = rms(t, angle, r0, r1)
         det = {a: rms(t, euler[:, i], r0, r1) for i, a in enumerate(('roll', 'pitch', 'yaw'))}
+        det['angle'] = rms(t, angle, r0, r1)
+        rv = max(det['roll'], det['pitch'], det['yaw'])
         rms_rows.append(Row(f'{ordinal(k)} RMS errors', rv, 'deg RMS', format_value(rv, 'deg RMS'),
                             tf, (r0, r1), det))
     return max_rows + reg_rows + rms_rows
