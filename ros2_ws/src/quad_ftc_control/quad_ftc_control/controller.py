@@ -64,7 +64,8 @@ class ControllerParams:
     observer_null_leakage: float = 0.0              # leakage toward 1 along null(L F) [1/s]; 0 = paper
     observer_regressor: str = 'commanded'           # thrust in Phi = J^-1 L diag(f): 'commanded' (the
                                                     #   held command, the paper's F) or 'actuator_model'
-    actuator_time_constant: float = 0.0             # model rotor lag for 'actuator_model' [s]
+    actuator_time_constant: float = 0.0             # model rotor lag (spin-up) for 'actuator_model' [s]
+    actuator_time_constant_down: float = -1.0       # model spin-down lag [s]; < 0 = same as spin-up
     actuator_delay_steps: int = 0                   # model transport delay, control periods
     lambda_hat_min: float = 0.05                    # allocation guard: lambda_hat clipped to
     lambda_hat_max: float = 2.0                     #   [min, max] before dividing by it
@@ -107,6 +108,8 @@ class ControllerParams:
         need(self.observer_null_leakage >= 0, 'observer_null_leakage', '>= 0 1/s')
         need(self.observer_regressor in REGRESSORS, 'observer_regressor', ' | '.join(REGRESSORS))
         need(self.actuator_time_constant >= 0, 'actuator_time_constant', '>= 0 s')
+        need(self.actuator_time_constant_down < 0 or self.actuator_time_constant > 0,
+             'actuator_time_constant_down', '< 0 (same as spin-up), or > 0 with actuator_time_constant > 0')
         need(isinstance(self.actuator_delay_steps, int) and 0 <= self.actuator_delay_steps <= 100,
              'actuator_delay_steps', 'an integer in [0, 100]')
         need(0 < self.lambda_hat_min <= 1 <= self.lambda_hat_max, 'lambda_hat_min',
@@ -230,7 +233,9 @@ class ActuatorModel:
 
     def __init__(self, params: ControllerParams):
         initial = np.full(4, 0.25 * params.collective_thrust)
-        self.tau = params.actuator_time_constant
+        self.tau_up = params.actuator_time_constant
+        self.tau_down = (params.actuator_time_constant_down if params.actuator_time_constant_down > 0
+                         else self.tau_up)
         self.pending = [initial.copy() for _ in range(params.actuator_delay_steps)]
         self.acting = initial.copy()    # command acting on the rotors over the current interval
         self.thrust = initial.copy()    # modelled rotor thrust at the current sample
@@ -242,10 +247,13 @@ class ActuatorModel:
 
     def advance(self, h: float) -> Vec:
         c, f0 = self.acting, self.thrust
-        if self.tau == 0.0:
+        if self.tau_up == 0.0:
             self.thrust = c.copy()
             return c
-        decay = math.exp(-h / self.tau)
-        mean = c + (f0 - c) * (self.tau / h) * (1.0 - decay)
+        # the plant picks spin-up or spin-down per rotor at each of its sub-steps; the model picks it
+        # once per control interval (exact unless a rotor crosses its command inside the interval)
+        tau = np.where(c >= f0, self.tau_up, self.tau_down)
+        decay = np.exp(-h / tau)
+        mean = c + (f0 - c) * (tau / h) * (1.0 - decay)
         self.thrust = c + (f0 - c) * decay
         return mean
