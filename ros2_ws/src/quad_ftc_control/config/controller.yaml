@@ -21,7 +21,7 @@ controller:
     observer_p: 1.0
     observer_m: 50.0
     observer_r0: 1.0
-    observer_r_max: 1.0e6
+    observer_r_max: 1000000.0         # (written out: YAML 1.1 reads 1.0e6 as a string)
     lambda_hat_min: 0.05
     lambda_hat_max: 2.0
     frame_id: base_link
