@@ -1,0 +1,20 @@
+# The paper's experiment (Section 4): attitude regulation to q_d = [1 0 0 0] on the rig of
+# Section 4 (J, l, epsilon), gains of Section 4, fault scenario eq. (63), 170 s, both controllers.
+description: "Paper Section 4: eq. (63) LOE faults (rotor 3 -> 0.9 at 80 s, rotor 2 -> 0.8 at 125 s), 170 s"
+duration: 170.0
+seed: 0
+controllers: [iifc, smc]
+record: true
+fault_schedule:
+  faults:
+    - {rotor: 3, pattern: loe, start: 80.0, lambda: 0.9}
+    - {rotor: 2, pattern: loe, start: 125.0, lambda: 0.8}
+nodes:
+  plant:
+    control_rate: 500.0
+    plant_rate: 1000.0
+  controller:
+    q_desired_wxyz: [1.0, 0.0, 0.0, 0.0]
+    omega_desired: [0.0, 0.0, 0.0]
+  injector:
+    publish_rate: 50.0

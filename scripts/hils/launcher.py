@@ -1,0 +1,496 @@
+"""Experiment launcher: ``scripts/run_experiment.py SCENARIO [options]`` (this module does the work).
+
+For each controller of the scenario it starts, as separate processes exactly as ``ros2 run`` would
+(the built executables ``ros2_ws/install/<pkg>/lib/<pkg>/<exe> --ros-args --params-file F ...``):
+
+* the recorder ``scripts/hils/recorder.py --output <run>/<controller>/bag`` (if that file exists),
+* ``injector_node`` (quad_ftc_fault), ``controller_node`` (quad_ftc_control) with
+  ``use_sim_time:=true``, and ``plant_node`` (quad_ftc_sim), which owns ``/clock`` in lockstep;
+
+each in its own process group (``start_new_session``), on a run-specific ``ROS_DOMAIN_ID`` with
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``. It shows progress on one line (sim time from the
+plant's ``progress`` log lines, real-time factor, ETA), and when the plant logs ``done`` it stops
+everything: SIGINT to each process group, SIGTERM then SIGKILL after a grace period, every child
+reaped. If a node dies first, the run stops, the node is named with its last output lines and the
+exit code is non-zero. A summary of metrics (``hils.metrics`` on the recorded bag) follows each
+run; the output directory is printed at the end.
+
+Scenario files (``scenarios/<name>.yaml``)::
+
+    description: text
+    duration: 170.0            # sim time [s]
+    seed: 0                    # plant noise seed
+    controllers: [iifc, smc]   # one run per controller
+    record: true               # run the recorder (if scripts/hils/recorder.py exists)
+    fault_schedule:            # quad_ftc_fault schedule (faults.py format), or
+      faults: [...]
+    # fault_schedule_file: path relative to the scenario file
+    nodes:                     # per-node parameter overrides (ros__parameters)
+      plant: {...}
+      controller: {...}
+      injector: {...}
+
+Log files, parameter files and the bag of a run are under ``<out>/<controller>/``.
+"""
+from __future__ import annotations
+
+import argparse
+import collections
+import datetime as _dt
+import json
+import math
+import os
+import queue
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[2]
+INSTALL = ROOT / 'ros2_ws' / 'install'
+SCENARIOS = ROOT / 'scenarios'
+RECORDER = ROOT / 'scripts' / 'hils' / 'recorder.py'
+NODES = (  # (name, package, executable); started in this order (the plant last)
+    ('injector', 'quad_ftc_fault', 'injector_node'),
+    ('controller', 'quad_ftc_control', 'controller_node'),
+    ('plant', 'quad_ftc_sim', 'plant_node'),
+)
+SCENARIO_KEYS = {'description', 'duration', 'seed', 'controllers', 'record', 'fault_schedule',
+                 'fault_schedule_file', 'nodes', 'startup_timeout'}
+GRACE_INT = 10.0    # s after SIGINT (the recorder closes its bag) before SIGTERM
+GRACE_TERM = 3.0    # s after SIGTERM before SIGKILL
+_PROGRESS = re.compile(r'progress t=([0-9.eE+-]+) s')
+_DONE = re.compile(r'\bdone t=([0-9.eE+-]+) s .*rtf=([0-9.naninf]+) q_wxyz=\[([^\]]*)\]')
+_READY = re.compile(r'peers ready')
+
+
+class LaunchError(RuntimeError):
+    """The run failed; the message names what and is printed as is."""
+
+
+# ----- scenarios ------------------------------------------------------------------------------
+def scenario_path(name_or_path: str) -> Path:
+    p = Path(name_or_path)
+    if p.suffix in ('.yaml', '.yml') or p.exists():
+        if not p.is_file():
+            raise LaunchError(f'scenario file {p} does not exist')
+        return p.resolve()
+    cand = SCENARIOS / f'{name_or_path}.yaml'
+    if not cand.is_file():
+        known = sorted(x.stem for x in SCENARIOS.glob('*.yaml'))
+        raise LaunchError(f'unknown scenario {name_or_path!r}; known: {", ".join(known)} (or give a path)')
+    return cand
+
+
+def load_scenario(name_or_path: str) -> dict:
+    """Read and check a scenario YAML; returns it with defaults filled in."""
+    path = scenario_path(name_or_path)
+    try:
+        doc = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise LaunchError(f'{path}: invalid YAML: {str(exc).splitlines()[0]}') from None
+    if not isinstance(doc, dict):
+        raise LaunchError(f'{path}: expected a mapping at the top level')
+    unknown = sorted(set(doc) - SCENARIO_KEYS)
+    if unknown:
+        raise LaunchError(f'{path}: unknown key(s) {unknown}; accepted: {sorted(SCENARIO_KEYS)}')
+    doc.setdefault('duration', 10.0)
+    doc.setdefault('seed', 0)
+    doc.setdefault('controllers', ['iifc', 'smc'])
+    doc.setdefault('record', True)
+    doc.setdefault('nodes', {})
+    doc.setdefault('startup_timeout', 60.0)
+    if not isinstance(doc['nodes'], dict) or set(doc['nodes']) - {n for n, _, _ in NODES}:
+        raise LaunchError(f'{path}: nodes must map plant/controller/injector to parameter overrides')
+    if 'fault_schedule_file' in doc:
+        f = Path(doc['fault_schedule_file'])
+        doc['fault_schedule_file'] = str(f if f.is_absolute() else (path.parent / f).resolve())
+    doc['name'] = path.stem
+    doc['path'] = str(path)
+    return doc
+
+
+def node_parameters(scenario: dict, controller: str, realtime: bool, recording: bool) -> dict:
+    """``{node_name: ros__parameters dict}`` for one run."""
+    nodes = scenario['nodes']
+    plant = dict(nodes.get('plant') or {})
+    plant['duration'] = float(scenario['duration'])
+    plant['seed'] = int(scenario['seed'])
+    plant['time_mode'] = 'realtime' if realtime else 'lockstep'
+    plant['min_imu_subscribers'] = 2 if recording else 1
+    plant.setdefault('startup_timeout_s', float(scenario['startup_timeout']))
+    ctl = dict(nodes.get('controller') or {})
+    ctl['controller'] = controller
+    inj = dict(nodes.get('injector') or {})
+    if 'fault_schedule' in scenario:
+        inj['schedule_yaml'] = yaml.safe_dump(scenario['fault_schedule'], sort_keys=False)
+    elif 'fault_schedule_file' in scenario:
+        inj['schedule_file'] = scenario['fault_schedule_file']
+    return {'injector': inj, 'controller': ctl, 'plant': plant}
+
+
+def write_params_file(path: Path, node_name: str, params: dict) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump({node_name: {'ros__parameters': params}}, sort_keys=False))
+    return path
+
+
+def pick_domain_id() -> int:
+    """``QUAD_FTC_DOMAIN_ID`` if set, else 50..99 from the pid (tests use 10..49)."""
+    env = os.environ.get('QUAD_FTC_DOMAIN_ID')
+    if env:
+        return int(env)
+    return 50 + os.getpid() % 50
+
+
+# ----- processes ------------------------------------------------------------------------------
+@dataclass
+class Child:
+    name: str
+    cmd: list
+    log_path: Path
+    proc: subprocess.Popen | None = None
+    tail: collections.deque = field(default_factory=lambda: collections.deque(maxlen=30))
+    reader: threading.Thread | None = None
+
+    def start(self, env: dict, events: queue.Queue) -> None:
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        self.proc = subprocess.Popen(self.cmd, env=env, cwd=ROOT, stdin=subprocess.DEVNULL,
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                     bufsize=1, start_new_session=True, errors='replace')
+        self.reader = threading.Thread(target=self._read, args=(events,), daemon=True)
+        self.reader.start()
+
+    def _read(self, events: queue.Queue) -> None:
+        with open(self.log_path, 'w') as log:
+            for line in self.proc.stdout:
+                log.write(line)
+                log.flush()
+                line = line.rstrip('\n')
+                self.tail.append(line)
+                events.put((self.name, line))
+        events.put((self.name, None))
+
+    def signal_group(self, sig: int) -> None:
+        if self.proc is None:
+            return
+        try:
+            os.killpg(self.proc.pid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+    def group_alive(self) -> bool:
+        if self.proc is None:
+            return False
+        try:
+            os.killpg(self.proc.pid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            return True
+        # the leader may be a zombie until reaped; reap it and look again
+        if self.proc.poll() is not None:
+            try:
+                os.killpg(self.proc.pid, 0)
+            except ProcessLookupError:
+                return False
+        return True
+
+
+def stop_all(children: list[Child], grace_int: float = GRACE_INT, grace_term: float = GRACE_TERM) -> None:
+    """SIGINT every process group, then SIGTERM, then SIGKILL; reap every child."""
+    live = [c for c in children if c.proc is not None]
+    for c in live:
+        if c.proc.poll() is None or c.group_alive():
+            c.signal_group(signal.SIGINT)
+    for sig, grace in ((signal.SIGTERM, grace_int), (signal.SIGKILL, grace_term)):
+        deadline = time.monotonic() + grace
+        while time.monotonic() < deadline and any(c.group_alive() for c in live):
+            for c in live:
+                c.proc.poll()
+            time.sleep(0.05)
+        for c in live:
+            if c.group_alive():
+                c.signal_group(sig)
+    deadline = time.monotonic() + 5.0
+    for c in live:
+        try:
+            c.proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            c.signal_group(signal.SIGKILL)
+            c.proc.wait()
+        if c.reader is not None:
+            c.reader.join(timeout=2.0)
+
+
+# ----- one run --------------------------------------------------------------------------------
+@dataclass
+class RunResult:
+    controller: str
+    out: Path
+    wall: float
+    sim_time: float
+    rtf: float
+    final_q_wxyz: list | None
+    bag: Path | None
+    recorder_lines: list
+
+
+class Progress:
+    """One status line: sim time, real-time factor, ETA (a line every few s when not a tty)."""
+
+    def __init__(self, label: str, duration: float, stream=sys.stdout):
+        self.label = label
+        self.duration = duration
+        self.stream = stream
+        self.tty = stream.isatty()
+        self.t0_wall: float | None = None
+        self.last_print = 0.0
+        self.t = 0.0
+
+    def started(self) -> None:
+        self.t0_wall = time.monotonic()
+
+    def update(self, t: float, force: bool = False) -> None:
+        self.t = t
+        now = time.monotonic()
+        if not force and now - self.last_print < (0.2 if self.tty else 5.0):
+            return
+        self.last_print = now
+        wall = now - self.t0_wall if self.t0_wall else 0.0
+        rtf = t / wall if wall > 0 else 0.0
+        eta = (self.duration - t) / rtf if rtf > 0 and self.duration > 0 else float('nan')
+        text = (f'[{self.label}] sim t = {t:7.2f} / {self.duration:g} s   RTF {rtf:5.2f}   '
+                f'ETA {eta:5.0f} s' if not math.isnan(eta) else f'[{self.label}] sim t = {t:7.2f} s')
+        if self.tty:
+            self.stream.write('\r' + text + '   ')
+        else:
+            self.stream.write(text + '\n')
+        self.stream.flush()
+
+    def finish(self) -> None:
+        if self.tty:
+            self.stream.write('\n')
+            self.stream.flush()
+
+
+def build_children(run_dir: Path, params: dict, realtime: bool, recording: bool,
+                   controller: str) -> list[Child]:
+    children = []
+    python = sys.executable
+    if recording:
+        rec = [python, str(RECORDER), '--output', str(run_dir / 'bag'), '--controller', controller,
+               '--mode', 'realtime' if realtime else 'lockstep']
+        if not realtime:
+            rec += ['--ros-args', '-p', 'use_sim_time:=true']
+        children.append(Child('recorder', rec, run_dir / 'logs' / 'recorder.log'))
+    for name, pkg, exe in NODES:
+        pfile = write_params_file(run_dir / 'params' / f'{name}.yaml', name, params[name])
+        cmd = [str(INSTALL / pkg / 'lib' / pkg / exe), '--ros-args', '--params-file', str(pfile)]
+        if name != 'plant' and not realtime:
+            cmd += ['-p', 'use_sim_time:=true']   # the plant owns /clock
+        children.append(Child(name, cmd, run_dir / 'logs' / f'{name}.log'))
+    return children
+
+
+def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, record: bool,
+            domain_id: int, stream=sys.stdout) -> RunResult:
+    recording = record and RECORDER.is_file()
+    params = node_parameters(scenario, controller, realtime, recording)
+    children = build_children(run_dir, params, realtime, recording, controller)
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['PYTHONUNBUFFERED'] = '1'
+    env.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
+    events: queue.Queue = queue.Queue()
+    progress = Progress(controller, float(scenario['duration']), stream)
+    wall0 = time.monotonic()
+    done = None
+    try:
+        for c in children:
+            c.start(env, events)
+        while done is None:
+            try:
+                name, line = events.get(timeout=0.1)
+            except queue.Empty:
+                name, line = None, None
+            if line is not None and name == 'plant':
+                if _READY.search(line):
+                    progress.started()
+                m = _PROGRESS.search(line)
+                if m:
+                    progress.update(float(m.group(1)))
+                m = _DONE.search(line)
+                if m:
+                    done = m
+                    break
+            for c in children:
+                code = c.proc.poll()
+                if code is None:
+                    continue
+                if c.name == 'plant' and code == 0:
+                    # the plant exited 0: its 'done' line may still be in the pipe
+                    c.reader.join(timeout=2.0)
+                    done = _drain_for_done(events)
+                    if done:
+                        break
+                raise LaunchError(_death_message(c, code))
+        progress.update(float(done.group(1)), force=True)
+        progress.finish()
+        plant = next(c for c in children if c.name == 'plant')
+        try:                                   # let the plant exit by itself (it logged 'done')
+            code = plant.proc.wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            code = None
+        if code not in (0, None):
+            raise LaunchError(_death_message(plant, code, f'exited with code {code} after done'))
+    finally:
+        progress_failed = done is None
+        stop_all(children)
+        if progress_failed:
+            progress.finish()
+    rec = next((c for c in children if c.name == 'recorder'), None)
+    if rec is not None and rec.proc.returncode not in (0, None):
+        raise LaunchError(_death_message(rec, rec.proc.returncode, 'failed while closing the bag'))
+    q = [float(x) for x in done.group(3).split(',')]
+    return RunResult(controller, run_dir, time.monotonic() - wall0, float(done.group(1)),
+                     float(done.group(2)), q, run_dir / 'bag' if recording else None,
+                     list(rec.tail) if rec is not None else [])
+
+
+def _drain_for_done(events: queue.Queue):
+    while True:
+        try:
+            name, line = events.get_nowait()
+        except queue.Empty:
+            return None
+        if name == 'plant' and line is not None:
+            m = _DONE.search(line)
+            if m:
+                return m
+
+
+def _death_message(child: Child, code: int, what: str | None = None) -> str:
+    if child.reader is not None:
+        child.reader.join(timeout=1.0)
+    how = f'was killed by signal {-code}' if code < 0 else f'exited with code {code}'
+    lines = '\n'.join('    ' + ln for ln in list(child.tail)[-15:]) or '    (no output)'
+    return (f'node {child.name!r} {what or how} (pid {child.proc.pid}); last output lines '
+            f'({child.log_path}):\n{lines}')
+
+
+# ----- summary --------------------------------------------------------------------------------
+def quat_error_angle_deg(q_wxyz, q_d_wxyz) -> float:
+    """Angle of the rotation between q and q_d [deg] (2 acos |<q_d, q>|)."""
+    dot = abs(sum(a * b for a, b in zip(q_wxyz, q_d_wxyz)))
+    return math.degrees(2.0 * math.acos(min(1.0, dot)))
+
+
+def summarize(result: RunResult, scenario: dict, stream=sys.stdout) -> dict:
+    q_d = (scenario['nodes'].get('controller') or {}).get('q_desired_wxyz', [1.0, 0.0, 0.0, 0.0])
+    out = {'controller': result.controller, 'sim_time_s': result.sim_time, 'wall_s': round(result.wall, 2),
+           'rtf': result.rtf, 'final_attitude_error_deg': quat_error_angle_deg(result.final_q_wxyz, q_d)}
+    w = stream.write
+    w(f'--- {result.controller}: {result.sim_time:g} s of sim time in {result.wall:.1f} s wall '
+      f'(stepping RTF {result.rtf:.2f}); final attitude error {out["final_attitude_error_deg"]:.4f} deg\n')
+    if result.bag is None:
+        w('    (no bag recorded: metrics from the plant only)\n')
+        return out
+    counts = [ln.strip() for ln in result.recorder_lines if 'recorder:' in ln and 'wrote' in ln]
+    if counts:
+        w(f'    {counts[-1]}\n')
+    try:
+        sys.path.insert(0, str(ROOT / 'scripts'))
+        from hils import metrics
+        from hils.bag_io import load_run
+    except ImportError as exc:
+        w(f'    (metrics unavailable: {exc})\n')
+        return out
+    try:
+        run = load_run(result.bag)
+        err = run.attitude_error
+        if len(err) == 0:
+            w('    (bag has no control/attitude_error)\n')
+            return out
+        rows = metrics.table1_from_quat(err.t, err.e_q_wxyz, run.fault_times)
+    except Exception as exc:  # noqa: BLE001 - the summary must not hide a finished run
+        w(f'    (metrics failed: {type(exc).__name__}: {exc})\n')
+        return out
+    out['table1'] = [r.to_dict() for r in rows]
+    for r in rows:
+        w(f'    {r.name:<22s} {r.text}\n')
+    return out
+
+
+# ----- entry point ----------------------------------------------------------------------------
+def parse_args(argv):
+    ap = argparse.ArgumentParser(prog='run_experiment.py', description=__doc__.split('\n\n')[0])
+    ap.add_argument('scenario', help='scenario name in scenarios/ (e.g. paper, smoke) or a YAML path')
+    ap.add_argument('--controller', help='comma-separated controllers (default: the scenario\'s)')
+    ap.add_argument('--out', help='output directory (default runs/<scenario>-<YYYYmmdd-HHMMSS>)')
+    ap.add_argument('--realtime', action='store_true', help='wall-clock mode instead of lockstep')
+    ap.add_argument('--seed', type=int, help='plant noise seed (overrides the scenario)')
+    ap.add_argument('--duration', type=float, help='sim time [s] (overrides the scenario)')
+    ap.add_argument('--no-record', action='store_true', help='do not start the recorder')
+    return ap.parse_args(argv)
+
+
+class _Terminated(Exception):
+    pass
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
+
+
+def main(argv=None) -> int:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        scenario = load_scenario(args.scenario)
+    except LaunchError as exc:
+        print(f'run_experiment: error: {exc}', file=sys.stderr)
+        return 2
+    if args.seed is not None:
+        scenario['seed'] = args.seed
+    if args.duration is not None:
+        scenario['duration'] = args.duration
+    controllers = args.controller.split(',') if args.controller else list(scenario['controllers'])
+    bad = [c for c in controllers if c not in ('iifc', 'smc')]
+    if bad:
+        print(f'run_experiment: error: unknown controller(s) {bad}; accepted: iifc, smc', file=sys.stderr)
+        return 2
+    stamp = _dt.datetime.now().strftime('%Y%m%d-%H%M%S')
+    out = Path(args.out) if args.out else ROOT / 'runs' / f'{scenario["name"]}-{stamp}'
+    out.mkdir(parents=True, exist_ok=True)
+    record = scenario['record'] and not args.no_record
+    if record and not RECORDER.is_file():
+        print(f'run_experiment: {RECORDER.relative_to(ROOT)} not found: running without recording')
+    domain = pick_domain_id()
+    mode = 'realtime' if args.realtime else 'lockstep'
+    print(f'run_experiment: scenario {scenario["name"]} ({scenario["duration"]:g} s, {mode}, seed '
+          f'{scenario["seed"]}), controllers {", ".join(controllers)}, ROS_DOMAIN_ID={domain}', flush=True)
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    summaries = []
+    code = 0
+    try:
+        for ctl in controllers:
+            result = run_one(scenario, ctl, out / ctl, args.realtime, record, domain)
+            summaries.append(summarize(result, scenario))
+            sys.stdout.flush()
+    except LaunchError as exc:
+        print(f'\nrun_experiment: error: {exc}', file=sys.stderr, flush=True)
+        code = 1
+    except (KeyboardInterrupt, _Terminated):
+        print('\nrun_experiment: interrupted; all nodes stopped', file=sys.stderr, flush=True)
+        code = 130
+    (out / 'summary.json').write_text(json.dumps({'scenario': scenario['name'], 'mode': mode,
+                                                  'runs': summaries}, indent=2, default=str))
+    print(f'run_experiment: output in {out}', flush=True)
+    return code
