@@ -202,7 +202,9 @@ def format_value(value: float, unit: str, horizon: float | None = None) -> str:
         return f'>{horizon:g} s' if horizon is not None else 'not settled'
     if unit == 's':
         return f'{value:.2f} s'
-    return f'{value:.4f}°' if 'RMS' in unit else f'{value:.2f}°'
+    if 'RMS' in unit:
+        return f'{value:.4f}°' if abs(value) >= 1e-3 else f'{value:.2e}°'
+    return f'{value:.2f}°' if abs(value) >= 0.1 else f'{value:.3g}°'
 
 
 @dataclass
@@ -284,6 +286,8 @@ def table1(t, euler_deg, angle_deg, fault_times, band: float = DEFAULT_BAND,
         det = {a: rms(t, euler[:, i], r0, r1) for i, a in enumerate(('roll', 'pitch', 'yaw'))}
         det['angle'] = rms(t, angle, r0, r1)
         rv = max(det['roll'], det['pitch'], det['yaw'])
+        if not r1 > r0:  # window empty (data end or next fault too close): no RMS
+            rv = math.nan
         rms_rows.append(Row(f'{ordinal(k)} RMS errors', rv, 'deg RMS', format_value(rv, 'deg RMS'),
                             tf, (r0, r1), det))
     return max_rows + reg_rows + rms_rows
