@@ -120,3 +120,30 @@ def test_null_space_leakage_removes_an_unobservable_offset_at_its_rate():
     np.testing.assert_allclose(torques[2.0], torques[0.0], atol=1e-12)   # leakage leaves L F lambda_hat
     assert offsets[0.0] == pytest.approx(0.3, abs=1e-6)
     assert offsets[2.0] == pytest.approx(0.3 * np.exp(-2.0), rel=1e-6)
+
+
+def test_closed_form_update_equals_backward_euler_in_xi_solved_with_numpy():
+    """Second method: the literal xi form of eq. (23) (re-anchor xi, backward Euler, numpy.linalg.solve
+    of the 4x4 system, eq. 20) against the observer's Woodbury closed form, over random intervals."""
+    L = thrust_map(0.225, 0.25)
+    J = np.array([1.34e-2, 1.31e-2, 2.54e-2])
+    obs = IIObserver(J, L)
+    rng = np.random.default_rng(11)
+    omega = rng.normal(size=3)
+    obs.reset(omega, lambda_hat=np.array([1.0, 0.9, 0.95, 1.05]))
+    lam_ref = obs.lambda_hat.copy()
+    gamma = obs.gains.gamma
+    drift = lambda w: -np.cross(w, J * w) / J
+    for _ in range(50):
+        f = rng.uniform(0.0, 8.0, size=4)
+        omega_next = omega + 0.01 * rng.normal(size=3)
+        phi = (L / J[:, None]) * f
+        xi = lam_ref - gamma * phi.T @ omega                       # the dbeta/dX jump
+        a_mean = 0.5 * (drift(omega) + drift(omega_next))
+        rhs = xi - H * gamma * phi.T @ a_mean - H * gamma ** 2 * phi.T @ phi @ phi.T @ omega_next
+        xi = np.linalg.solve(np.eye(4) + H * gamma * phi.T @ phi, rhs)
+        lam_ref = xi + gamma * phi.T @ omega_next
+        obs.update(omega_next, H, f)
+        np.testing.assert_allclose(obs.lambda_hat, lam_ref, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(obs.xi, xi, rtol=1e-9, atol=1e-9)
+        omega = omega_next

@@ -29,6 +29,7 @@ Implementer's decisions, each derived in docs/observer.md:
 """
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -37,6 +38,24 @@ from numpy.typing import NDArray
 from quad_ftc_control.attitude import cross3
 
 Vec = NDArray[np.float64]
+
+
+def _dot4(a, b) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]
+
+
+def _solve_sym3(m00, m01, m02, m11, m12, m22, b):
+    """Solve the symmetric positive definite 3x3 system M y = b (cofactors; M = I/alpha + Phi Phi^T)."""
+    c00 = m11 * m22 - m12 * m12
+    c01 = m02 * m12 - m01 * m22
+    c02 = m01 * m12 - m02 * m11
+    c11 = m00 * m22 - m02 * m02
+    c12 = m01 * m02 - m00 * m12
+    c22 = m00 * m11 - m01 * m01
+    det = m00 * c00 + m01 * c01 + m02 * c02
+    return ((c00 * b[0] + c01 * b[1] + c02 * b[2]) / det,
+            (c01 * b[0] + c11 * b[1] + c12 * b[2]) / det,
+            (c02 * b[0] + c12 * b[1] + c22 * b[2]) / det)
 
 
 class ObserverGains(NamedTuple):
@@ -58,14 +77,14 @@ class IIObserver:
         self.L = np.asarray(L, dtype=float)
         self.gains = gains
         self._JinvL = self.L / self.inertia[:, None]
+        self._JinvL_rows = [tuple(float(x) for x in row) for row in self._JinvL]
+        self._J_list = [float(x) for x in self.inertia]
         self.delta_bar = np.zeros(3)   # ||Delta_j|| upper bounds of eq. (42); exactly 0, see docstring
         self.r_capped = 0              # how many updates hit r_max
         self.lambda_hat = np.ones(4)
         self.omega_hat = np.zeros(3)
         self.r = gains.r0
-        self.xi = np.ones(4)
-        self._omega = np.zeros(3)
-        self._phi = np.zeros((3, 4))
+        self.reset(np.zeros(3))
 
     # --- model pieces ---------------------------------------------------------------------------
     def regressor(self, thrust: Vec) -> Vec:
@@ -94,36 +113,79 @@ class IIObserver:
         self.r = self.gains.r0
         self._phi = np.zeros((3, 4))
         self.xi = self.lambda_hat.copy()
+        self._omega_list = self._omega.tolist()
+        self._omega_hat_list = self.omega_hat.tolist()
+        self._lambda_list = self.lambda_hat.tolist()
 
     def update(self, omega_next: Vec, h: float, thrust: Vec) -> None:
         """Advance over one control interval of length h [s] during which ``thrust`` (4,) [N] was held,
-        ending with the measured body rate ``omega_next`` (3,) [rad/s]."""
+        ending with the measured body rate ``omega_next`` (3,) [rad/s].
+
+        Decisions 3 and 4 in closed form: with xi_k re-anchored to the new regressor,
+        xi_k = lambda_hat_k - gamma Phi^T omega_k, backward Euler on eq. (23) is
+        (I + h gamma Phi^T Phi) lambda_hat_k+1 = lambda_hat_k + gamma Phi^T (omega_k+1 - omega_k - h a_mean),
+        then xi_k+1 = lambda_hat_k+1 - gamma Phi^T omega_k+1 (eq. 20). The 4x4 solve goes through the
+        3x3 system of the Woodbury identity. Scalar Python: 3- and 4-vectors are cheaper without numpy.
+        (tests/test_observer.py checks this against the xi form solved with numpy.linalg.)
+        """
         g = self.gains
-        omega_k = self._omega
-        phi = self.regressor(thrust)
-        # decision 3: the impulse of -d beta/dX X' at the command change keeps lambda_hat continuous
-        self.xi = self.lambda_hat - g.gamma * phi.T @ omega_k
-        # decision 4: backward Euler on eq. (23), trapezoid for a(omega)
-        a_mean = 0.5 * (self.drift(omega_k) + self.drift(omega_next))
-        phtph = phi.T @ phi
-        rhs = self.xi - h * g.gamma * (phi.T @ a_mean) - h * g.gamma ** 2 * (phtph @ (phi.T @ omega_next))
-        self.xi = np.linalg.solve(np.eye(4) + h * g.gamma * phtph, rhs)
-        self._phi = phi
-        self._omega = np.array(omega_next, dtype=float)
-        self.lambda_hat = self.xi + self.beta                                    # eq. (20)
+        gam = g.gamma
+        f0, f1, f2, f3 = (float(x) for x in thrust)
+        A = self._JinvL_rows
+        P = [(a[0] * f0, a[1] * f1, a[2] * f2, a[3] * f3) for a in A]        # Phi = J^-1 L diag(f)
+        wk = self._omega_list
+        wn = [float(x) for x in omega_next]
+        ak = self._drift_list(wk)
+        an = self._drift_list(wn)
+        am = [0.5 * (x + y) for x, y in zip(ak, an)]                          # trapezoid for a(omega)
+        dw = [wn[j] - wk[j] - h * am[j] for j in range(3)]
+        lam = self._lambda_list
+        v = [lam[i] + gam * (P[0][i] * dw[0] + P[1][i] * dw[1] + P[2][i] * dw[2]) for i in range(4)]
+        # (I + alpha Phi^T Phi)^-1 v = v - Phi^T (I / alpha + Phi Phi^T)^-1 Phi v, alpha = h gamma
+        inv_alpha = 1.0 / (h * gam)
+        Pv = [p[0] * v[0] + p[1] * v[1] + p[2] * v[2] + p[3] * v[3] for p in P]
+        m00 = _dot4(P[0], P[0]) + inv_alpha
+        m11 = _dot4(P[1], P[1]) + inv_alpha
+        m22 = _dot4(P[2], P[2]) + inv_alpha
+        m01 = _dot4(P[0], P[1])
+        m02 = _dot4(P[0], P[2])
+        m12 = _dot4(P[1], P[2])
+        y0, y1, y2 = _solve_sym3(m00, m01, m02, m11, m12, m22, Pv)
+        lam = [v[i] - (P[0][i] * y0 + P[1][i] * y1 + P[2][i] * y2) for i in range(4)]
+        self._phi = np.array(P)
+        self._omega_list = wn
+        self._omega = np.array(wn)
+        self._lambda_list = lam
+        self.lambda_hat = np.array(lam)
+        self.xi = self.lambda_hat - self.beta                                  # eq. (20)
         if g.null_leakage > 0.0:
-            self._leak_along_null_space(phi, h)
+            self._leak_along_null_space(self._phi, h)
         # eq. (24) with the sign of eq. (41), K of eq. (43), backward Euler
-        D = self.delta_bar ** 2
-        K = g.m * self.r ** 2 + g.p * g.c * self.r ** 2 * D                      # diagonal of K
-        self.omega_hat = (self.omega_hat + h * (a_mean + phi @ self.lambda_hat + K * self._omega)) / (1.0 + h * K)
+        r2 = self.r * self.r
+        D = [d * d for d in self.delta_bar]
+        lam = self._lambda_list
+        Plam = [p[0] * lam[0] + p[1] * lam[1] + p[2] * lam[2] + p[3] * lam[3] for p in P]
+        wh = self._omega_hat_list
+        new_wh = []
+        for j in range(3):
+            K = g.m * r2 + g.p * g.c * r2 * D[j]                               # diagonal of K
+            new_wh.append((wh[j] + h * (am[j] + Plam[j] + K * wn[j])) / (1.0 + h * K))
+        self._omega_hat_list = new_wh
+        self.omega_hat = np.array(new_wh)
         # eq. (42): r' = c r sum_j e_wj^2 ||Delta_j||^2, exact for a held right-hand side
-        rate = g.c * float(np.sum(self.e_omega ** 2 * D))
-        r_new = self.r * float(np.exp(rate * h))
-        if r_new > g.r_max:
-            r_new = g.r_max
-            self.r_capped += 1
-        self.r = r_new
+        rate = g.c * sum((new_wh[j] - wn[j]) ** 2 * D[j] for j in range(3))
+        if rate > 0.0:
+            r_new = self.r * math.exp(rate * h)
+            if r_new > g.r_max:
+                r_new = g.r_max
+                self.r_capped += 1
+            self.r = r_new
+
+    def _drift_list(self, w: list) -> list:
+        """a(omega) = -J^-1 (omega x J omega) on plain floats."""
+        jx, jy, jz = self._J_list
+        hx, hy, hz = jx * w[0], jy * w[1], jz * w[2]
+        return [-(w[1] * hz - w[2] * hy) / jx, -(w[2] * hx - w[0] * hz) / jy, -(w[0] * hy - w[1] * hx) / jz]
 
     def _leak_along_null_space(self, phi: Vec, h: float) -> None:
         """Pull lambda_hat toward 1 along null(Phi) only, so L F lambda_hat (all the attitude sees) is
@@ -134,6 +196,7 @@ class IIObserver:
         n = 1.0 / f
         n /= np.linalg.norm(n)
         self.lambda_hat = self.lambda_hat - (1.0 - np.exp(-self.gains.null_leakage * h)) * n * (n @ (self.lambda_hat - 1.0))
+        self._lambda_list = self.lambda_hat.tolist()
         self.xi = self.lambda_hat - self.beta
 
     def fault_torque(self, thrust: Vec) -> Vec:
