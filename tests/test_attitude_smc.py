@@ -115,7 +115,7 @@ def test_controller_rejects_bad_samples_and_repeats_a_resent_one():
         ctrl.update(0.0, [1.0, 0.1, 0, 0], [0, 0, 0])
     with pytest.raises(ValueError, match='non-finite'):
         ctrl.update(0.0, [1.0, 0, 0, 0], [np.nan, 0, 0])
-    with pytest.raises(ValueError, match='shapes'):
+    with pytest.raises(ValueError, match='expected q of 4'):
         ctrl.update(0.0, [1.0, 0, 0], [0, 0, 0])
     a = ctrl.update(0.0, [1.0, 0, 0, 0.0005], [0.1, 0, 0])    # within tolerance: normalised
     assert ctrl.update(0.0, [1.0, 0, 0, 0.0005], [0.1, 0, 0]) is a
@@ -130,3 +130,21 @@ def test_controller_rejects_bad_samples_and_repeats_a_resent_one():
 def test_bad_controller_parameters_are_named(key, value, needle):
     with pytest.raises(ValueError, match=needle):
         ControllerParams.from_mapping({key: value})
+
+
+@pytest.mark.parametrize('seed', range(8))
+@pytest.mark.parametrize('mode', ['sign', 'boundary_layer'])
+def test_scalar_law_equals_the_composed_reference_functions(seed, mode):
+    from quad_ftc_control.smc import sliding_mode_law
+    q, qd, w, wd, wd_dot = random_state(seed)
+    gamma = np.array([1.86, 1.86, 3.05])
+    e = attitude_error_wxyz(q, qd)
+    Rt = rotation_error(e)
+    wt = omega_error(w, Rt, wd)
+    s = sliding_surface(wt, e[1:], KS)
+    tau = desired_torque(pi_term(J, w, wt, e, Rt, wd, wd_dot, KS), s, gamma, 0.4, mode, 0.05)
+    e2, wt2, s2, tau2 = sliding_mode_law(q, w, qd, wd, wd_dot, J, KS, gamma, 0.4, mode, 0.05)
+    np.testing.assert_allclose(e2, e, atol=1e-14)
+    np.testing.assert_allclose(wt2, wt, atol=1e-13)
+    np.testing.assert_allclose(s2, s, atol=1e-13)
+    np.testing.assert_allclose(tau2, tau, atol=1e-13)

@@ -26,19 +26,22 @@ class Allocator:
         self.thrust_max = float(thrust_max)
         M = np.vstack([self.L, np.ones(4)])
         self._M_inv_torque = np.linalg.inv(M)[:, :3]     # u_tau = M^-1 [tau; 0]
+        self._rows = self._M_inv_torque.tolist()
         if not np.allclose(self.L @ np.ones(4), 0.0):
             raise ValueError('allocation assumes L [1 1 1 1]^T = 0 (true for eq. 3)')
 
-    def allocate(self, torque: Vec, collective_thrust: float, lambda_hat: Vec) -> tuple[Vec, bool]:
-        """Rotor thrusts f (4,) [N] and whether the limits changed the torque."""
-        u_tau = self._M_inv_torque @ torque
-        lam = np.asarray(lambda_hat, dtype=float)
-        lo = np.max(self.thrust_min * lam - u_tau)
-        hi = np.min(self.thrust_max * lam - u_tau)
-        c_nominal = 0.25 * collective_thrust
-        if lo <= hi:
-            c = min(max(c_nominal, lo), hi)
-            f = (u_tau + c) / lam
-            return np.clip(f, self.thrust_min, self.thrust_max), False
-        c = 0.5 * (lo + hi)
-        return np.clip((u_tau + c) / lam, self.thrust_min, self.thrust_max), True
+    def allocate(self, torque, collective_thrust: float, lambda_hat) -> tuple[Vec, bool]:
+        """Rotor thrusts f (4,) [N] and whether the limits changed the torque. Plain floats inside."""
+        t0, t1, t2 = (float(x) for x in torque)
+        u_tau = [r[0] * t0 + r[1] * t1 + r[2] * t2 for r in self._rows]
+        lam = [float(x) for x in lambda_hat]
+        f_min, f_max = self.thrust_min, self.thrust_max
+        lo = max(f_min * l - u for l, u in zip(lam, u_tau))
+        hi = min(f_max * l - u for l, u in zip(lam, u_tau))
+        saturated = lo > hi
+        if not saturated:
+            c = min(max(0.25 * collective_thrust, lo), hi)
+        else:
+            c = 0.5 * (lo + hi)
+        f = [min(max((u + c) / l, f_min), f_max) for u, l in zip(u_tau, lam)]
+        return np.array(f), saturated

@@ -16,9 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quad_ftc_control.allocation import Allocator
-from quad_ftc_control.attitude import attitude_error_wxyz, omega_error, rotation_error
 from quad_ftc_control.observer import IIObserver, ObserverGains
-from quad_ftc_control.smc import desired_torque, pi_term, sliding_surface
+from quad_ftc_control.smc import sliding_mode_law
 
 Vec = NDArray[np.float64]
 CONTROLLERS = ('iifc', 'smc')
@@ -150,16 +149,16 @@ class ControlOutput(NamedTuple):
 
 def validate_measurement(q_wxyz, omega) -> tuple[Vec, Vec]:
     """Check an IMU sample; returns (unit q, omega) or raises ValueError saying what is wrong."""
-    q = np.asarray(q_wxyz, dtype=float)
-    w = np.asarray(omega, dtype=float)
-    if q.shape != (4,) or w.shape != (3,):
-        raise ValueError(f'expected q of 4 and omega of 3 numbers, got shapes {q.shape} and {w.shape}')
-    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(w))):
+    if len(q_wxyz) != 4 or len(omega) != 3:
+        raise ValueError(f'expected q of 4 and omega of 3 numbers, got {len(q_wxyz)} and {len(omega)}')
+    q = [float(x) for x in q_wxyz]
+    w = [float(x) for x in omega]
+    if not all(math.isfinite(x) for x in q + w):
         raise ValueError('non-finite value in the IMU sample')
-    n = float(np.linalg.norm(q))
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     if abs(n - 1.0) > QUATERNION_NORM_TOLERANCE:
         raise ValueError(f'quaternion norm {n:.6f} is outside 1 +/- {QUATERNION_NORM_TOLERANCE}')
-    return q / n, w
+    return np.array([x / n for x in q]), np.array(w)
 
 
 class AttitudeController:
@@ -173,6 +172,13 @@ class AttitudeController:
         self.q_desired = np.array(params.q_desired_wxyz) / np.linalg.norm(params.q_desired_wxyz)
         self.omega_desired = np.array(params.omega_desired)
         self.omega_desired_dot = np.zeros(3)
+        # plain-float copies for the scalar law
+        self._q_desired = self.q_desired.tolist()
+        self._omega_desired = self.omega_desired.tolist()
+        self._omega_desired_dot = [0.0, 0.0, 0.0]
+        self._inertia = self.inertia.tolist()
+        self._k_s = self.k_s.tolist()
+        self._gamma_s = self.gamma_s.tolist()
         self.use_observer = params.controller == 'iifc'
         self.observer = IIObserver(self.inertia, self.L, ObserverGains(
             params.observer_gamma, params.observer_c, params.observer_p, params.observer_m,
@@ -201,12 +207,10 @@ class AttitudeController:
             lambda_hat = obs.lambda_hat
         else:
             lambda_hat = np.ones(4)
-        e = attitude_error_wxyz(q, self.q_desired)
-        r_tilde = rotation_error(e)
-        w_tilde = omega_error(w, r_tilde, self.omega_desired)
-        s = sliding_surface(w_tilde, e[1:], self.k_s)
-        pi = pi_term(self.inertia, w, w_tilde, e, r_tilde, self.omega_desired, self.omega_desired_dot, self.k_s)
-        tau = desired_torque(pi, s, self.gamma_s, p.rho0, p.sign_mode, p.boundary_layer_width)
+        e, w_tilde, s, tau = sliding_mode_law(
+            q.tolist(), w.tolist(), self._q_desired, self._omega_desired, self._omega_desired_dot,
+            self._inertia, self._k_s, self._gamma_s, p.rho0, p.sign_mode, p.boundary_layer_width)
+        tau = np.array(tau)
         lam_alloc = np.clip(lambda_hat, p.lambda_hat_min, p.lambda_hat_max)   # guards the division
         thrust, saturated = self.allocator.allocate(tau, p.collective_thrust, lam_alloc)
         if self.actuator_model is not None:
@@ -217,8 +221,8 @@ class AttitudeController:
         else:
             fault_torque = self.L @ (thrust * lambda_hat)
             r, e_omega = 1.0, np.zeros(3)
-        out = ControlOutput(t, thrust, tau, e, w_tilde, s, lambda_hat.copy(), r, e_omega, fault_torque,
-                            saturated)
+        out = ControlOutput(t, thrust, tau, np.array(e), np.array(w_tilde), np.array(s), lambda_hat.copy(), r,
+                            e_omega, fault_torque, saturated)
         self._last = out
         return out
 

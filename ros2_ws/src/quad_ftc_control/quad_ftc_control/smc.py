@@ -47,3 +47,54 @@ def pi_term(inertia: Vec, omega: Vec, omega_tilde: Vec, e_wxyz: Vec, r_tilde: Ve
 def desired_torque(pi: Vec, s: Vec, gamma: Vec, rho0: float, mode: str, width: float) -> Vec:
     """tau_des = -(Pi + Gamma s + rho0 sign(s)) (eq. 58), Gamma = diag(gamma) [N m]."""
     return -(pi + gamma * s + rho0 * switching(s, mode, width))
+
+
+def sliding_mode_law(q, omega, q_d, omega_d, omega_d_dot, inertia, k_s, gamma, rho0: float, mode: str,
+                     width: float):
+    """The whole law on plain floats: eqs. (12), (14), (15), (52), (56), (58) in one pass.
+
+    Same mathematics as :func:`quad_ftc_control.attitude.attitude_error_wxyz`, :func:`rotation_error`,
+    :func:`omega_error`, :func:`sliding_surface`, :func:`pi_term` and :func:`desired_torque` composed
+    (tests/test_attitude_smc.py checks it against them); written out because on 3- and 4-vectors numpy's
+    per-call overhead is most of the controller's time.
+
+    Returns (e_q wxyz, omega_tilde, s, tau_des) as tuples.
+    """
+    q0, q1, q2, q3 = q
+    d0, d1, d2, d3 = q_d
+    wx, wy, wz = omega
+    # eq. (12): e = q_d^-1 (x) q
+    e0 = q0 * d0 + q1 * d1 + q2 * d2 + q3 * d3
+    e1 = d0 * q1 - q0 * d1 + (q2 * d3 - q3 * d2)
+    e2 = d0 * q2 - q0 * d2 + (q3 * d1 - q1 * d3)
+    e3 = d0 * q3 - q0 * d3 + (q1 * d2 - q2 * d1)
+    # eq. (14) applied to omega_d and omega_d': R~ v = (e0^2 - ev.ev) v + 2 ev (ev.v) - 2 e0 ev x v
+    c = e0 * e0 - (e1 * e1 + e2 * e2 + e3 * e3)
+
+    def rt(v0, v1, v2):
+        dot = e1 * v0 + e2 * v1 + e3 * v2
+        return (c * v0 + 2.0 * e1 * dot - 2.0 * e0 * (e2 * v2 - e3 * v1),
+                c * v1 + 2.0 * e2 * dot - 2.0 * e0 * (e3 * v0 - e1 * v2),
+                c * v2 + 2.0 * e3 * dot - 2.0 * e0 * (e1 * v1 - e2 * v0))
+
+    b0, b1, b2 = rt(*omega_d)
+    a0, a1, a2 = rt(*omega_d_dot)
+    # eq. (15), consistent reading: omega~ = omega - R~ omega_d
+    t0, t1, t2 = wx - b0, wy - b1, wz - b2
+    # eq. (52)
+    k0, k1, k2 = k_s
+    s0, s1, s2 = t0 + k0 * e1, t1 + k1 * e2, t2 + k2 * e3
+    # eq. (56): Pi = -w x Jw + J (w~ x R~ w_d - R~ w_d') + 1/2 J K_s (e_v x w~ + e0 w~)
+    jx, jy, jz = inertia
+    hx, hy, hz = jx * wx, jy * wy, jz * wz
+    p0 = -(wy * hz - wz * hy) + jx * ((t1 * b2 - t2 * b1) - a0) + 0.5 * jx * k0 * ((e2 * t2 - e3 * t1) + e0 * t0)
+    p1 = -(wz * hx - wx * hz) + jy * ((t2 * b0 - t0 * b2) - a1) + 0.5 * jy * k1 * ((e3 * t0 - e1 * t2) + e0 * t1)
+    p2 = -(wx * hy - wy * hx) + jz * ((t0 * b1 - t1 * b0) - a2) + 0.5 * jz * k2 * ((e1 * t1 - e2 * t0) + e0 * t2)
+    # eq. (58): tau = -(Pi + Gamma s + rho0 sign(s))
+    if mode == 'sign':
+        sw = [1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0) for x in (s0, s1, s2)]
+    else:
+        sw = [min(1.0, max(-1.0, x / width)) for x in (s0, s1, s2)]
+    g0, g1, g2 = gamma
+    tau = (-(p0 + g0 * s0 + rho0 * sw[0]), -(p1 + g1 * s1 + rho0 * sw[1]), -(p2 + g2 * s2 + rho0 * sw[2]))
+    return (e0, e1, e2, e3), (t0, t1, t2), (s0, s1, s2), tau
