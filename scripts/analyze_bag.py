@@ -129,8 +129,50 @@ def analyze_run(run: Run, band: float, horizon: float) -> dict:
         'max_error_angle_deg': float(np.nanmax(angle)) if len(angle) else None,
         'diagnostics_last': run.diagnostics,
     }
+    res['coverage'], res['warnings'] = coverage(run)
     res['_arrays'] = {'t': t, 'eq': eq, 'euler': euler, 'angle': angle, 'rows': rows}
     return res
+
+
+# Topics published once per control step in lockstep: a complete recording has them all over the
+# same span of stamps (the controller's answer carries the IMU stamp).
+PER_STEP = ('imu', 'rotors/thrust_cmd', 'control/attitude_error')
+
+
+def coverage(run: Run) -> tuple[dict, list[str]]:
+    """Per decoded topic: count and first/last stamp; warnings when the per-step topics disagree
+    (a tail or head the recorder did not receive, e.g. a node that exited before its reliable
+    writer delivered)."""
+    cov = {name: {'count': len(s), 'first_s': float(s.t[0]), 'last_s': float(s.t[-1])}
+           for name, s in sorted(run.series.items()) if len(s)}
+    warns = []
+    present = [n for n in PER_STEP if n in cov]
+    if len(present) > 1:
+        last = {n: cov[n]['last_s'] for n in present}
+        first = {n: cov[n]['first_s'] for n in present}
+        if max(last.values()) - min(last.values()) > 1e-9:
+            warns.append('per-step topics end at different stamps (incomplete tail): ' +
+                         ', '.join(f'{n} {v:.4f} s' for n, v in last.items()))
+        if max(first.values()) - min(first.values()) > 1e-9:
+            warns.append('per-step topics start at different stamps (incomplete head): ' +
+                         ', '.join(f'{n} {v:.4f} s' for n, v in first.items()))
+        counts = {n: cov[n]['count'] for n in present}
+        if len(set(counts.values())) > 1:
+            warns.append('per-step topics have different counts: ' +
+                         ', '.join(f'{n} {v}' for n, v in counts.items()))
+    gaps = ((run.metadata or {}).get('custom_data') or {}).get('hils.sequence_gaps')
+    if gaps:
+        try:
+            import ast
+            bad = {k: v for k, v in ast.literal_eval(gaps).items() if v}
+        except (ValueError, SyntaxError):
+            bad = {}
+        if bad:
+            warns.append(f'recorder saw publisher sequence gaps (dropped messages): {bad}')
+    if not run.complete:
+        warns.append('bag has no summary/metadata (recorder killed): read up to its last '
+                     'complete chunk')
+    return cov, warns
 
 
 # -- figures ---------------------------------------------------------------------------------------
@@ -285,6 +327,13 @@ def overlay_figures(results: dict, runs: dict, out: Path) -> dict[str, str]:
 
 
 # -- report ----------------------------------------------------------------------------------------
+def _f(x, spec: str) -> str:
+    """Format a number of metrics.json ('inf', None for nan) for the report."""
+    if isinstance(x, (int, float)) and not (isinstance(x, float) and math.isnan(x)):
+        return format(x, spec) + '°'
+    return 'n/a' if x is None else str(x)
+
+
 def _paper_text(c, row_name):
     p = M.PAPER_TABLE1.get(c, {})
     return p[row_name][2] if row_name in p else '–'
@@ -325,19 +374,20 @@ def write_report(results: dict, figs: dict, out: Path, band: float, horizon: flo
             d = row['detail']
             w = row['window']
             if 'MAX' in row['name']:
-                lines.append(f"- {row['name']} in [{w[0]:g}, {w[1]:g}) s: roll {d['roll']:.2f}°, "
-                             f"pitch {d['pitch']:.2f}°, yaw {d['yaw']:.2f}°, "
-                             f"error angle {d['angle']:.2f}°")
+                lines.append(f"- {row['name']} in [{w[0]:g}, {w[1]:g}) s: "
+                             f"roll {_f(d['roll'], '.2f')}, pitch {_f(d['pitch'], '.2f')}, "
+                             f"yaw {_f(d['yaw'], '.2f')}, error angle {_f(d['angle'], '.2f')}")
             elif 'Regulating' in row['name']:
                 until = d['until_next_fault']
-                until = f'{until:.2f} s' if isinstance(until, (int, float)) else str(until)
+                until = (f'{until:.2f} s' if isinstance(until, (int, float))
+                         else 'not settled' if until == 'inf' else str(until))
                 lines.append(f"- {row['name']}: {row['text']} (band {band:g}° on the error angle, "
                              f"horizon {horizon:g} s); without the horizon, until the next fault "
                              f"or end of data: {until}")
             else:
-                lines.append(f"- {row['name']} over [{w[0]:g}, {w[1]:g}] s: roll {d['roll']:.4f}°, "
-                             f"pitch {d['pitch']:.4f}°, yaw {d['yaw']:.4f}°, "
-                             f"error angle {d['angle']:.4f}°")
+                lines.append(f"- {row['name']} over [{w[0]:g}, {w[1]:g}] s: "
+                             f"roll {_f(d['roll'], '.4f')}, pitch {_f(d['pitch'], '.4f')}, "
+                             f"yaw {_f(d['yaw'], '.4f')}, error angle {_f(d['angle'], '.4f')}")
         lines.append('')
     lines += ['### Definitions', '',
               '- Error angle = 2 acos(|e0|) of the attitude error quaternion; Euler angles = '
@@ -360,6 +410,8 @@ def write_report(results: dict, figs: dict, out: Path, band: float, horizon: flo
         lines.append(f"- {CONTROLLER_LABEL.get(c, c)}: {sum(r['message_counts'].values())} "
                      f"messages ({counts}); recorder sequence gaps: "
                      f"{r['recorder_sequence_gaps'] or 'not recorded'}")
+        for wmsg in r['warnings']:
+            lines.append(f'  - **warning**: {wmsg}')
     lines += ['', '## Figures', '']
     for key, names in figs.items():
         for what, fname in names.items():
@@ -434,6 +486,8 @@ def main(argv=None) -> int:
     for c, r in res['runs'].items():
         print(f"analyze_bag: {c}: " + '; '.join(f"{row['name']} {row['text']}"
                                                for row in r['table1']))
+        for wmsg in r['warnings']:
+            print(f'analyze_bag: {c}: warning: {wmsg}')
     print(f"analyze_bag: wrote {res['report']}, metrics.json and "
           f"{sum(len(v) for v in res['figures'].values())} figures to {res['out']}")
     return 0

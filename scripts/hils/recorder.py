@@ -405,6 +405,8 @@ class Recorder(Node):
         self._closed = True
         drops = {n: s.gaps for n, s in self.stats.items() if not s.seq_ambiguous}
         self.writer.set_custom_data('hils.sequence_gaps', repr(drops))
+        firsts = {n: s.first_seq for n, s in self.stats.items() if s.first_seq is not None}
+        self.writer.set_custom_data('hils.first_sequence_numbers', repr(firsts))
         self.writer.close()
 
     def abort(self) -> None:
@@ -420,7 +422,8 @@ class Recorder(Node):
             if st is None:
                 continue
             drops = 'n/a (several publishers)' if st.seq_ambiguous else str(st.gaps)
-            lines.append(f'recorder: {st.full_name} {st.count} messages, sequence gaps {drops}')
+            first = f', first sequence number {st.first_seq}' if (st.first_seq or 1) > 1 else ''
+            lines.append(f'recorder: {st.full_name} {st.count} messages, sequence gaps {drops}{first}')
         dt = (self.t_last_wall - self.t_first_wall) if self.t_first_wall is not None else 0.0
         rate = f', {self.total / dt:.0f} msg/s over {dt:.2f} s wall' if dt > 0 else ''
         lines.append(f'recorder: wrote {self.total} messages to {self.output}{rate}')
