@@ -7,12 +7,13 @@ through rclpy and DDS (intra-process participant), with no extra processes.
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import make_executor, spin_until
+from conftest import TEST_DOMAIN_ID, make_executor, spin_until
 
 ROOT = Path(__file__).resolve().parents[1]
 INSTALL = ROOT / 'ros2_ws' / 'install'
@@ -242,8 +243,9 @@ def test_injector_invalid_schedule_is_one_line_error_exit_2(tmp_path):
     bad = tmp_path / 'bad.yaml'
     bad.write_text('faults:\n  - {rotor: 5, pattern: loe, start: 1.0, lambda: 0.9}\n')
     exe = INSTALL / 'quad_ftc_fault' / 'lib' / 'quad_ftc_fault' / 'injector_node'
+    env = dict(os.environ, ROS_DOMAIN_ID=str(TEST_DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     proc = subprocess.run([str(exe), '--ros-args', '-p', f'schedule_file:={bad}'],
-                          capture_output=True, text=True, timeout=60)
+                          capture_output=True, text=True, timeout=60, env=env)
     assert proc.returncode == 2
     lines = [ln for ln in proc.stderr.splitlines() if 'error' in ln]
     assert len(lines) == 1
