@@ -170,6 +170,34 @@ def test_plant_resends_unanswered_imu_then_times_out(ros_context):
         resp.node.destroy_node()
 
 
+def test_plant_realtime_mode_follows_the_wall_clock(ros_context):
+    import time
+
+    from quad_ftc_sim.plant_node import PlantNode
+
+    plant = PlantNode(context=ros_context, parameter_overrides=[
+        P('time_mode', 'realtime'), P('wait_for_fault_schedule', False), P('duration', 0.3),
+        P('progress_period', 0.0)])
+    resp = Responder(ros_context)
+    ex = make_executor(ros_context, plant, resp.node)
+    try:
+        plant.wait_for_peers(ex, timeout=10.0)
+        wall0 = time.monotonic()
+        plant.run_realtime(ex)
+        wall = time.monotonic() - wall0
+        spin_until(ex, lambda: len(resp.imu) >= 151, 2.0)
+    finally:
+        ex.shutdown()
+        plant.destroy_node()
+        resp.node.destroy_node()
+    assert plant.done and plant.steps == 150
+    assert 0.29 <= wall < 0.6                                  # paced by the wall clock
+    stamps = [m.header.stamp.nanosec for m in resp.imu[:151]]
+    assert stamps == [k * 2_000_000 for k in range(151)]       # plant time, from 0
+    assert len(plant.latencies) >= 100                         # commands held (ZOH) as they came
+    assert 0.0 < np.median(plant.latencies) < 0.05
+
+
 def test_plant_rejects_unknown_and_bad_parameters(ros_context):
     from quad_ftc_sim.plant_node import PlantNode, StartupError
 

@@ -286,15 +286,13 @@ def build_children(run_dir: Path, params: dict, realtime: bool, recording: bool,
     python = sys.executable
     if recording:
         rec = [python, str(RECORDER), '--output', str(run_dir / 'bag'), '--controller', controller,
-               '--mode', 'realtime' if realtime else 'lockstep']
-        if not realtime:
-            rec += ['--ros-args', '-p', 'use_sim_time:=true']
+               '--mode', 'realtime' if realtime else 'lockstep', '--ros-args', '-p', 'use_sim_time:=true']
         children.append(Child('recorder', rec, run_dir / 'logs' / 'recorder.log'))
     for name, pkg, exe in NODES:
         pfile = write_params_file(run_dir / 'params' / f'{name}.yaml', name, params[name])
         cmd = [str(INSTALL / pkg / 'lib' / pkg / exe), '--ros-args', '--params-file', str(pfile)]
-        if name != 'plant' and not realtime:
-            cmd += ['-p', 'use_sim_time:=true']   # the plant owns /clock
+        if name != 'plant':
+            cmd += ['-p', 'use_sim_time:=true']   # the plant owns /clock (in both time modes)
         children.append(Child(name, cmd, run_dir / 'logs' / f'{name}.log'))
     return children
 

@@ -11,9 +11,12 @@ the core, publishes. Two time modes (parameter ``time_mode``):
     controller answers a repeated stamp with its cached command); after ``lockstep_timeout_s`` the
     node exits with an error naming the missing peer.
 ``realtime``
-    Wall-clock timer at ``plant_rate``; plant time is locked to the wall clock (late ticks catch up
+    Wall-clock deadlines at ``plant_rate``; plant time is locked to the wall clock (late ticks catch up
     with several sub-steps), IMU published once per control period, the latest valid command held
-    (zero-order hold; the initial command is ``initial_rotor_thrust`` on every rotor).
+    (zero-order hold; the initial command is ``initial_rotor_thrust`` on every rotor). The plant
+    still publishes ``/clock`` (its time, now advancing at the wall rate) and stamps with it, so
+    the fault schedule, the injector's truth, the controller and the bag share one time origin
+    (the run's start) in both modes.
 
 Both modes first wait (up to ``startup_timeout_s``) for the fault schedule on ``fault/schedule``
 (if ``wait_for_fault_schedule``) and for matching: ``imu`` subscribers >= ``min_imu_subscribers``
@@ -177,7 +180,7 @@ class PlantNode(Node):
         att_var = p.attitude_noise_std ** 2
         self._imu = ros_conv.make_imu(self.cfg['frame_id'], [att_var] * 3, [gyro_var] * 3)
         self._state = ros_conv.make_rotor_state()
-        self._clock = Clock()
+        self._clock_msg = Clock()
 
         # command bookkeeping
         self._expect_ns: int | None = None   # lockstep: stamp of the IMU sample awaiting its answer
@@ -189,7 +192,8 @@ class PlantNode(Node):
         self.done = False
         self.exit_code = 0
         self.steps = 0
-        self._rt_timer = None
+        self._rt_t0: float | None = None
+        self.latencies: list[float] = []       # realtime: IMU stamp -> command reception [s]
         self._next_progress = self.cfg['progress_period']
 
     # ----- parameters -------------------------------------------------------------------------
@@ -255,6 +259,8 @@ class PlantNode(Node):
         elif ns >= self._cmd_ns:                 # realtime: latest command wins (ZOH)
             self._cmd = cmd
             self._cmd_ns = ns
+            if self._rt_t0 is not None:          # sample-to-command latency [s] (plant time)
+                self.latencies.append(time.monotonic() - self._rt_t0 - ns * 1e-9)
         else:
             self.counters['stale_cmd'] += 1
 
@@ -269,9 +275,8 @@ class PlantNode(Node):
         sample = self.plant.measure(self.control_period)
         ros_conv.fill_imu(self._imu, t_ns, sample.q_wxyz, sample.omega)
         self._pub_imu.publish(self._imu)
-        if self.cfg['time_mode'] == 'lockstep':
-            ros_conv.stamp_from_ns(t_ns, self._clock.clock)
-            self._pub_clock.publish(self._clock)
+        ros_conv.stamp_from_ns(t_ns, self._clock_msg.clock)
+        self._pub_clock.publish(self._clock_msg)
         ros_conv.fill_rotor_state(self._state, t_ns, self.plant.rotor_speed, self.plant.rotor_thrust)
         self._pub_state.publish(self._state)
 
@@ -387,36 +392,66 @@ class PlantNode(Node):
         q = self.plant.q_wxyz
         rate = steps / wall if wall > 0 else float('nan')
         rtf = steps * self.control_period / wall if wall > 0 else float('nan')
+        if self.latencies:
+            lat = np.array(self.latencies) * 1e3
+            self.get_logger().info(
+                f'command latency (IMU stamp -> command received) over {lat.size} commands: p50 '
+                f'{np.percentile(lat, 50):.3f} ms, p99 {np.percentile(lat, 99):.3f} ms, max {lat.max():.3f} ms; '
+                f'late plant ticks: {self.counters.get("late_ticks", 0)}')
         self.get_logger().info(
             f'done t={t_ns * 1e-9:.3f} s steps={steps} wall={wall:.2f} s steps_per_s={rate:.0f} '
             f'rtf={rtf:.2f} q_wxyz=[{q[0]:.9f}, {q[1]:.9f}, {q[2]:.9f}, {q[3]:.9f}]')
         self.done = True
 
     # ----- realtime ---------------------------------------------------------------------------
-    def start_realtime(self) -> None:
-        """Start the wall-clock timer (call after :meth:`wait_for_peers`)."""
-        self._rt_t0 = time.monotonic()
-        self._rt_ns0 = self.get_clock().now().nanoseconds
-        self._rt_substeps = 0
-        self._rt_per_control = self.plant.substeps_for(self.control_period)
-        self._rt_dt = 1.0 / self.params.plant_rate
-        self._publish_sample(self._rt_ns0)
-        self._rt_timer = self.create_timer(1.0 / self.params.plant_rate, self._on_rt_tick)
+    def run_realtime(self, executor, fast: bool = False) -> None:
+        """Run with plant time locked to the wall clock until ``duration`` (forever if 0).
 
-    def _on_rt_tick(self) -> None:
-        due = int((time.monotonic() - self._rt_t0) * self.params.plant_rate)
-        while self._rt_substeps < due and not self.done:
-            self.plant.step(self._cmd, self._rt_dt)
-            self._rt_substeps += 1
-            if self._rt_substeps % self._rt_per_control == 0:
-                self.steps += 1
-                t = self.steps * self.control_period
-                # stamp: wall ROS time of the sample (the controller's answer latency is measurable)
-                self._publish_sample(self._rt_ns0 + self.steps * self.period_ns)
-                self._progress(t)
-                if self.cfg['duration'] > 0 and t >= self.cfg['duration'] - 1e-9:
-                    self._rt_timer.cancel()
-                    self._finish(ros_conv.ns_from_sec(t), time.monotonic() - self._rt_t0, self.steps)
+        Sub-step n is integrated once the wall clock passes t0 + n / plant_rate (absolute
+        deadlines: no drift; a late wake-up integrates every sub-step due, open-loop with the
+        held command, and counts a ``late_ticks``). Between deadlines the node waits for
+        commands, which take effect at the next sub-step (zero-order hold). With ``fast`` (peers
+        in other processes) the wait is a :class:`SubscriptionWaiter` on ``rotors/thrust_cmd``
+        and the executor services the rest about every 50 ms; otherwise ``executor.spin_once``.
+        """
+        waiter = SubscriptionWaiter(self.context, self._sub_cmd) if fast else None
+        if waiter is not None and not waiter.available:
+            waiter = None
+        rate = self.params.plant_rate
+        dt = 1.0 / rate
+        per_control = self.plant.substeps_for(self.control_period)
+        duration = self.cfg['duration']
+        monotonic = time.monotonic
+        n = 0
+        t0 = monotonic()
+        self._rt_t0 = t0
+        next_service = t0 + 0.05
+        self._publish_sample(0)
+        while True:
+            now = monotonic()
+            due = int((now - t0) * rate)
+            if due - n > 1:
+                self.counters['late_ticks'] = self.counters.get('late_ticks', 0) + 1
+            while n < due:
+                self.plant.step(self._cmd, dt)
+                n += 1
+                if n % per_control == 0:
+                    self.steps += 1
+                    t = self.steps * self.control_period
+                    self._publish_sample(self.steps * self.period_ns)   # plant time, as /clock
+                    self._progress(t)
+                    if duration > 0 and t >= duration - 1e-9:
+                        self._finish(ros_conv.ns_from_sec(t), monotonic() - t0, self.steps)
+                        return
+            timeout = t0 + (n + 1) * dt - monotonic()
+            if timeout > 0:
+                if waiter is not None:
+                    waiter.wait_and_take(int(timeout * 1e9))
+                else:
+                    executor.spin_once(timeout_sec=timeout)
+            if waiter is not None and now >= next_service:
+                executor.spin_once(timeout_sec=0)
+                next_service = now + 0.05
 
 
 def run(node: PlantNode, executor) -> int:
@@ -428,9 +463,7 @@ def run(node: PlantNode, executor) -> int:
     if node.cfg['time_mode'] == 'lockstep':
         node.run_lockstep(executor, fast=list(executor.get_nodes()) == [node])
     else:
-        node.start_realtime()
-        while not node.done:
-            executor.spin_once(timeout_sec=0.1)
+        node.run_realtime(executor, fast=list(executor.get_nodes()) == [node])
     return node.exit_code
 
 
