@@ -194,6 +194,7 @@ class PlantNode(Node):
         self.steps = 0
         self._rt_t0: float | None = None
         self.latencies: list[float] = []       # realtime: IMU stamp -> command reception [s]
+        self.wait_s = 0.0                        # lockstep: wall time spent waiting for commands [s]
         self._next_progress = self.cfg['progress_period']
 
     # ----- parameters -------------------------------------------------------------------------
@@ -377,6 +378,7 @@ class PlantNode(Node):
                 if waiter is not None and now >= next_service:
                     spin_once(timeout_sec=0)
                     next_service = now + 0.05
+            self.wait_s += monotonic() - start
             self.plant.step(self._cmd, dt)
             self.steps += 1
             self._progress(self.steps * period_ns * 1e-9)
@@ -398,6 +400,10 @@ class PlantNode(Node):
                 f'command latency (IMU stamp -> command received) over {lat.size} commands: p50 '
                 f'{np.percentile(lat, 50):.3f} ms, p99 {np.percentile(lat, 99):.3f} ms, max {lat.max():.3f} ms; '
                 f'late plant ticks: {self.counters.get("late_ticks", 0)}')
+        if self.cfg['time_mode'] == 'lockstep' and steps > 0:
+            self.get_logger().info(
+                f'lockstep: {1e6 * self.wait_s / steps:.0f} us per step waiting for the command (publish -> '
+                f'answer received), {1e6 * (wall - self.wait_s) / steps:.0f} us in the plant node')
         self.get_logger().info(
             f'done t={t_ns * 1e-9:.3f} s steps={steps} wall={wall:.2f} s steps_per_s={rate:.0f} '
             f'rtf={rtf:.2f} q_wxyz=[{q[0]:.9f}, {q[1]:.9f}, {q[2]:.9f}, {q[3]:.9f}]')
