@@ -18,8 +18,9 @@ PID). After the re-exec ``QUAD_FTC_HILS_ENV`` names the project root, and a seco
 
 Stock apt Jazzy (documented, not testable on the development machines, which have no /opt/ros):
 when ``ROS_DISTRO=jazzy`` is already sourced and ``/opt/ros/jazzy`` exists, the venv is created
-with ``--system-site-packages`` and the ``ros-jazzy-*`` wheels are not installed (rclpy and the
-messages come from /opt/ros); the sourced underlay's ``AMENT_PREFIX_PATH`` is kept.
+with ``--system-site-packages`` and neither the ``ros-jazzy-*`` wheels nor numpy are installed
+(rclpy and the messages come from /opt/ros, numpy from apt's python3-numpy, which the message
+extensions were built against); the sourced underlay's ``AMENT_PREFIX_PATH`` is kept.
 """
 from __future__ import annotations
 
@@ -85,8 +86,11 @@ def _requirement_lines(stock: bool) -> list[str]:
         line = raw.split('#', 1)[0].strip()
         if not line:
             continue
-        if stock and line.lower().startswith('ros-jazzy-'):
-            continue  # rclpy, messages and ament_package come from /opt/ros/jazzy
+        name = line.lower().split('=')[0].split('[')[0].split('<')[0].split('>')[0].strip()
+        if stock and (name.startswith('ros-jazzy-') or name == 'numpy'):
+            # rclpy, messages and ament_package come from /opt/ros/jazzy; numpy from apt
+            # (python3-numpy, which the message extensions were built against)
+            continue
         lines.append(line)
     return lines
 
