@@ -141,12 +141,34 @@ def write_params_file(path: Path, node_name: str, params: dict) -> Path:
     return path
 
 
+_DOMAIN_LOCK = None   # held for the launcher's lifetime
+
+
 def pick_domain_id() -> int:
-    """``QUAD_FTC_DOMAIN_ID`` if set, else 50..99 from the pid (tests use 10..49)."""
+    """``QUAD_FTC_DOMAIN_ID`` if set, else a free one of 50..99, starting from the pid.
+
+    "Free" means no other launcher on this machine holds it: each launcher keeps an exclusive
+    ``flock`` on ``<tmp>/quad_ftc_hils-domain-<id>.lock`` while it runs, so two runs at the same
+    time never share a domain (tests use 10..49, see tests/conftest.py).
+    """
+    global _DOMAIN_LOCK
     env = os.environ.get('QUAD_FTC_DOMAIN_ID')
     if env:
         return int(env)
-    return 50 + os.getpid() % 50
+    import fcntl
+    import tempfile
+    start = os.getpid() % 50
+    for i in range(50):
+        domain = 50 + (start + i) % 50
+        fh = open(Path(tempfile.gettempdir()) / f'quad_ftc_hils-domain-{domain}.lock', 'w')
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            continue
+        _DOMAIN_LOCK = fh
+        return domain
+    raise LaunchError('no free ROS domain in 50..99 (50 launchers running?); set QUAD_FTC_DOMAIN_ID')
 
 
 # ----- processes ------------------------------------------------------------------------------
@@ -470,7 +492,11 @@ def main(argv=None) -> int:
     record = scenario['record'] and not args.no_record
     if record and not RECORDER.is_file():
         print(f'run_experiment: {RECORDER.relative_to(ROOT)} not found: running without recording')
-    domain = pick_domain_id()
+    try:
+        domain = pick_domain_id()
+    except LaunchError as exc:
+        print(f'run_experiment: error: {exc}', file=sys.stderr)
+        return 2
     mode = 'realtime' if args.realtime else 'lockstep'
     print(f'run_experiment: scenario {scenario["name"]} ({scenario["duration"]:g} s, {mode}, seed '
           f'{scenario["seed"]}), controllers {", ".join(controllers)}, ROS_DOMAIN_ID={domain}', flush=True)
