@@ -26,3 +26,4 @@ controller:
     lambda_hat_max: 2.0
     frame_id: base_link
     diagnostics_period: 1.0            # [s] node clock
+    telemetry_every: 1                 # control/*, observer/* for every n-th sample (1 = all)

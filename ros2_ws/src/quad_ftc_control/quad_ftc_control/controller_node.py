@@ -11,7 +11,8 @@ unit quaternion, non-finite values, stamp older than the last one) are counted, 
 
 Parameters: the :class:`ControllerParams` fields (``controller: iifc | smc``, gains, ``sign_mode``,
 ``q_desired_wxyz`` ...), plus ``frame_id`` (frame of the vector diagnostics, default base_link)
-and ``diagnostics_period`` [s, node clock]. Run with ``use_sim_time:=true`` in lockstep.
+``diagnostics_period`` [s, node clock] and ``telemetry_every`` (publish the control/observer
+topics for every n-th sample only; each publish costs ~0.1 ms here, see README). Run with ``use_sim_time:=true`` in lockstep.
 """
 from __future__ import annotations
 
@@ -39,6 +40,7 @@ LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 NODE_DEFAULTS = {
     'frame_id': 'base_link',        # frame of the control/observer vector diagnostics
     'diagnostics_period': 1.0,      # diagnostics topic period [s] on the node clock
+    'telemetry_every': 1,           # publish control/* and observer/* every n-th sample (1 = all)
 }
 _ALWAYS_ACCEPTED = {'use_sim_time', 'start_type_description_service'}
 
@@ -125,6 +127,10 @@ class ControllerNode(Node):
         if isinstance(period, bool) or not isinstance(period, (int, float)) or not math.isfinite(period) \
                 or period <= 0:
             raise StartupError(f'controller: diagnostics_period={period!r} is invalid; accepted: a number > 0 s')
+        every = self.get_parameter('telemetry_every').value
+        if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+            raise StartupError(f'controller: telemetry_every={every!r} is invalid; accepted: an integer >= 1')
+        self.telemetry_every = every
         self.controller = AttitudeController(self.params)
         self.iifc = self.params.controller == 'iifc'
 
@@ -175,6 +181,9 @@ class ControllerNode(Node):
         self._last_ns = ns
         self.last_output = out
         self._pub_cmd.publish(ros_conv.fill_effort(self._m_cmd, stamp, out.thrust))
+        self.counters['answered'] += 1
+        if (self.counters['answered'] - 1) % self.telemetry_every:
+            return
         self._pub_eq.publish(ros_conv.fill_quaternion_wxyz(self._m_eq, stamp, out.e_q_wxyz))
         self._pub_wt.publish(ros_conv.fill_vector3(self._m_wt, stamp, out.omega_tilde))
         self._pub_s.publish(ros_conv.fill_vector3(self._m_s, stamp, out.s))
@@ -184,7 +193,6 @@ class ControllerNode(Node):
             self._pub_ew.publish(ros_conv.fill_vector3(self._m_ew, stamp, out.e_omega))
             self._pub_r.publish(ros_conv.fill_position(self._m_r, stamp, [out.r]))
             self._pub_ft.publish(ros_conv.fill_vector3(self._m_ft, stamp, out.fault_torque))
-        self.counters['answered'] += 1
 
     def publish_diagnostics(self) -> None:
         msg = DiagnosticArray()
