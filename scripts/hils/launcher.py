@@ -25,7 +25,10 @@ Scenario files (``scenarios/<name>.yaml``)::
     fault_schedule:            # quad_ftc_fault schedule (faults.py format), or
       faults: [...]
     # fault_schedule_file: path relative to the scenario file
-    nodes:                     # per-node parameter overrides (ros__parameters)
+    params_files:              # profiles loaded before the overrides below, per node: a name in
+      plant: [plant_rig.yaml]  #   the package's installed config/ or a path relative to the scenario
+      controller: [controller_rig.yaml]
+    nodes:                     # per-node parameter overrides (ros__parameters), applied last
       plant: {...}
       controller: {...}
       injector: {...}
@@ -62,7 +65,7 @@ NODES = (  # (name, package, executable); started in this order (the plant last)
     ('plant', 'quad_ftc_sim', 'plant_node'),
 )
 SCENARIO_KEYS = {'description', 'duration', 'seed', 'controllers', 'record', 'fault_schedule',
-                 'fault_schedule_file', 'nodes', 'startup_timeout'}
+                 'fault_schedule_file', 'nodes', 'params_files', 'startup_timeout'}
 GRACE_INT = 10.0    # s after SIGINT (the recorder closes its bag) before SIGTERM
 GRACE_TERM = 3.0    # s after SIGTERM before SIGKILL
 _PROGRESS = re.compile(r'progress t=([0-9.eE+-]+) s')
@@ -108,6 +111,24 @@ def load_scenario(name_or_path: str) -> dict:
     doc.setdefault('startup_timeout', 60.0)
     if not isinstance(doc['nodes'], dict) or set(doc['nodes']) - {n for n, _, _ in NODES}:
         raise LaunchError(f'{path}: nodes must map plant/controller/injector to parameter overrides')
+    doc.setdefault('params_files', {})
+    pkg_of = {n: pkg for n, pkg, _ in NODES}
+    if not isinstance(doc['params_files'], dict) or set(doc['params_files']) - set(pkg_of):
+        raise LaunchError(f'{path}: params_files must map plant/controller/injector to lists of files')
+    resolved = {}
+    for node, files in doc['params_files'].items():
+        files = [files] if isinstance(files, str) else list(files or [])
+        out = []
+        for f in files:
+            cands = [Path(f) if Path(f).is_absolute() else path.parent / f,
+                     INSTALL / pkg_of[node] / 'share' / pkg_of[node] / 'config' / f]
+            hit = next((c for c in cands if c.is_file()), None)
+            if hit is None:
+                raise LaunchError(f'{path}: params file {f!r} for {node} not found (looked in '
+                                  f'{", ".join(str(c.parent) for c in cands)})')
+            out.append(str(hit.resolve()))
+        resolved[node] = out
+    doc['params_files'] = resolved
     if 'fault_schedule_file' in doc:
         f = Path(doc['fault_schedule_file'])
         doc['fault_schedule_file'] = str(f if f.is_absolute() else (path.parent / f).resolve())
@@ -303,7 +324,7 @@ class Progress:
 
 
 def build_children(run_dir: Path, params: dict, realtime: bool, recording: bool,
-                   controller: str) -> list[Child]:
+                   controller: str, profiles: dict | None = None) -> list[Child]:
     children = []
     python = sys.executable
     if recording:
@@ -312,7 +333,10 @@ def build_children(run_dir: Path, params: dict, realtime: bool, recording: bool,
         children.append(Child('recorder', rec, run_dir / 'logs' / 'recorder.log'))
     for name, pkg, exe in NODES:
         pfile = write_params_file(run_dir / 'params' / f'{name}.yaml', name, params[name])
-        cmd = [str(INSTALL / pkg / 'lib' / pkg / exe), '--ros-args', '--params-file', str(pfile)]
+        cmd = [str(INSTALL / pkg / 'lib' / pkg / exe), '--ros-args']
+        for prof in (profiles or {}).get(name, []):
+            cmd += ['--params-file', prof]        # profiles first: later files override
+        cmd += ['--params-file', str(pfile)]
         if name != 'plant':
             cmd += ['-p', 'use_sim_time:=true']   # the plant owns /clock (in both time modes)
         children.append(Child(name, cmd, run_dir / 'logs' / f'{name}.log'))
@@ -323,7 +347,8 @@ def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, reco
             domain_id: int, stream=sys.stdout) -> RunResult:
     recording = record and RECORDER.is_file()
     params = node_parameters(scenario, controller, realtime, recording)
-    children = build_children(run_dir, params, realtime, recording, controller)
+    children = build_children(run_dir, params, realtime, recording, controller,
+                              scenario.get('params_files'))
     env = dict(os.environ)
     env['ROS_DOMAIN_ID'] = str(domain_id)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'

@@ -4,6 +4,10 @@ import os
 
 from setuptools import setup
 
+# --symlink-install runs this in build/<pkg>, where a config file deleted from the source leaves a
+# dangling symlink that glob still matches: keep only files that exist.
+config_files = sorted(f for f in glob(os.path.join('config', '*.yaml')) if os.path.exists(f))
+
 package_name = 'quad_ftc_fault'
 
 setup(
@@ -13,7 +17,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        (os.path.join('share', package_name, 'config'), sorted(glob(os.path.join('config', '*.yaml')))),
+        (os.path.join('share', package_name, 'config'), config_files),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

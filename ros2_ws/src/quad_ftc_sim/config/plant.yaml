@@ -1,5 +1,5 @@
 # Default parameters of the plant node (ros2 run quad_ftc_sim plant_node --ros-args --params-file F).
-# The paper's rig (Section 4) with ideal rotors and sensors; see plant_realistic.yaml for lag/noise.
+# The paper's rig (Section 4) with ideal rotors and sensors; overlays: plant_rig.yaml, plant_ideal.yaml.
 plant:
   ros__parameters:
     time_mode: lockstep          # lockstep (plant owns /clock) | realtime (wall-clock timers)
