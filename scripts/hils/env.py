@@ -193,10 +193,19 @@ def ensure_build(stock: bool, force: bool = False) -> None:
     env = _clean_env(stock)
     cmd = [str(VENV / 'bin' / 'colcon') if (VENV / 'bin' / 'colcon').exists() else 'colcon',
            'build', '--symlink-install', '--base-paths', 'src', '--build-base', 'build',
-           '--install-base', 'install', '--event-handlers', 'console_direct-']
+           '--install-base', 'install', '--event-handlers', 'console_direct+']
     os.makedirs(WS / 'log', exist_ok=True)
     _run(cmd, env, 'colcon build', cwd=WS, logfile=WS / 'log' / 'bootstrap_build.txt')
+    _prune_dangling_links()
     _BUILD_MARKER.write_text(digest + '\n')
+
+
+def _prune_dangling_links() -> None:
+    """Remove links to deleted sources that a symlink install leaves behind (e.g. a removed config)."""
+    for pattern in ('build/*/config/*', 'install/*/share/*/config/*'):
+        for link in WS.glob(pattern):
+            if link.is_symlink() and not link.exists():
+                link.unlink()
 
 
 def ros_environment(stock: bool) -> dict[str, str]:
