@@ -246,21 +246,38 @@ class Child:
         return True
 
 
-def stop_all(children: list[Child], grace_int: float = GRACE_INT, grace_term: float = GRACE_TERM) -> None:
-    """SIGINT every process group, then SIGTERM, then SIGKILL; reap every child."""
+def stop_all(children: list[Child], grace_int: float = GRACE_INT,
+             grace_term: float = GRACE_TERM) -> dict[str, str]:
+    """SIGINT every process group, then SIGTERM, then SIGKILL; reap every child.
+
+    Returns ``{name: how it ended}``, e.g. ``'exit 0, 0.4 s after SIGINT'`` or ``'SIGKILL'``.
+    """
     live = [c for c in children if c.proc is not None]
+    t0 = time.monotonic()
+    sent = {c.name: None for c in live}
+    ended: dict[str, str] = {}
     for c in live:
         if c.proc.poll() is None or c.group_alive():
             c.signal_group(signal.SIGINT)
+            sent[c.name] = 'SIGINT'
+        else:
+            ended[c.name] = f'exit {c.proc.returncode} (before stop)'
+
+    def note_exits():
+        for c in live:
+            if c.name not in ended and c.proc.poll() is not None and not c.group_alive():
+                ended[c.name] = f'exit {c.proc.returncode}, {time.monotonic() - t0:.1f} s after {sent[c.name]}'
+
     for sig, grace in ((signal.SIGTERM, grace_int), (signal.SIGKILL, grace_term)):
         deadline = time.monotonic() + grace
         while time.monotonic() < deadline and any(c.group_alive() for c in live):
-            for c in live:
-                c.proc.poll()
+            note_exits()
             time.sleep(0.05)
+        note_exits()
         for c in live:
             if c.group_alive():
                 c.signal_group(sig)
+                sent[c.name] = signal.Signals(sig).name
     deadline = time.monotonic() + 5.0
     for c in live:
         try:
@@ -270,6 +287,10 @@ def stop_all(children: list[Child], grace_int: float = GRACE_INT, grace_term: fl
             c.proc.wait()
         if c.reader is not None:
             c.reader.join(timeout=2.0)
+    note_exits()
+    for c in live:
+        ended.setdefault(c.name, f'exit {c.proc.returncode} after {sent[c.name]}')
+    return ended
 
 
 # ----- one run --------------------------------------------------------------------------------
@@ -398,9 +419,16 @@ def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, reco
             raise LaunchError(_death_message(plant, code, f'exited with code {code} after done'))
     finally:
         progress_failed = done is None
-        stop_all(children)
+        t_stop = time.monotonic()
+        ended = stop_all(children)
         if progress_failed:
             progress.finish()
+        forced = {n: how for n, how in ended.items() if 'SIGTERM' in how or 'SIGKILL' in how}
+        if forced:
+            stream.write(f'run_experiment: warning: had to escalate to stop: {forced}\n')
+        (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
+        (run_dir / 'logs' / 'stop.json').write_text(json.dumps(
+            {'stop_wall_s': round(time.monotonic() - t_stop, 2), 'children': ended}, indent=2))
     rec = next((c for c in children if c.name == 'recorder'), None)
     if rec is not None and rec.proc.returncode not in (0, None):
         raise LaunchError(_death_message(rec, rec.proc.returncode, 'failed while closing the bag'))

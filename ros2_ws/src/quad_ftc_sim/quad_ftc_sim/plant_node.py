@@ -165,7 +165,7 @@ class PlantNode(Node):
                 f'{self.params.plant_rate} (the control period must be whole plant sub-steps)') from None
         self.period_ns = ros_conv.ns_from_sec(self.control_period)
 
-        self._pub_clock = self.create_publisher(Clock, '/clock', 10)
+        self._pub_clock = self.create_publisher(Clock, '/clock', LOCKSTEP_QOS)  # a recorder misses none
         self._pub_imu = self.create_publisher(Imu, 'imu', LOCKSTEP_QOS)
         self._pub_state = self.create_publisher(JointState, 'rotors/state', LOCKSTEP_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
