@@ -211,6 +211,28 @@ def test_plant_rejects_unknown_and_bad_parameters(ros_context):
         PlantNode(context=ros_context, parameter_overrides=[P('thrust_min', 9.0)])
 
 
+def test_controller_and_injector_reject_unknown_and_bad_parameters(ros_context):
+    from quad_ftc_control.controller_node import ControllerNode
+    from quad_ftc_control.controller_node import StartupError as CtlError
+    from quad_ftc_fault.injector_node import InjectorNode
+    from quad_ftc_fault.injector_node import StartupError as InjError
+
+    with pytest.raises(CtlError, match=r"unknown parameter\(s\) \['ks'\]"):
+        ControllerNode(context=ros_context, parameter_overrides=[P('ks', [1.0, 1.0, 1.0])])
+    with pytest.raises(CtlError, match='controller: controller=.pid. is invalid'):
+        ControllerNode(context=ros_context, parameter_overrides=[P('controller', 'pid')])
+    with pytest.raises(CtlError, match='q_desired_wxyz'):
+        ControllerNode(context=ros_context, parameter_overrides=[P('q_desired_wxyz', [1.0, 1.0, 0.0, 0.0])])
+    with pytest.raises(InjError, match=r"unknown parameter\(s\) \['rate'\]"):
+        InjectorNode(context=ros_context, parameter_overrides=[P('rate', 5.0)])
+    with pytest.raises(InjError, match='publish_rate'):
+        InjectorNode(context=ros_context, parameter_overrides=[P('publish_rate', -1.0)])
+    with pytest.raises(InjError, match=r'fault entry 2 \(loe\): start=1.0 is before'):
+        InjectorNode(context=ros_context, parameter_overrides=[P('schedule_yaml', (
+            'faults: [{rotor: 1, pattern: loe, start: 2.0, lambda: 0.9}, '
+            '{rotor: 2, pattern: loe, start: 1.0, lambda: 0.9}]'))])
+
+
 def test_injector_switches_lambda_at_scheduled_sim_time(ros_context):
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node
