@@ -108,3 +108,30 @@ def test_unknown_scenario_and_bad_controller_are_one_line_errors(tmp_path):
                          '--out', str(tmp_path / 'x')], cwd=ROOT, env=env, capture_output=True,
                         text=True, timeout=60)
     assert p2.returncode == 2 and "unknown controller(s) ['pid']" in p2.stderr
+
+
+def test_launcher_killed_by_sigkill_leaves_no_orphans(tmp_path):
+    out = tmp_path / 'launcher_killed'
+    proc = subprocess.Popen([sys.executable, str(RUN_EXPERIMENT), 'smoke', '--controller', 'smc',
+                             '--duration', '120', '--out', str(out)],
+                            cwd=ROOT, env=launcher_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        line = ''
+        while '[smc] sim t' not in line:
+            assert time.monotonic() < deadline and proc.poll() is None, 'launcher never reported progress'
+            line = proc.stdout.readline()
+        assert len(processes_mentioning(str(out))) >= 3     # the nodes run in their own sessions
+        os.kill(proc.pid, signal.SIGKILL)                   # no chance to clean up itself
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 15                    # children get SIGTERM (PDEATHSIG)
+        while processes_mentioning(str(out)) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert processes_mentioning(str(out)) == []
+    finally:
+        for pid, _ in processes_mentioning(str(out)):
+            os.kill(pid, signal.SIGKILL)
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()

@@ -73,6 +73,24 @@ _DONE = re.compile(r'\bdone t=([0-9.eE+-]+) s .*rtf=([0-9.naninf]+) q_wxyz=\[([^
 _READY = re.compile(r'peers ready')
 
 
+try:  # loaded before any fork: the child only makes one foreign call (see _die_with_parent)
+    import ctypes
+    _LIBC = ctypes.CDLL(None, use_errno=True)
+except OSError:  # pragma: no cover - not Linux/glibc
+    _LIBC = None
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: get SIGTERM if the launcher dies, even by SIGKILL (Linux).
+
+    Every node and the recorder shut down cleanly on SIGTERM, so a killed launcher leaves no
+    orphan behind either (the process groups are otherwise detached from it).
+    """
+    if _LIBC is not None:
+        _LIBC.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+
+
 class LaunchError(RuntimeError):
     """The run failed; the message names what and is printed as is."""
 
@@ -206,7 +224,8 @@ class Child:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         self.proc = subprocess.Popen(self.cmd, env=env, cwd=ROOT, stdin=subprocess.DEVNULL,
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                     bufsize=1, start_new_session=True, errors='replace')
+                                     bufsize=1, start_new_session=True, errors='replace',
+                                     preexec_fn=_die_with_parent)
         self.reader = threading.Thread(target=self._read, args=(events,), daemon=True)
         self.reader.start()
 
