@@ -9,7 +9,9 @@ flight does not depend on this node's timing.
 
 Parameters: ``schedule_yaml`` (inline YAML text; wins when non-empty), ``schedule_file`` (path;
 empty = the installed default ``share/quad_ftc_fault/config/eq63_schedule.yaml``, the paper's
-eq. (63)), ``publish_rate`` [Hz]. An invalid schedule is a one-line error and exit code 2.
+eq. (63)), ``publish_rate`` [Hz]. An invalid parameter, params file or schedule is a one-line
+error and exit code 2. The node subscribes to nothing, so it has no runtime input to reject; its
+``diagnostics`` run on the wall clock (they go on when sim time stops).
 """
 from __future__ import annotations
 
@@ -19,6 +21,9 @@ import sys
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -57,8 +62,9 @@ class InjectorNode(Node):
 
     def __init__(self, node_name: str = 'injector', **kwargs):
         super().__init__(node_name, **kwargs)
+        dyn = ParameterDescriptor(dynamic_typing=True)   # types checked below, with a one-line error
         for name, default in NODE_DEFAULTS.items():
-            self.declare_parameter(name, default)
+            self.declare_parameter(name, default, dyn)
         overrides = getattr(self, '_parameter_overrides', {}) or {}
         unknown = sorted(n for n in overrides if n not in NODE_DEFAULTS and n not in _ALWAYS_ACCEPTED
                          and not n.startswith('qos_overrides.'))
@@ -67,6 +73,10 @@ class InjectorNode(Node):
         rate = self.get_parameter('publish_rate').value
         if not isinstance(rate, (int, float)) or isinstance(rate, bool) or not math.isfinite(rate) or rate <= 0:
             raise StartupError(f'injector: publish_rate={rate!r} is invalid; accepted: a number > 0 [Hz]')
+        for name in ('schedule_file', 'schedule_yaml'):
+            value = self.get_parameter(name).value
+            if not isinstance(value, str):
+                raise StartupError(f'injector: {name}={value!r} is invalid; accepted: a string')
         self.schedule, self.source = self._load_schedule()
 
         self._pub_schedule = self.create_publisher(String, 'fault/schedule', LATCHED_QOS)
@@ -75,8 +85,9 @@ class InjectorNode(Node):
         self._pub_diag = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
         self._pub_schedule.publish(String(data=self.schedule.to_json()))
         self.ticks = 0
-        self._diag_every = max(1, int(round(float(rate))))   # about once per second
         self._timer = self.create_timer(1.0 / float(rate), self._on_timer)
+        self._diag_timer = self.create_timer(1.0, self.publish_diagnostics,
+                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'fault schedule from {self.source}: {len(self.schedule.entries)} entries, '
                                f'transitions at {self.schedule.transition_times()} s')
 
@@ -97,28 +108,36 @@ class InjectorNode(Node):
         stamp = now.to_msg()
         self._pub_lambda.publish(ros_conv.lambda_msg(stamp, self.schedule.lambda_truth(t)))
         self._pub_state.publish(ros_conv.fault_state_msg(stamp, self.schedule.describe(t)))
-        if self.ticks % self._diag_every == 0:
-            msg = DiagnosticArray()
-            msg.header.stamp = stamp
-            st = DiagnosticStatus(name=f'{self.get_name()}: injector', hardware_id='quad_ftc_rig',
-                                  level=DiagnosticStatus.OK, message='ok')
-            st.values = [KeyValue(key='schedule_source', value=self.source),
-                         KeyValue(key='entries', value=str(len(self.schedule.entries))),
-                         KeyValue(key='ticks', value=str(self.ticks))]
-            msg.status.append(st)
-            self._pub_diag.publish(msg)
         self.ticks += 1
+
+    def publish_diagnostics(self) -> None:
+        """About once per wall second (not sim time: it goes on when the plant is gone)."""
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        st = DiagnosticStatus(name=f'{self.get_name()}: injector', hardware_id='quad_ftc_rig',
+                              level=DiagnosticStatus.OK, message='ok')
+        st.values = [KeyValue(key='schedule_source', value=self.source),
+                     KeyValue(key='entries', value=str(len(self.schedule.entries))),
+                     KeyValue(key='ticks', value=str(self.ticks))]
+        msg.status.append(st)
+        self._pub_diag.publish(msg)
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
+    argv = sys.argv if args is None else args
+    try:
+        ros_conv.check_command_line(argv, 'injector')   # before rcl, which would print a traceback
+        rclpy.init(args=args)
+    except (ros_conv.ParamsFileError, RuntimeError) as exc:   # RCLError is a RuntimeError
+        print(f'injector_node: error: {str(exc).splitlines()[0]}', file=sys.stderr, flush=True)
+        return 2
     node = None
     code = 0
     try:
         node = InjectorNode()
         rclpy.spin(node)
-    except StartupError as exc:
-        print(f'injector_node: error: {exc}', file=sys.stderr, flush=True)
+    except (StartupError, ParameterException) as exc:
+        print(f'injector_node: error: {str(exc).splitlines()[0]}', file=sys.stderr, flush=True)
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
