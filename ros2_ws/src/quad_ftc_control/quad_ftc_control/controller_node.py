@@ -196,7 +196,7 @@ class ControllerNode(Node):
         self.last_output = None
         self.counters = {'answered': 0, 'repeated': 0, 'rejected_imu': 0}
         self.rejected = dict.fromkeys(ros_conv.REJECT_REASONS, 0)   # per reason; sum = rejected_imu
-        self.health = {'stale_events': 0, 'safe_outputs': 0, 'nonfinite_output': 0}
+        self.health = {'stale_events': 0, 'safe_outputs': 0, 'safe_outputs_withheld': 0, 'nonfinite_output': 0}
         self.stale = False
         self._last_imu_wall: float | None = None    # time.monotonic() of the last valid sample
         self._stale_since: float | None = None
@@ -312,6 +312,8 @@ class ControllerNode(Node):
             now = self.get_clock().now()
             if self._last_ns is None or now.nanoseconds > self._last_ns:
                 self._publish_safe(now.to_msg())
+            else:                                 # node clock stopped: see the module docstring
+                self.health['safe_outputs_withheld'] += 1
 
     def _publish_safe(self, stamp) -> None:
         self.health['safe_outputs'] += 1
