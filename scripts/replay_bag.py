@@ -170,8 +170,13 @@ def replay_main(args) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+    from hils import fastdds_profile
+    profile = fastdds_profile.user_profile()
+    own = None if profile else fastdds_profile.apply()  # 50 ms heartbeat: quick loss repair
     rclpy.init(args=args.ros_argv, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('replay_bag')
+    if own is not None:
+        Path(own).unlink(missing_ok=True)  # read when the participant was created
     try:
         rep = Replayer(node, args.bag, topics=args.topics, namespace=args.namespace,
                        rate=args.rate)

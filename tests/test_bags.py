@@ -32,7 +32,7 @@ from rclpy.context import Context  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 
-from hils import bag_io, topics  # noqa: E402
+from hils import bag_io, fastdds_profile, topics  # noqa: E402
 from hils.recorder import Recorder  # noqa: E402
 
 from builtin_interfaces.msg import Time as TimeMsg  # noqa: E402
@@ -44,6 +44,7 @@ def ros_env():
     os.environ['ROS_DOMAIN_ID'] = DOMAIN_ID
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     yield
+    _PROFILE_PATH.unlink(missing_ok=True)
     for k, v in saved.items():
         if v is None:
             os.environ.pop(k, None)
@@ -66,7 +67,13 @@ def child_env():
     env.setdefault('AMENT_PREFIX_PATH', str(ROOT / '.venv'))
     env['QUAD_FTC_HILS_ENV'] = str(ROOT)  # already in .venv: scripts skip the bootstrap re-exec
     env['PYTHONUNBUFFERED'] = '1'
+    # The rig's writer profile (50 ms heartbeat, see hils/fastdds_profile.py): without it a sample
+    # lost in transport on a loaded machine freezes its topic for up to 3 s.
+    fastdds_profile.apply(env, path=_PROFILE_PATH)
     return env
+
+
+_PROFILE_PATH = Path(os.environ.get('TMPDIR', '/tmp')) / f'test_bags_fastdds_{os.getpid()}.xml'
 
 
 # -- synthetic session ----------------------------------------------------------------------------
@@ -371,41 +378,39 @@ class Proc:
 RATE = 400.0  # steps per second of the streaming publisher (x 15 topics = 6000 msg/s)
 
 
-def stream_until(pubs, stop_at, i0=0):
-    """Publish steps at RATE (wall) until ``stop_at()``; returns the next index."""
-    i = i0
-    t0 = time.perf_counter()
-    while not stop_at(i):
-        pubs.step(i, i / RATE)
-        i += 1
-        target = t0 + (i - i0) / RATE
-        while time.perf_counter() < target:
-            time.sleep(0.0005)
-    return i
-
-
 def start_recorder(bag, ns, *extra):
     return Proc([PY, str(ROOT / 'scripts' / 'hils' / 'recorder.py'), '--output', str(bag),
                  '--namespace', ns, '--wait-timeout', '10', *extra])
 
 
-def test_sigint_mid_stream_leaves_a_complete_bag_with_everything_before_it(ctx, tmp_path):
-    ns = '/rec_t2'
+def start_publisher(ns, steps, signal_at=None, pgid=None, sig='SIGINT'):
+    cmd = [PY, str(ROOT / 'tests' / 'table_stream_publisher.py'), ns, str(RATE), str(steps)]
+    if signal_at is not None:
+        cmd += ['--signal-at', str(signal_at), '--signal-pgid', str(pgid), '--signal', sig]
+    return Proc(cmd)
+
+
+@pytest.mark.parametrize('sig', ['SIGINT', 'SIGTERM'])
+def test_signal_mid_stream_leaves_a_complete_bag_with_everything_before_it(tmp_path, sig):
+    ns = f'/rec_t2_{sig.lower()}'
     bag = tmp_path / 'smc' / 'bag'
-    pubs = TablePublishers(ctx, namespace=ns)
+    n_before, n_total = int(1.5 * RATE), int(1.8 * RATE)
+    t_start = time.monotonic()
     rec = start_recorder(bag, ns, '--controller', 'iifc')
+    pub = None
     try:
+        # the publisher waits for the recorder's subscriptions, signals the recorder's process
+        # group right after step n_before - 1 and goes on publishing while the recorder drains
+        pub = start_publisher(ns, n_total, signal_at=n_before, pgid=rec.p.pid, sig=sig)
         assert rec.wait_line('recorder: ready', 20) is not None, rec.all
-        assert pubs.wait_matched(1, 10.0)
-        t_start = time.monotonic()
-        n_before = stream_until(pubs, lambda i: i >= int(1.5 * RATE))
-        rec.signal(signal.SIGINT)  # mid-stream: keep publishing while it drains
-        n_after = stream_until(pubs, lambda i: i >= n_before + int(0.3 * RATE), i0=n_before)
+        assert pub.wait_line('pub: signalled at', 30) == f'pub: signalled at {n_before}', pub.all
         rc = rec.reap()
+        assert pub.reap() == 0, pub.all
         wall = time.monotonic() - t_start
     finally:
         rec.kill()
-        pubs.destroy()
+        if pub is not None:
+            pub.kill()
     assert rc == 0, rec.all
     wrote = [ln for ln in rec.all if ln.startswith('recorder: wrote')]
     assert wrote, rec.all
@@ -422,34 +427,37 @@ def test_sigint_mid_stream_leaves_a_complete_bag_with_everything_before_it(ctx, 
     assert printed == {t['topic_metadata']['name']: t['message_count']
                        for t in meta['topics_with_message_count']}
     assert {k: v for k, v in printed.items() if v} == dict(counts)
-    # everything published before the SIGINT is there, in order, without a gap
+    # everything published before the signal is there, in order, without a gap
     idx = np.rint(np.array(stamps) * RATE).astype(int)
     assert idx[0] == 0 and np.all(np.diff(idx) == 1)
-    assert n_before <= len(idx) <= n_after
+    assert n_before <= len(idx) <= n_total
     for spec in topics.TOPICS:
         if spec.name != 'fault/schedule':
-            assert counts[topics.resolve(spec.name, ns)] >= n_before, spec.name
+            assert counts[topics.resolve(spec.name, ns)] >= n_before, (spec.name, rec.all)
     assert counts[topics.resolve('fault/schedule', ns)] == 1
     gaps = [ln for ln in rec.all if ln.startswith('recorder: /') and 'sequence gaps 0' not in ln]
     assert gaps == []
-    print(f'\nSIGINT test: {n_written} messages ({n_before} steps before SIGINT), {wall:.1f} s')
+    print(f'\n{sig} test: {n_written} messages ({n_before} steps before it), {wall:.1f} s')
 
 
-def test_kill9_loses_at_most_the_last_flush_period(ctx, tmp_path):
+def test_kill9_loses_at_most_the_last_flush_period(tmp_path):
     ns = '/rec_t3'
     bag = tmp_path / 'bag'
     flush = 0.25
-    pubs = TablePublishers(ctx, namespace=ns)
+    n_kill = int(1.6 * RATE)
     rec = start_recorder(bag, ns, '--flush-period', str(flush))
+    pub = None
     try:
+        pub = start_publisher(ns, n_kill + int(0.2 * RATE), signal_at=n_kill, pgid=rec.p.pid,
+                              sig='SIGKILL')
         assert rec.wait_line('recorder: ready', 20) is not None, rec.all
-        assert pubs.wait_matched(1, 10.0)
-        n_kill = stream_until(pubs, lambda i: i >= int(1.6 * RATE))
-        rec.signal(signal.SIGKILL)
+        assert pub.wait_line('pub: signalled at', 30) == f'pub: signalled at {n_kill}', pub.all
         rc = rec.reap()
+        pub.reap()
     finally:
         rec.kill()
-        pubs.destroy()
+        if pub is not None:
+            pub.kill()
     assert rc == -signal.SIGKILL
     assert not (bag / 'metadata.yaml').exists()
     counts, types, stamps, truncated = read_mcap(bag, tolerant=True)

@@ -16,9 +16,10 @@ What it does, like ``ros2 bag record`` but with rosbags (rosbag2_py is not on Py
   chunk compression (rosbags' ``CompressionMode.STORAGE``: the MCAP chunks are zstd, the bag's
   metadata says no bag-level compression, as rosbag2's mcap plugin does);
 * the log time of a message is its receive time on the node's clock: sim time when started with
-  ``use_sim_time:=true`` (as the launcher does), wall time otherwise. The recorder feeds the node's
-  ROS clock from its own reliable ``/clock`` subscription (what rclpy's TimeSource does from a
-  best-effort depth-1 one), so under lockstep no tick is skipped;
+  ``use_sim_time:=true`` (as the launcher does), wall time (system clock) otherwise. Under sim
+  time that is the latest ``/clock`` value received, which the recorder tracks from its own
+  reliable ``/clock`` subscription (rclpy's TimeSource would use a best-effort depth-1 one and
+  needs an executor), so under lockstep no tick is skipped;
 * it does not use an rclpy executor: a wait set over its raw subscriptions and a take loop that
   empties each ready subscription (rclpy's SingleThreadedExecutor tops out near 21 k msg/s here;
   the EventsExecutor fails on message-info callbacks, which give the publisher sequence numbers
@@ -59,10 +60,8 @@ if __name__ == '__main__':  # started directly (not by the launcher): get into .
 from hils.topics import READINESS_TOPIC, TOPICS, TopicSpec, message_class, resolve  # noqa: E402
 
 import rclpy  # noqa: E402
-from rclpy.clock_type import ClockType  # noqa: E402
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy  # noqa: E402
 from rclpy.node import Node  # noqa: E402
-from rclpy.time import Time  # noqa: E402
 from rclpy.qos import (  # noqa: E402
     DurabilityPolicy,
     HistoryPolicy,
@@ -84,6 +83,7 @@ from rosbags.typesys import Stores, get_typestore  # noqa: E402
 DEFAULT_DEPTH = 10000
 DEFAULT_FLUSH_PERIOD = 0.5  # s, wall time
 DEFAULT_WAIT_TIMEOUT = 10.0  # s
+DEFAULT_SETTLE = 0.2  # s between the last matched topic and the imu subscription
 _INFINITE_NS = 2**63 - 1
 
 
@@ -222,6 +222,7 @@ class Recorder(Node):
             self.writer.set_custom_data(str(key), str(value))
         self.writer.set_custom_data('hils.namespace', self.get_namespace())
         self.use_sim_time = bool(self.get_parameter('use_sim_time').value)
+        self.sim_now_ns = 0  # latest /clock received (the node's ROS time under use_sim_time)
         self.writer.set_custom_data('hils.log_time', 'sim' if self.use_sim_time else 'wall')
         self.writer.open()
         self.stats: dict[str, TopicStats] = {}
@@ -274,14 +275,21 @@ class Recorder(Node):
     def _handler(self, conn, stats: TopicStats, is_clock: bool):
         write = self.writer.write
         clock = self.get_clock()
+        sim = self.use_sim_time and any(s.name == '/clock' for s in self.topics)
+        wall_ns = time.time_ns
 
         def on_message(data: bytes, info: dict) -> None:
-            if is_clock:  # what rclpy's TimeSource does, from our reliable subscription
-                ns = clock_ns_from_cdr(data)
-                if ns is not None:
-                    clock.set_ros_time_override(Time(nanoseconds=ns,
-                                                     clock_type=ClockType.ROS_TIME))
-            write(conn, clock.now().nanoseconds, data)
+            if sim:
+                if is_clock:  # what rclpy's TimeSource does, from our reliable subscription
+                    ns = clock_ns_from_cdr(data)
+                    if ns is not None:
+                        self.sim_now_ns = ns
+                stamp = self.sim_now_ns
+            elif self.use_sim_time:
+                stamp = clock.now().nanoseconds
+            else:
+                stamp = wall_ns()
+            write(conn, stamp, data)
             stats.count += 1
             self.total += 1
             seq = info.get('publication_sequence_number') if info else None
@@ -336,12 +344,16 @@ class Recorder(Node):
 
     # -- readiness -------------------------------------------------------------------------------
     def setup(self, wait_for: list[str], timeout: float = DEFAULT_WAIT_TIMEOUT,
-              poll: float = 0.02) -> list[str]:
+              poll: float = 0.02, settle: float = DEFAULT_SETTLE) -> list[str]:
         """Subscribe to every topic, ``imu`` last; return the waited-for topics never matched.
 
         Each topic is subscribed as soon as a publisher of it is discovered (so its QoS can be
         adapted); at the deadline the rest get the default QoS. Messages arriving meanwhile are
-        recorded.
+        recorded. ``settle`` s pass between the last match and the ``imu`` subscription, a
+        precaution: our readers being matched does not mean the remote writers have matched
+        them yet (each side matches on its own discovery traffic), and a volatile writer does
+        not send what it published before that. (Not observed: 8 runs of a publisher that starts
+        on the imu match lost no first sample with settle 0 or 0.5 s.)
         """
         others = [s for s in self.topics if s.name != READINESS_TOPIC]
         readiness = [s for s in self.topics if s.name == READINESS_TOPIC]
@@ -357,6 +369,9 @@ class Recorder(Node):
             self.spin_once(timeout_sec=poll)
         for spec in others:
             self.subscribe(spec)
+        settle_until = time.monotonic() + settle
+        while time.monotonic() < settle_until:
+            self.spin_once(timeout_sec=min(poll, max(0.0, settle_until - time.monotonic())))
         if missing:
             self.get_logger().warning(
                 f'no publisher matched within {timeout:g} s on: {", ".join(missing)}; '
@@ -405,6 +420,8 @@ class Recorder(Node):
         self._closed = True
         drops = {n: s.gaps for n, s in self.stats.items() if not s.seq_ambiguous}
         self.writer.set_custom_data('hils.sequence_gaps', repr(drops))
+        self.writer.set_custom_data('hils.subscription_qos', repr(
+            {n: s.qos_note for n, s in self.stats.items()}))
         firsts = {n: s.first_seq for n, s in self.stats.items() if s.first_seq is not None}
         self.writer.set_custom_data('hils.first_sequence_numbers', repr(firsts))
         self.writer.close()
@@ -423,7 +440,9 @@ class Recorder(Node):
                 continue
             drops = 'n/a (several publishers)' if st.seq_ambiguous else str(st.gaps)
             first = f', first sequence number {st.first_seq}' if (st.first_seq or 1) > 1 else ''
-            lines.append(f'recorder: {st.full_name} {st.count} messages, sequence gaps {drops}{first}')
+            qos = '' if st.qos_note.startswith('adapted (reliable') else f', QoS {st.qos_note}'
+            lines.append(f'recorder: {st.full_name} {st.count} messages, sequence gaps {drops}'
+                         f'{first}{qos}')
         dt = (self.t_last_wall - self.t_first_wall) if self.t_first_wall is not None else 0.0
         rate = f', {self.total / dt:.0f} msg/s over {dt:.2f} s wall' if dt > 0 else ''
         lines.append(f'recorder: wrote {self.total} messages to {self.output}{rate}')
@@ -442,6 +461,8 @@ def parse_args(argv):
     ap.add_argument('--wait-for', default=None,
                     help='comma-separated topics to wait for before imu (default: see --help)')
     ap.add_argument('--wait-timeout', type=float, default=DEFAULT_WAIT_TIMEOUT)
+    ap.add_argument('--settle', type=float, default=DEFAULT_SETTLE,
+                    help='s to wait after the last match before subscribing to imu')
     ap.add_argument('--depth', type=int, default=DEFAULT_DEPTH)
     ap.add_argument('--flush-period', type=float, default=DEFAULT_FLUSH_PERIOD)
     ap.add_argument('--no-compression', action='store_true', help='uncompressed MCAP chunks')
@@ -482,7 +503,7 @@ def main(argv=None) -> int:
             wait_for = [w.strip() for w in args.wait_for.split(',') if w.strip()]
         else:
             wait_for = default_wait_set(args.controller, args.mode)
-        recorder.setup(wait_for, timeout=args.wait_timeout)
+        recorder.setup(wait_for, timeout=args.wait_timeout, settle=args.settle)
         print('recorder: ready', flush=True)
         while not stop['requested']:
             recorder.spin_once(timeout_sec=0.05)
