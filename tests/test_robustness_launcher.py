@@ -1,0 +1,196 @@
+"""Issue 6, points 5 and 6 end to end: scripts/run_experiment.py with real node processes.
+
+* a node that fails to start (bad parameter) stops the run: non-zero exit naming the node and
+  showing its one-line error; no process left;
+* the death of a node mid-run (plant SIGKILL, controller SIGTERM) fails the run naming it, leaves
+  no process, and leaves a bag that rosbags and mcap open, with a valid metadata.yaml and every
+  sample up to the death (gap-free);
+* two runs at the same time (the launcher picks the domains) do not hear each other.
+
+Each launcher gets its own ROS domain (``QUAD_FTC_DOMAIN_ID``) except in the concurrency test,
+where the launchers choose; the process table is checked afterwards (no process whose command
+line mentions the run's output directory).
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+RUN_EXPERIMENT = ROOT / 'scripts' / 'run_experiment.py'
+SMOKE = ROOT / 'scenarios' / 'smoke.yaml'
+DOMAIN_ID = 210 + os.getpid() % 20          # away from every other test's range (see conftest)
+
+sys.path.insert(0, str(ROOT / 'tests'))
+sys.path.insert(0, str(ROOT / 'scripts'))
+from test_launcher import processes_mentioning  # noqa: E402
+
+
+def scenario(tmp_path: Path, name: str, **nodes) -> Path:
+    """The smoke scenario with per-node overrides merged in, as a file."""
+    doc = yaml.safe_load(SMOKE.read_text())
+    for node, params in nodes.items():
+        doc.setdefault('nodes', {}).setdefault(node, {}).update(params)
+    path = tmp_path / f'{name}.yaml'
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def env(domain: int | None = DOMAIN_ID) -> dict:
+    e = dict(os.environ)
+    e.pop('QUAD_FTC_DOMAIN_ID', None)
+    if domain is not None:
+        e['QUAD_FTC_DOMAIN_ID'] = str(domain)
+    return e
+
+
+def reap(proc: subprocess.Popen, out: Path) -> None:
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    for pid, _ in processes_mentioning(str(out)):
+        os.kill(pid, signal.SIGKILL)
+
+
+# ----- a node that fails to start -------------------------------------------------------------------
+@pytest.mark.parametrize('node,params,error', [
+    ('controller', {'k_s': [2.2, -2.5, 4.0]}, 'controller: k_s=(2.2, -2.5, 4.0) is invalid; accepted: three gains > 0'),
+    ('plant', {'inertia': [0.0134, 0.0, 0.0254]}, 'plant: inertia=(0.0134, 0.0, 0.0254) is invalid'),
+    ('injector', {'publish_rate': -5.0}, 'injector: publish_rate=-5.0 is invalid; accepted: a number > 0'),
+])
+def test_a_node_failing_to_start_stops_the_run_naming_it(tmp_path, node, params, error):
+    out = tmp_path / 'out'
+    path = scenario(tmp_path, f'bad_{node}', **{node: params})
+    proc = subprocess.Popen([sys.executable, str(RUN_EXPERIMENT), str(path), '--controller', 'smc',
+                             '--out', str(out)], cwd=ROOT, env=env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        stdout, stderr = proc.communicate(timeout=90)
+    finally:
+        reap(proc, out)
+    assert proc.returncode == 1, stdout + stderr
+    assert f"node '{node}' exited with code 2" in stderr, stderr
+    assert error in stderr, stderr                              # its last output lines are shown
+    assert processes_mentioning(str(out)) == []
+    assert 'final attitude error' not in stdout
+
+
+# ----- the death of a node mid-run leaves a readable bag -----------------------------------------------
+def read_bag(bag: Path):
+    """(counts by topic, imu stamps [ns], thrust_cmd stamps [ns]) read with rosbags and with mcap.
+
+    A stamp recorded twice (a lockstep re-send and its repeated answer) must carry the same
+    content both times and is returned once; content differing at one stamp means two plants (or
+    controllers) on one domain."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.highlevel import AnyReader
+    from ruamel.yaml import YAML
+
+    counts, seen = Counter(), {'/imu': {}, '/rotors/thrust_cmd': {}}
+    with AnyReader([bag]) as reader:
+        for conn, _, raw in reader.messages():
+            counts[conn.topic] += 1
+            if conn.topic in seen:
+                m = reader.deserialize(raw, conn.msgtype)
+                ns = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+                o = getattr(m, 'orientation', None)
+                content = (o.w, o.x, o.y, o.z) if o is not None else tuple(m.effort)
+                assert seen[conn.topic].setdefault(ns, content) == content, (conn.topic, ns)
+    imu_ns, cmd_ns = sorted(seen['/imu']), sorted(seen['/rotors/thrust_cmd'])
+    mcounts = Counter()
+    with open(next(bag.glob('*.mcap')), 'rb') as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        assert reader.get_summary() is not None                  # closed properly: summary written
+        for _, channel, _, _ in reader.iter_decoded_messages():
+            mcounts[channel.topic] += 1
+    meta = YAML(typ='safe').load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert mcounts == counts
+    assert meta['message_count'] == sum(counts.values())
+    assert {t['topic_metadata']['name']: t['message_count'] for t in meta['topics_with_message_count']
+            if t['message_count']} == dict(counts)
+    return counts, imu_ns, cmd_ns
+
+
+@pytest.mark.parametrize('victim,sig', [('plant', signal.SIGKILL), ('controller', signal.SIGTERM)],
+                         ids=['plant-SIGKILL', 'controller-SIGTERM'])
+def test_death_of_a_node_mid_run_fails_the_run_and_leaves_a_readable_bag(tmp_path, victim, sig):
+    out = tmp_path / 'out'
+    proc = subprocess.Popen([sys.executable, str(RUN_EXPERIMENT), 'smoke', '--controller', 'smc',
+                             '--duration', '120', '--out', str(out)], cwd=ROOT, env=env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        line, deadline = '', time.monotonic() + 60
+        while '[smc] sim t' not in line:                         # stepping (0.5 s of sim time at least)
+            assert time.monotonic() < deadline and proc.poll() is None, 'launcher never reported progress'
+            line = proc.stdout.readline()
+        pids = [pid for pid, cmd in processes_mentioning(str(out)) if f'{victim}_node' in cmd]
+        assert len(pids) == 1
+        os.kill(pids[0], sig)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        reap(proc, out)
+    assert proc.returncode == 1, stderr
+    how = f'was killed by signal {int(sig)}' if sig == signal.SIGKILL else 'exited with code'
+    assert f"node '{victim}' {how}" in stderr, stderr
+    assert processes_mentioning(str(out)) == []
+    bag = out / 'smc' / 'bag'
+    counts, imu_ns, cmd_ns = read_bag(bag)
+    period = 2_000_000
+    assert imu_ns[0] == 0 and np.all(np.diff(imu_ns) == period)  # every sample up to the death, no gap
+    assert imu_ns[-1] >= 500_000_000                              # past the progress line at 0.5 s
+    assert cmd_ns == imu_ns[:len(cmd_ns)] and len(cmd_ns) >= len(imu_ns) - 1   # each answered (the
+    # last sample's answer may be missing when the plant or the controller dies between the two)
+    rec = (out / 'smc' / 'logs' / 'recorder.log').read_text()
+    assert f'wrote {sum(counts.values())} messages' in rec
+    print(f'\n{victim} {signal.Signals(sig).name}: bag {sum(counts.values())} messages, imu to '
+          f't={imu_ns[-1] * 1e-9:.3f} s')
+
+
+# ----- two runs at the same time ---------------------------------------------------------------------
+def test_two_runs_at_the_same_time_do_not_hear_each_other(tmp_path):
+    roll = {'a': 5.0, 'b': 20.0}                                  # different flights, same stamps
+    procs, outs = {}, {}
+    for name, deg in roll.items():
+        h = np.radians(deg) / 2
+        path = scenario(tmp_path, name, plant={'initial_attitude_wxyz': [float(np.cos(h)), float(np.sin(h)), 0.0, 0.0]})
+        outs[name] = tmp_path / f'out_{name}'
+        procs[name] = subprocess.Popen([sys.executable, str(RUN_EXPERIMENT), str(path), '--controller', 'smc',
+                                        '--duration', '1.0', '--out', str(outs[name])], cwd=ROOT, env=env(None),
+                                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                       start_new_session=True)
+    results = {}
+    try:
+        for name, p in procs.items():
+            results[name] = p.communicate(timeout=120)
+    finally:
+        for name, p in procs.items():
+            reap(p, outs[name])
+    domains = {}
+    for name, p in procs.items():
+        stdout, stderr = results[name]
+        assert p.returncode == 0, stdout + stderr
+        domains[name] = int(stdout.split('ROS_DOMAIN_ID=')[1].split()[0])
+        assert processes_mentioning(str(outs[name])) == []
+    assert domains['a'] != domains['b']
+    for name, deg in roll.items():
+        counts, imu_ns, cmd_ns = read_bag(outs[name] / 'smc' / 'bag')
+        # one plant, one controller per bag: each stamp once, commands answer exactly these samples
+        assert imu_ns == [k * 2_000_000 for k in range(501)]
+        assert cmd_ns == imu_ns[:len(cmd_ns)] and len(cmd_ns) >= 500
+        assert counts['/fault/schedule'] == 1
+        log = (outs[name] / 'smc' / 'logs' / 'plant.log').read_text()
+        assert 'done t=1.000 s steps=500' in log
+        from hils.bag_io import load_run
+        run = load_run(outs[name] / 'smc' / 'bag')
+        q0 = run.imu.q_wxyz[0]
+        assert np.degrees(2 * np.arccos(min(1.0, abs(q0[0])))) == pytest.approx(deg, abs=1e-6)
