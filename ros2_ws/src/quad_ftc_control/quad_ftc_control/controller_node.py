@@ -362,14 +362,15 @@ class ControllerNode(Node):
 
 
 def _output_finite(out) -> bool:
-    """Every published field of a ControlOutput is finite (plain-float pass: once per step)."""
-    isfinite = math.isfinite
-    for field in (out.thrust, out.torque, out.e_q_wxyz, out.omega_tilde, out.s, out.lambda_hat,
-                  out.e_omega, out.fault_torque):
-        for v in field:
-            if not isfinite(v):
-                return False
-    return isfinite(out.r)
+    """Every published field of a ControlOutput is finite.
+
+    One sum over all of them (NaN and Inf propagate through it): ~2 us per step instead of ~5 us
+    for an element-wise test. A sum that overflows with finite terms (values near 1e308) also
+    reads as non-finite, which is the conservative side (the safe output goes out instead).
+    """
+    return math.isfinite(sum(out.thrust.tolist()) + sum(out.torque.tolist()) + sum(out.e_q_wxyz.tolist())
+                         + sum(out.omega_tilde.tolist()) + sum(out.s.tolist()) + sum(out.lambda_hat.tolist())
+                         + sum(out.e_omega.tolist()) + sum(out.fault_torque.tolist()) + out.r)
 
 
 def spin_fast(node: ControllerNode, executor, service_period: float = 0.02) -> None:
