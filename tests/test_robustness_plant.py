@@ -128,7 +128,7 @@ def test_plant_clamps_out_of_range_commands_per_rotor(plant_and_peer):
     assert np.all(np.isfinite(plant.plant.q_wxyz)) and np.all(np.isfinite(plant.plant.omega))
 
 
-@pytest.mark.xfail(strict=True, reason='plant_node does not count clamped commands (issue 6 point 4 asks for '
+@pytest.mark.xfail(strict=False, reason='plant_node does not count clamped commands (issue 6 point 4 asks for '
                                        'it): needs a counter, e.g. clamped_cmd, raised in _on_cmd or step()')
 def test_plant_counts_clamped_commands(plant_and_peer):
     plant, peer, ex = plant_and_peer

@@ -114,6 +114,7 @@ CASES = [
 # The plant node (not owned by the robustness work) still lets rcl's own params-file errors through
 # as a Python traceback with exit code 1; the change it needs is the controller's main(): run
 # quad_ftc_fault.ros_conv.check_command_line(argv, 'plant') before rclpy.init and catch RCLError.
+# Marked xfail (not strict, so that the fix does not turn the suite red): drop the marker with it.
 PLANT_PARAMS_FILE_GAP = {'plant-yaml', 'plant-mixed-list'}
 
 
@@ -152,7 +153,7 @@ def results(tmp_path_factory):
 def test_bad_start_is_one_line_error_and_exit_2(results, case_id, node, pattern, request):
     if case_id in PLANT_PARAMS_FILE_GAP:
         request.applymarker(pytest.mark.xfail(reason='plant_node lets rcl params-file errors through as a '
-                                                     'traceback (exit 1); see PLANT_PARAMS_FILE_GAP', strict=True))
+                                                     'traceback (exit 1); see PLANT_PARAMS_FILE_GAP', strict=False))
     proc = results[case_id]
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert proc.returncode == 2, (proc.returncode, proc.stderr[-2000:])
