@@ -440,6 +440,27 @@ def test_signal_mid_stream_leaves_a_complete_bag_with_everything_before_it(tmp_p
     print(f'\n{sig} test: {n_written} messages ({n_before} steps before it), {wall:.1f} s')
 
 
+def test_signal_while_waiting_for_publishers_exits_promptly_with_an_empty_valid_bag(tmp_path):
+    bag = tmp_path / 'bag'
+    rec = start_recorder(bag, '/rec_t4_nobody')
+    try:
+        time.sleep(1.5)  # imported, node up, waiting for publishers (none come)
+        t0 = time.monotonic()
+        rec.signal(signal.SIGINT)
+        rc = rec.reap(timeout=10)
+        took = time.monotonic() - t0
+    finally:
+        rec.kill()
+    assert rc == 0, rec.all
+    assert took < 3.0, took
+    assert 'recorder: ready' not in rec.all
+    assert any(ln.startswith('recorder: wrote 0 messages') for ln in rec.all), rec.all
+    meta = read_metadata(bag)
+    assert meta['message_count'] == 0
+    counts, _types, _ = read_anyreader(bag)
+    assert sum(counts.values()) == 0
+
+
 def test_kill9_loses_at_most_the_last_flush_period(tmp_path):
     ns = '/rec_t3'
     bag = tmp_path / 'bag'

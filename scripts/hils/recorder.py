@@ -344,7 +344,8 @@ class Recorder(Node):
 
     # -- readiness -------------------------------------------------------------------------------
     def setup(self, wait_for: list[str], timeout: float = DEFAULT_WAIT_TIMEOUT,
-              poll: float = 0.02, settle: float = DEFAULT_SETTLE) -> list[str]:
+              poll: float = 0.02, settle: float = DEFAULT_SETTLE,
+              stop_now=lambda: False) -> list[str]:
         """Subscribe to every topic, ``imu`` last; return the waited-for topics never matched.
 
         Each topic is subscribed as soon as a publisher of it is discovered (so its QoS can be
@@ -364,13 +365,13 @@ class Recorder(Node):
                 if not self.subscribed(spec.name) and self.count_publishers(self.full_name(spec)):
                     self.subscribe(spec)
             missing = [n for n in wait_set if self.matched(n) < 1]
-            if not missing or time.monotonic() >= deadline:
+            if not missing or time.monotonic() >= deadline or stop_now():
                 break
             self.spin_once(timeout_sec=poll)
         for spec in others:
             self.subscribe(spec)
         settle_until = time.monotonic() + settle
-        while time.monotonic() < settle_until:
+        while time.monotonic() < settle_until and not stop_now():
             self.spin_once(timeout_sec=min(poll, max(0.0, settle_until - time.monotonic())))
         if missing:
             self.get_logger().warning(
@@ -503,8 +504,10 @@ def main(argv=None) -> int:
             wait_for = [w.strip() for w in args.wait_for.split(',') if w.strip()]
         else:
             wait_for = default_wait_set(args.controller, args.mode)
-        recorder.setup(wait_for, timeout=args.wait_timeout, settle=args.settle)
-        print('recorder: ready', flush=True)
+        recorder.setup(wait_for, timeout=args.wait_timeout, settle=args.settle,
+                       stop_now=lambda: stop['requested'] > 0)
+        if not stop['requested']:
+            print('recorder: ready', flush=True)
         while not stop['requested']:
             recorder.spin_once(timeout_sec=0.05)
         recorder.drain(stop_now=lambda: stop['requested'] > 1)
