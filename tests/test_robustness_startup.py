@@ -43,7 +43,7 @@ CASES = [
     ('ctl-inertia-len', 'controller', params_text('controller', {'inertia': [0.0134, 0.0131]}),
      r'inertia=\[0\.0134, 0\.0131\] must be a list of 3 numbers'),
     ('ctl-limits', 'controller', params_text('controller', {'thrust_min': 9.0}),
-     r'thrust_max=8\.0 is invalid; accepted: > thrust_min >= 0 N'),
+     r'thrust_max=8\.0 is invalid; accepted: > thrust_min = 9\.0 N'),
     ('ctl-qd', 'controller', params_text('controller', {'q_desired_wxyz': [1.0, 0.1, 0.0, 0.0]}),
      r'q_desired_wxyz=\(1\.0, 0\.1, 0\.0, 0\.0\) is invalid; accepted: a unit quaternion'),
     ('ctl-lambda-guard', 'controller', params_text('controller', {'lambda_hat_min': 0.0}),

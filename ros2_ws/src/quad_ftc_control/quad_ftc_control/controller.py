@@ -94,7 +94,8 @@ class ControllerParams:
         need(all(g > 0 for g in self.gamma_s), 'gamma_s', 'three gains > 0')
         need(self.rho0 >= 0, 'rho0', '>= 0 N m')
         need(self.boundary_layer_width > 0, 'boundary_layer_width', '> 0 rad/s')
-        need(0 <= self.thrust_min < self.thrust_max, 'thrust_max', '> thrust_min >= 0 N')
+        need(self.thrust_min >= 0, 'thrust_min', '>= 0 N')
+        need(self.thrust_max > self.thrust_min, 'thrust_max', f'> thrust_min = {self.thrust_min} N')
         need(4 * self.thrust_min <= self.collective_thrust <= 4 * self.thrust_max, 'collective_thrust',
              'within [4 thrust_min, 4 thrust_max] N')
         need(abs(math.sqrt(sum(x * x for x in self.q_desired_wxyz)) - 1) < 1e-6, 'q_desired_wxyz',
