@@ -3,6 +3,7 @@
 import importlib.util
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -91,7 +92,8 @@ def test_analyze_two_controllers_report_metrics_and_figures(tmp_path):
         t, pitch, msgs = synthetic_flight(c)
         bag_io.write_bag(run_dir / c / 'bag', msgs, custom_data={'hils.controller': c})
         truth[c] = (t, pitch)
-    env = dict(**__import__('os').environ, QUAD_FTC_HILS_ENV=str(ROOT))
+    env = dict(os.environ)
+    env['QUAD_FTC_HILS_ENV'] = str(ROOT)  # already in .venv: no bootstrap re-exec
     proc = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'analyze_bag.py'), str(run_dir)],
                           capture_output=True, text=True, env=env, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
