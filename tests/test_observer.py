@@ -147,3 +147,28 @@ def test_closed_form_update_equals_backward_euler_in_xi_solved_with_numpy():
         np.testing.assert_allclose(obs.lambda_hat, lam_ref, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(obs.xi, xi, rtol=1e-9, atol=1e-9)
         omega = omega_next
+
+
+def test_projection_box_bounds_a_bad_sample_and_the_estimate_recovers():
+    """One finite but absurd rate sample (100 rad/s) throws lambda_hat far off; the projection onto
+    [0.05, 2]^4 (which holds every admissible lambda) keeps it bounded, and the torque-level estimate
+    recovers once good samples return."""
+    from quad_ftc_control.observer import ObserverGains
+    L = thrust_map(0.225, 0.25)
+    lam = np.array([1.0, 0.8, 0.9, 1.0])
+    plant = Plant(PlantParams(), FaultSchedule.from_entries(
+        [{'rotor': 2, 'pattern': 'loe', 'start': 0.0, 'lambda': 0.8},
+         {'rotor': 3, 'pattern': 'loe', 'start': 0.0, 'lambda': 0.9}]))
+    obs = IIObserver(np.array(plant.params.inertia), L, ObserverGains(lambda_min=0.05, lambda_max=2.0))
+    obs.reset(plant.omega)
+    u = persistently_exciting(lam)
+    worst = []
+    for k in range(1500):
+        f = u(k * H)
+        plant.step(f, H)
+        omega = plant.omega + (np.array([100.0, 0.0, 0.0]) if k == 500 else 0.0)
+        obs.update(omega, H, f)
+        assert np.all(obs.lambda_hat >= 0.05) and np.all(obs.lambda_hat <= 2.0)
+        worst.append(np.linalg.norm(obs.fault_torque(f) - L @ (f * lam)))
+    assert max(worst[500:503]) > 0.1                     # the outlier did hit the estimate
+    assert worst[-1] < 1e-3                              # and it came back

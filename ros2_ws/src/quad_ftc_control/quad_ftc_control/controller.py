@@ -66,8 +66,9 @@ class ControllerParams:
     actuator_time_constant: float = 0.0             # model rotor lag (spin-up) for 'actuator_model' [s]
     actuator_time_constant_down: float = -1.0       # model spin-down lag [s]; < 0 = same as spin-up
     actuator_delay_steps: int = 0                   # model transport delay, control periods
-    lambda_hat_min: float = 0.05                    # allocation guard: lambda_hat clipped to
-    lambda_hat_max: float = 2.0                     #   [min, max] before dividing by it
+    lambda_hat_min: float = 0.05                    # projection box of the observer's lambda_hat
+    lambda_hat_max: float = 2.0                     #   (it holds every admissible lambda in (0, 1]);
+                                                    #   also guards the allocation's division
 
     @classmethod
     def from_mapping(cls, mapping: Mapping[str, Any]) -> 'ControllerParams':
@@ -183,7 +184,8 @@ class AttitudeController:
         self.use_observer = params.controller == 'iifc'
         self.observer = IIObserver(self.inertia, self.L, ObserverGains(
             params.observer_gamma, params.observer_c, params.observer_p, params.observer_m,
-            params.observer_r0, params.observer_r_max, params.observer_null_leakage))
+            params.observer_r0, params.observer_r_max, params.observer_null_leakage,
+            params.lambda_hat_min, params.lambda_hat_max))
         self._last: ControlOutput | None = None
         self.actuator_model = ActuatorModel(params) if params.observer_regressor == 'actuator_model' else None
 

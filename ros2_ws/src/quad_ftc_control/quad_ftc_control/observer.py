@@ -67,6 +67,8 @@ class ObserverGains(NamedTuple):
     r_max: float = 1e6    # practical cap on r (never reached with Delta = 0)
     null_leakage: float = 0.0   # leakage of lambda_hat toward 1 along the unobservable direction [1/s];
                                 # 0 = the paper's observer (see docs/observer.md, section 6)
+    lambda_min: float = -math.inf   # projection box for lambda_hat; any box holding every admissible
+    lambda_max: float = math.inf    # lambda (0 < lambda <= 1) is non-expansive toward the true lambda
 
 
 class IIObserver:
@@ -152,6 +154,11 @@ class IIObserver:
         m12 = _dot4(P[1], P[2])
         y0, y1, y2 = _solve_sym3(m00, m01, m02, m11, m12, m22, Pv)
         lam = [v[i] - (P[0][i] * y0 + P[1][i] * y1 + P[2][i] * y2) for i in range(4)]
+        # projection onto [lambda_min, lambda_max]^4: the box holds the true lambda, so clipping never
+        # moves lambda_hat away from it (||z|| of eq. 45 still never grows); it bounds what one bad
+        # sample can do and lets the estimate come back
+        lo, hi = g.lambda_min, g.lambda_max
+        lam = [min(max(x, lo), hi) for x in lam]
         self._phi = np.array(P)
         self._omega_list = wn
         self._omega = np.array(wn)
