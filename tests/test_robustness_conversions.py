@@ -18,7 +18,8 @@ bounded = st.floats(-1e6, 1e6, allow_nan=False)
 stamps_ns = st.integers(0, (2**31 - 1) * NS + NS - 1)           # builtin_interfaces/Time, sec >= 0
 quat = st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4).filter(lambda v: sum(x * x for x in v) > 1e-6)
 ROTORS = ['rotor_1', 'rotor_2', 'rotor_3', 'rotor_4']
-SETTINGS = settings(max_examples=100, deadline=None)
+# derandomize: CI runs the same examples every time (a property failure is then reproducible)
+SETTINGS = settings(max_examples=100, deadline=None, derandomize=True)
 
 
 def wire(msg):
@@ -64,7 +65,8 @@ def test_stamp_conversions_are_exact_integer_nanoseconds(ns):
     for mod in (ctl, sim, fault):
         assert mod.ns_from_stamp(stamp) == ns
         assert mod.sec_from_stamp(stamp) == stamp.sec + stamp.nanosec * 1e-9
-    assert abs(sim.ns_from_sec(ns * 1e-9) - ns) <= max(1, ns * 2e-16)
+    # ns * 1e-9 and back: two float64 roundings (and 1e-9 is not exact), <= 3 ulp relative
+    assert abs(sim.ns_from_sec(ns * 1e-9) - ns) <= max(1, ns * 4e-16)
 
 
 # ----- controller input: imu_checked ----------------------------------------------------------------

@@ -308,7 +308,8 @@ imu_sequences = st.lists(st.tuples(
     min_size=1, max_size=40)
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=60, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(seq=imu_sequences, mode=st.sampled_from(['iifc', 'smc']), tight=st.booleans())
 def test_no_nan_reaches_a_published_message_for_extreme_finite_input(ros_context, seq, mode, tight):
     """Any finite imu sequence (rates up to the limit and beyond, up to 1.8e308; gaps of 1 ns to
