@@ -155,8 +155,44 @@ def load_scenario(name_or_path: str) -> dict:
     return doc
 
 
+CLOCK_RATE = 100.0   # /clock rate [Hz] the launcher asks of the plant (see node_parameters)
+
+
+def profile_value(scenario: dict, node: str, name: str, default):
+    """Effective value of parameter ``name`` for ``node``: the scenario's override, else the last
+    of its profile files (``params_files``) that sets it, else ``default`` (the node's own)."""
+    overrides = scenario['nodes'].get(node) or {}
+    if name in overrides:
+        return overrides[name]
+    value = default
+    for f in scenario.get('params_files', {}).get(node, []):
+        try:
+            doc = yaml.safe_load(Path(f).read_text()) or {}
+        except (OSError, yaml.YAMLError):
+            continue
+        for entry in doc.values():
+            params = (entry or {}).get('ros__parameters', {}) if isinstance(entry, dict) else {}
+            if name in params:
+                value = params[name]
+    return value
+
+
 def node_parameters(scenario: dict, controller: str, realtime: bool, recording: bool) -> dict:
-    """``{node_name: ros__parameters dict}`` for one run."""
+    """``{node_name: ros__parameters dict}`` for one run.
+
+    Besides the scenario's overrides:
+
+    * plant ``clock_every``: ``/clock`` at about ``CLOCK_RATE`` (100 Hz), not every control step,
+      unless the scenario sets it. Nothing needs it faster: control, the bag's analysis and the
+      equivalence use the header stamps (t_k), the injector's 50 Hz truth timer and the 1 Hz
+      diagnostics timers fire on it, and every sim-time node wakes up for each tick (at 500 Hz the
+      injector alone burnt ~0.45 ms of CPU per control step on it). The bag's log times (the
+      recorder's sim-time receive time) are then 10 ms steps.
+    * real time (``realtime``): the plant applies each command one control period after the sample
+      it answers (see plant_node), so the controller gets ``observer_regressor: actuator_model``
+      and one more ``actuator_delay_steps`` than its profile has (time constants unchanged), unless
+      the scenario sets ``observer_regressor`` itself.
+    """
     nodes = scenario['nodes']
     plant = dict(nodes.get('plant') or {})
     plant['duration'] = float(scenario['duration'])
@@ -164,8 +200,14 @@ def node_parameters(scenario: dict, controller: str, realtime: bool, recording: 
     plant['time_mode'] = 'realtime' if realtime else 'lockstep'
     plant['min_imu_subscribers'] = 2 if recording else 1
     plant.setdefault('startup_timeout_s', float(scenario['startup_timeout']))
+    if 'clock_every' not in plant:
+        rate = float(profile_value(scenario, 'plant', 'control_rate', 500.0))
+        plant['clock_every'] = max(1, int(round(rate / CLOCK_RATE)))
     ctl = dict(nodes.get('controller') or {})
     ctl['controller'] = controller
+    if realtime and 'observer_regressor' not in ctl:
+        ctl['observer_regressor'] = 'actuator_model'
+        ctl['actuator_delay_steps'] = int(profile_value(scenario, 'controller', 'actuator_delay_steps', 0)) + 1
     inj = dict(nodes.get('injector') or {})
     if 'fault_schedule' in scenario:
         inj['schedule_yaml'] = yaml.safe_dump(scenario['fault_schedule'], sort_keys=False)

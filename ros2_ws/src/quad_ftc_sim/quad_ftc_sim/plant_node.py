@@ -4,19 +4,32 @@ Thin wrapper around :class:`quad_ftc_sim.plant.Plant`: reads parameters, convert
 the core, publishes. Two time modes (parameter ``time_mode``):
 
 ``lockstep`` (default)
-    The plant owns ``/clock``. Step k: publish ``/clock`` = t_k, ``imu`` stamped t_k and
-    ``rotors/state``; wait for the ``rotors/thrust_cmd`` whose ``header.stamp`` equals t_k; then
-    ``plant.step(cmd, 1 / control_rate)``. A run is deterministic and as fast as the round trip
-    allows. If no answer comes within ``lockstep_resend_s`` the same IMU sample is re-published (the
-    controller answers a repeated stamp with its cached command); after ``lockstep_timeout_s`` the
-    node exits with an error naming the missing peer.
+    The plant owns ``/clock``. Step k: publish ``imu`` stamped t_k (first: it is the critical path),
+    then ``/clock`` = t_k (every ``clock_every``-th step) and ``rotors/state`` (every
+    ``state_every``-th step) while the controller computes; wait for the ``rotors/thrust_cmd``
+    whose ``header.stamp`` equals t_k; then ``plant.step(cmd, 1 / control_rate)``. A run is
+    deterministic and as fast as the round trip allows. If no answer comes within
+    ``lockstep_resend_s`` the same IMU sample is re-published (the controller answers a repeated
+    stamp with its cached command); after ``lockstep_timeout_s`` the node exits with an error
+    naming the missing peer.
 ``realtime``
-    Wall-clock deadlines at ``plant_rate``; plant time is locked to the wall clock (late ticks catch up
-    with several sub-steps), IMU published once per control period, the latest valid command held
-    (zero-order hold; the initial command is ``initial_rotor_thrust`` on every rotor). The plant
-    still publishes ``/clock`` (its time, now advancing at the wall rate) and stamps with it, so
-    the fault schedule, the injector's truth, the controller and the bag share one time origin
-    (the run's start) in both modes.
+    A periodic task at ``control_rate`` on absolute wall deadlines D_k = t0 + k / control_rate,
+    the way a real-time executive runs it. At D_k the plant integrates the control period just
+    ended (its ``plant_rate`` sub-steps, with the command latched at D_{k-1}), latches the command
+    for the period starting now, and publishes ``imu`` sample k. The latch rule: **the command
+    answering sample k-1 (stamp t_{k-1}) is applied over [t_k, t_{k+1}) if the plant has received
+    it by D_k; otherwise the previous command is held and a missed deadline is counted** (a late
+    answer is never applied). So every command acts exactly one control period after the sample it
+    answers (one sample of transport delay, on top of the profile's ``command_delay_steps``), which
+    the controller models (``observer_regressor: actuator_model`` with one more
+    ``actuator_delay_steps``; the launcher passes that in real-time runs). Without misses the flight
+    is the lockstep flight with ``command_delay_steps + 1``. Before the first answer every rotor
+    holds ``initial_rotor_thrust``. A wake-up later than a whole period integrates and publishes
+    every overdue sample at once (``late_ticks``). The plant still publishes ``/clock`` (plant
+    time, advancing at the wall rate) and stamps with it, so the fault schedule, the injector's
+    truth, the controller and the bag share one time origin (the run's start) in both modes. At
+    the end it logs ``realtime stats {json}``: achieved rates, tick lateness, command period
+    jitter, IMU-to-command latency, missed deadlines.
 
 Both modes first wait (up to ``startup_timeout_s``) for the fault schedule on ``fault/schedule``
 (if ``wait_for_fault_schedule``) and for matching: ``imu`` subscribers >= ``min_imu_subscribers``
@@ -26,6 +39,7 @@ exits 0.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import sys
 import time
@@ -64,6 +78,8 @@ NODE_DEFAULTS = {
     'startup_timeout_s': 60.0,        # give up waiting for schedule / matching [s]
     'frame_id': 'base_link',          # Imu header.frame_id (body frame, FLU)
     'progress_period': 1.0,           # log sim time every this many sim seconds (0 = never)
+    'clock_every': 1,                 # publish /clock every n-th control step (1 = every step)
+    'state_every': 1,                 # publish rotors/state every n-th control step
 }
 # Parameters every rclpy node may receive from the command line / launcher.
 _ALWAYS_ACCEPTED = {'use_sim_time', 'start_type_description_service'}
@@ -182,10 +198,14 @@ class PlantNode(Node):
         self._state = ros_conv.make_rotor_state()
         self._clock_msg = Clock()
 
+        self._clock_every = self.cfg['clock_every']
+        self._state_every = self.cfg['state_every']
+
         # command bookkeeping
         self._expect_ns: int | None = None   # lockstep: stamp of the IMU sample awaiting its answer
-        self._cmd = np.full(4, p.initial_rotor_thrust)
+        self._cmd = [float(p.initial_rotor_thrust)] * 4   # last accepted command [N] (plain floats)
         self._cmd_ns = -1                    # stamp of the last accepted command
+        self._last_sample_ns = -1            # realtime: stamp of the last published sample
         self.counters = {'rejected_cmd': 0, 'stale_cmd': 0, 'future_cmd': 0, 'imu_resent': 0,
                          'schedules': 0}
         self.schedule: FaultSchedule | None = None
@@ -194,6 +214,9 @@ class PlantNode(Node):
         self.steps = 0
         self._rt_t0: float | None = None
         self.latencies: list[float] = []       # realtime: IMU stamp -> command reception [s]
+        self.cmd_wall: list[float] = []        # realtime: wall time of each accepted command [s]
+        self.tick_late: list[float] = []       # realtime: publish time of sample k - D_k [s]
+        self.rt_stats: dict | None = None      # realtime: the summary logged at the end
         self.wait_s = 0.0                        # lockstep: wall time spent waiting for commands [s]
         self._next_progress = self.cfg['progress_period']
 
@@ -218,6 +241,10 @@ class PlantNode(Node):
         v = cfg['min_imu_subscribers']
         if isinstance(v, bool) or not isinstance(v, int) or v < 0:
             bad('min_imu_subscribers', 'an integer >= 0')
+        for name in ('clock_every', 'state_every'):
+            v = cfg[name]
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                bad(name, 'an integer >= 1 (1 = every control step)')
         if not isinstance(cfg['wait_for_fault_schedule'], bool):
             bad('wait_for_fault_schedule', 'true or false')
         if not isinstance(cfg['frame_id'], str) or not cfg['frame_id']:
@@ -239,47 +266,64 @@ class PlantNode(Node):
                                f'transitions at {schedule.transition_times()} s')
 
     def _on_cmd(self, msg: JointState) -> None:
-        ns = ros_conv.ns_from_stamp(msg.header.stamp)
+        # hot path of both modes: plain floats, no numpy, nothing beyond the checks
+        stamp = msg.header.stamp
+        ns = stamp.sec * 1_000_000_000 + stamp.nanosec
         try:
-            cmd = ros_conv.thrust_from_joint_state(msg)
+            cmd = ros_conv.thrust_list_from_joint_state(msg)
         except ValueError as exc:
             self._reject('rejected_cmd', f'rejected thrust_cmd: {exc}')
             return
-        if not np.all(np.isfinite(cmd)):
+        isfinite = math.isfinite
+        if not (isfinite(cmd[0]) and isfinite(cmd[1]) and isfinite(cmd[2]) and isfinite(cmd[3])):
             self._reject('rejected_cmd', 'rejected thrust_cmd: non-finite thrust')
             return
-        if self._expect_ns is not None:          # lockstep: only the answer to the pending sample
-            if ns == self._expect_ns:
+        expect = self._expect_ns
+        if expect is not None:                   # lockstep: only the answer to the pending sample
+            if ns == expect:
                 self._cmd = cmd
                 self._cmd_ns = ns
-            elif ns < self._expect_ns:
+            elif ns < expect:
                 self.counters['stale_cmd'] += 1  # e.g. the second answer to a re-sent sample
             else:
                 self._reject('future_cmd', f'rejected thrust_cmd stamped {ns} ns, ahead of the '
-                                           f'pending sample {self._expect_ns} ns')
-        elif ns >= self._cmd_ns:                 # realtime: latest command wins (ZOH)
+                                           f'pending sample {expect} ns')
+        elif ns > self._last_sample_ns:          # realtime: no sample with that stamp went out
+            self._reject('future_cmd', f'rejected thrust_cmd stamped {ns} ns, ahead of the last '
+                                       f'sample {self._last_sample_ns} ns')
+        elif ns > self._cmd_ns:                  # realtime: the newest answer (latched at a deadline)
             self._cmd = cmd
             self._cmd_ns = ns
             if self._rt_t0 is not None:          # sample-to-command latency [s] (plant time)
-                self.latencies.append(time.monotonic() - self._rt_t0 - ns * 1e-9)
+                now = time.monotonic()
+                self.cmd_wall.append(now)
+                self.latencies.append(now - self._rt_t0 - ns * 1e-9)
         else:
-            self.counters['stale_cmd'] += 1
+            self.counters['stale_cmd'] += 1      # repeated or older answer
 
     def _reject(self, key: str, text: str) -> None:
         self.counters[key] += 1
         self.get_logger().warning(text, throttle_duration_sec=1.0)
 
     # ----- publishing -------------------------------------------------------------------------
-    def _publish_sample(self, t_ns: int) -> None:
-        """Publish /clock (lockstep), imu and rotors/state for the current plant state at t_ns."""
-        # imu first: the controller answers it while /clock and rotors/state are still going out
+    def _publish_sample(self, t_ns: int, k: int) -> None:
+        """Publish imu, then /clock and rotors/state (when due), for the plant state at t_ns (step k)."""
+        self._publish_imu(t_ns)
+        self._publish_aux(t_ns, k)
+
+    def _publish_imu(self, t_ns: int) -> None:
+        # the critical path: the controller answers this while the rest is still going out
         sample = self.plant.measure(self.control_period)
         ros_conv.fill_imu(self._imu, t_ns, sample.q_wxyz, sample.omega)
         self._pub_imu.publish(self._imu)
-        ros_conv.stamp_from_ns(t_ns, self._clock_msg.clock)
-        self._pub_clock.publish(self._clock_msg)
-        ros_conv.fill_rotor_state(self._state, t_ns, self.plant.rotor_speed, self.plant.rotor_thrust)
-        self._pub_state.publish(self._state)
+
+    def _publish_aux(self, t_ns: int, k: int) -> None:
+        if k % self._clock_every == 0:
+            ros_conv.stamp_from_ns(t_ns, self._clock_msg.clock)
+            self._pub_clock.publish(self._clock_msg)
+        if k % self._state_every == 0:
+            ros_conv.fill_rotor_state(self._state, t_ns, self.plant.rotor_speed, self.plant.rotor_thrust)
+            self._pub_state.publish(self._state)
 
     def publish_diagnostics(self, t_ns: int) -> None:
         msg = DiagnosticArray()
@@ -349,10 +393,14 @@ class PlantNode(Node):
         next_service = wall0 + 0.05
         steps0 = self.steps
         monotonic = time.monotonic
+        publish_imu = self._publish_imu
+        publish_aux = self._publish_aux
         while max_steps is None or self.steps - steps0 < max_steps:
-            t_ns = self.steps * period_ns
+            k = self.steps
+            t_ns = k * period_ns
             self._expect_ns = t_ns
-            self._publish_sample(t_ns)
+            publish_imu(t_ns)
+            publish_aux(t_ns, k)
             if duration > 0 and t_ns * 1e-9 >= duration - 1e-9:
                 self._finish(t_ns, monotonic() - wall0, self.steps - steps0)
                 break
@@ -399,7 +447,8 @@ class PlantNode(Node):
             self.get_logger().info(
                 f'command latency (IMU stamp -> command received) over {lat.size} commands: p50 '
                 f'{np.percentile(lat, 50):.3f} ms, p99 {np.percentile(lat, 99):.3f} ms, max {lat.max():.3f} ms; '
-                f'late plant ticks: {self.counters.get("late_ticks", 0)}')
+                f'missed deadlines: {self.counters.get("missed_deadlines", 0)}, '
+                f'late ticks: {self.counters.get("late_ticks", 0)}')
         if self.cfg['time_mode'] == 'lockstep' and steps > 0:
             self.get_logger().info(
                 f'lockstep: {1e6 * self.wait_s / steps:.0f} us per step waiting for the command (publish -> '
@@ -413,51 +462,105 @@ class PlantNode(Node):
     def run_realtime(self, executor, fast: bool = False) -> None:
         """Run with plant time locked to the wall clock until ``duration`` (forever if 0).
 
-        Sub-step n is integrated once the wall clock passes t0 + n / plant_rate (absolute
-        deadlines: no drift; a late wake-up integrates every sub-step due, open-loop with the
-        held command, and counts a ``late_ticks``). Between deadlines the node waits for
-        commands, which take effect at the next sub-step (zero-order hold). With ``fast`` (peers
-        in other processes) the wait is a :class:`SubscriptionWaiter` on ``rotors/thrust_cmd``
-        and the executor services the rest about every 50 ms; otherwise ``executor.spin_once``.
+        A periodic task on absolute deadlines D_k = t0 + k * T (T = 1 / control_rate; no drift).
+        At D_k: integrate [t_{k-1}, t_k) with the latched command (``plant_rate`` sub-steps), latch
+        the command for [t_k, t_{k+1}) -- the answer to sample k-1 if it has been received, else
+        hold the previous one and count ``missed_deadlines`` -- and publish sample k. Between
+        deadlines the node takes commands (through a :class:`SubscriptionWaiter` with ``fast``,
+        peers in other processes; else ``executor.spin_once``) and services the executor about
+        every 50 ms. A wake-up more than a period late handles every overdue deadline at once
+        (each of those samples misses its answer) and counts ``late_ticks``.
         """
         waiter = SubscriptionWaiter(self.context, self._sub_cmd) if fast else None
         if waiter is not None and not waiter.available:
             waiter = None
-        rate = self.params.plant_rate
-        dt = 1.0 / rate
-        per_control = self.plant.substeps_for(self.control_period)
+        T = self.control_period
+        period_ns = self.period_ns
+        substeps = self.plant.substeps_for(T)
         duration = self.cfg['duration']
+        last_k = int(round(duration / T)) if duration > 0 else None
         monotonic = time.monotonic
-        n = 0
+        counters = self.counters
+        counters.setdefault('missed_deadlines', 0)
+        counters.setdefault('late_ticks', 0)
+        tick_late = self.tick_late
+        applied = list(self._cmd)            # command acting over the current period
+        self._expect_ns = None
+        k = 0
         t0 = monotonic()
         self._rt_t0 = t0
+        self._last_sample_ns = 0
+        self._publish_sample(0, 0)
+        tick_late.append(0.0)
         next_service = t0 + 0.05
-        self._publish_sample(0)
+        answered = 0
         while True:
-            now = monotonic()
-            due = int((now - t0) * rate)
-            if due - n > 1:
-                self.counters['late_ticks'] = self.counters.get('late_ticks', 0) + 1
-            while n < due:
-                self.plant.step(self._cmd, dt)
-                n += 1
-                if n % per_control == 0:
-                    self.steps += 1
-                    t = self.steps * self.control_period
-                    self._publish_sample(self.steps * self.period_ns)   # plant time, as /clock
-                    self._progress(t)
-                    if duration > 0 and t >= duration - 1e-9:
-                        self._finish(ros_conv.ns_from_sec(t), monotonic() - t0, self.steps)
-                        return
-            timeout = t0 + (n + 1) * dt - monotonic()
-            if timeout > 0:
+            deadline = t0 + (k + 1) * T
+            while True:                      # take commands until the next deadline
+                remaining = deadline - monotonic()
+                if remaining <= 0.0:
+                    break
                 if waiter is not None:
-                    waiter.wait_and_take(int(timeout * 1e9))
+                    waiter.wait_and_take(int(remaining * 1e9))
                 else:
-                    executor.spin_once(timeout_sec=timeout)
-            if waiter is not None and now >= next_service:
+                    executor.spin_once(timeout_sec=remaining)
+            woke = monotonic()
+            due = int((woke - t0) / T)
+            if due - k > 1:
+                counters['late_ticks'] += 1
+            while k < due:
+                self.plant.step(applied, T)          # [t_k, t_{k+1}) with the command latched at D_k
+                k += 1
+                if self._cmd_ns == (k - 1) * period_ns:
+                    applied = self._cmd              # the answer to sample k-1, in time
+                    answered += 1
+                else:
+                    counters['missed_deadlines'] += 1
+                t_ns = k * period_ns
+                self.steps = k
+                self._last_sample_ns = t_ns
+                self._publish_imu(t_ns)
+                tick_late.append(woke - (t0 + k * T))
+                self._publish_aux(t_ns, k)
+                self._progress(k * T)
+                if last_k is not None and k >= last_k:
+                    self._finish_realtime(t0, k, substeps, answered)
+                    self._finish(t_ns, monotonic() - t0, k)
+                    return
+            now = monotonic()
+            if now >= next_service:
                 executor.spin_once(timeout_sec=0)
                 next_service = now + 0.05
+
+    def _finish_realtime(self, t0: float, k: int, substeps: int, answered: int) -> None:
+        """Compute and log the real-time statistics (``rt_stats``) of a run that published k+1 samples."""
+        T = self.control_period
+        wall = k * T + self.tick_late[-1]          # t0 -> the wake-up for the last sample [s]
+        late = np.asarray(self.tick_late) * 1e6
+        lat = np.asarray(self.latencies) * 1e6
+        arr = np.diff(np.asarray(self.cmd_wall)) * 1e6 if len(self.cmd_wall) > 1 else np.zeros(0)
+        jitter = np.abs(arr - T * 1e6)
+
+        def stats(x):
+            if x.size == 0:
+                return None
+            return {'p50': float(np.percentile(x, 50)), 'p99': float(np.percentile(x, 99)),
+                    'max': float(x.max()), 'n': int(x.size)}
+
+        self.rt_stats = {
+            'wall_s': wall, 'samples': k + 1, 'steps': k,
+            'plant_rate_hz': k * substeps / wall if wall else None,
+            'imu_rate_hz': k / wall if wall else None,
+            'control_rate_hz': (len(self.cmd_wall) - 1) / (self.cmd_wall[-1] - self.cmd_wall[0])
+            if len(self.cmd_wall) > 1 else None,
+            'commands_received': len(self.cmd_wall), 'commands_applied': answered,
+            'missed_deadlines': self.counters['missed_deadlines'],
+            'late_ticks': self.counters['late_ticks'],
+            'tick_lateness_us': stats(late[1:]),        # wake-up for sample k - D_k
+            'command_period_jitter_us': stats(jitter),  # |inter-arrival of commands - T|
+            'imu_to_command_latency_us': stats(lat),    # stamp (plant time) -> reception
+        }
+        self.get_logger().info('realtime stats ' + json.dumps(self.rt_stats, separators=(',', ':')))
 
 
 def run(node: PlantNode, executor) -> int:

@@ -92,6 +92,23 @@ def fill_rotor_state(msg: JointState, t_ns: int, speed: Sequence[float],
     return msg
 
 
+_ROTOR_NAME_LIST = list(ROTOR_NAMES)
+
+
+def thrust_list_from_joint_state(msg: JointState) -> list:
+    """rotors/thrust_cmd -> thrust [N] as a list of 4 floats ordered rotor_1..rotor_4.
+
+    The hot path of the plant node: plain floats, no numpy, when the message is in the usual
+    layout (four efforts, names absent or exactly rotor_1..rotor_4); anything else goes through
+    :func:`thrust_from_joint_state` (any name order, ValueError on a malformed message).
+    """
+    effort = msg.effort
+    names = msg.name
+    if len(effort) == 4 and (not names or names == _ROTOR_NAME_LIST):
+        return [float(effort[0]), float(effort[1]), float(effort[2]), float(effort[3])]
+    return thrust_from_joint_state(msg).tolist()
+
+
 def thrust_from_joint_state(msg: JointState) -> np.ndarray:
     """rotors/thrust_cmd -> thrust [N] ordered rotor_1..rotor_4.
 
