@@ -18,3 +18,12 @@ nodes:
     omega_desired: [0.0, 0.0, 0.0]
   injector:
     publish_rate: 50.0
+# Both plant profiles, each controller on each (issue: rig realism): bags in <out>/<variant>/<controller>/
+# and one report with four columns beside the paper's Table 1 (<out>/report/report.md).
+variants:
+  ideal: {}                                      # plant.yaml: no lag, no noise, no delay
+  rig:                                           # lag, delay, IMU noise and bias, CoG torque (sourced values)
+    seed: 1
+    params_files:
+      plant: [plant_rig.yaml]
+      controller: [controller_rig.yaml]

@@ -41,7 +41,22 @@ from hils import metrics as M  # noqa: E402
 from hils.bag_io import Run, load_run  # noqa: E402
 
 CONTROLLER_LABEL = {'iifc': 'IIFC, proposed', 'smc': 'standard SMC'}
-COLORS = {'iifc': 'tab:blue', 'smc': 'tab:red'}
+COLORS = {'iifc': 'tab:blue', 'smc': 'tab:red', 'iifc-rig': 'tab:cyan', 'smc-rig': 'tab:orange'}
+
+
+def _base(key: str) -> str:
+    """Controller of a run key: ``iifc`` for ``iifc`` and for ``iifc-rig`` (a scenario variant)."""
+    return key.split('-', 1)[0]
+
+
+def _label(key: str) -> str:
+    base, _, variant = key.partition('-')
+    label = CONTROLLER_LABEL.get(base, base)
+    return f'{label} [{variant}]' if variant else label
+
+
+def _color(key: str, default=None):
+    return COLORS.get(key, COLORS.get(_base(key), default))
 
 
 # -- finding bags ----------------------------------------------------------------------------------
@@ -53,11 +68,20 @@ def find_bags(paths) -> list[Path]:
             out.append(p)
             continue
         subs = sorted(q.parent for q in p.glob('*/bag/*.mcap')) or \
+            sorted(q.parent for q in p.glob('*/*/bag/*.mcap')) or \
             sorted(q.parent for q in p.glob('*/*.mcap'))
         if not subs:
             raise FileNotFoundError(f'{p}: not a bag and no <controller>/bag inside')
         out.extend(subs)
     return out
+
+
+def _variant_of(bag: Path) -> str | None:
+    """``rig`` for ``<run>/rig/<controller>/bag`` (a scenario with variants), else None."""
+    b = bag if bag.is_dir() else bag.parent
+    if b.name == 'bag' and b.parent.name in CONTROLLER_LABEL and (b.parent.parent.parent / 'summary.json').exists():
+        return b.parent.parent.name
+    return None
 
 
 def default_out(bags: list[Path]) -> Path:
@@ -206,18 +230,18 @@ def _save(fig, path: Path, plt) -> str:
 def figures_for_run(run: Run, res: dict, out: Path) -> dict[str, str]:
     plt = _plt()
     c = run.controller or 'run'
-    label = CONTROLLER_LABEL.get(c, c)
+    label = _label(c)
     faults = res['fault_times']
     a = res['_arrays']
     figs: dict[str, str] = {}
-    smc = c == 'smc'
+    smc = _base(c) == 'smc'
 
     def multi(key, fignum, title, t, data, names, ylabels, extra=None):
         if len(t) == 0:
             return
         fig, axes = _panels(plt, len(names), f'Fig. {fignum} ({label}): {title}')
         for i, ax in enumerate(axes):
-            ax.plot(t, data[:, i], lw=0.8, color=COLORS.get(c, 'k'), label=names[i])
+            ax.plot(t, data[:, i], lw=0.8, color=_color(c, 'k'), label=names[i])
             if extra is not None:
                 extra(ax, i)
             _mark_faults(ax, faults)
@@ -294,7 +318,7 @@ def overlay_figures(results: dict, runs: dict, out: Path) -> dict[str, str]:
             any_data = True
             for i, ax in enumerate(axes):
                 ax.plot(t, data[:, i] if data.ndim > 1 else data, lw=0.8,
-                        color=COLORS.get(c), label=CONTROLLER_LABEL.get(c, c))
+                        color=_color(c), label=_label(c))
         if not any_data:
             plt.close(fig)
             return
@@ -335,7 +359,7 @@ def _f(x, spec: str) -> str:
 
 
 def _paper_text(c, row_name):
-    p = M.PAPER_TABLE1.get(c, {})
+    p = M.PAPER_TABLE1.get(_base(c), {})
     return p[row_name][2] if row_name in p else '–'
 
 
@@ -344,7 +368,7 @@ def write_report(results: dict, figs: dict, out: Path, band: float, horizon: flo
     lines = ['# Table 1 reproduction: attitude control under actuator faults', '']
     for c in ctrls:
         r = results[c]
-        lines.append(f"- **{CONTROLLER_LABEL.get(c, c)}**: `{r['bag']}`; "
+        lines.append(f"- **{_label(c)}**: `{r['bag']}`; "
                      f"faults at {', '.join(f'{x:g} s' for x in r['fault_times']) or 'none'} "
                      f"(from `fault/schedule`); data {r['t_start_s']}–{r['t_end_s']} s; "
                      f"error from {r['attitude_error_source']}"
@@ -352,7 +376,7 @@ def write_report(results: dict, figs: dict, out: Path, band: float, horizon: flo
     lines += ['', '## Table 1', '']
     header = ['Row']
     for c in ctrls:
-        header += [f'{CONTROLLER_LABEL.get(c, c)}: this run', f'{CONTROLLER_LABEL.get(c, c)}: paper']
+        header += [f'{_label(c)}: this run', f'{_label(c)}: paper']
     lines.append('| ' + ' | '.join(header) + ' |')
     lines.append('|' + '---|' * len(header))
     names = []
@@ -368,7 +392,7 @@ def write_report(results: dict, figs: dict, out: Path, band: float, horizon: flo
         lines.append('| ' + ' | '.join(cells) + ' |')
     lines += ['', '### Details per fault', '']
     for c in ctrls:
-        lines.append(f'**{CONTROLLER_LABEL.get(c, c)}**')
+        lines.append(f'**{_label(c)}**')
         lines.append('')
         for row in results[c]['table1']:
             d = row['detail']
@@ -407,7 +431,7 @@ def write_report(results: dict, figs: dict, out: Path, band: float, horizon: flo
     for c in ctrls:
         r = results[c]
         counts = ', '.join(f'{k} {v}' for k, v in r['message_counts'].items())
-        lines.append(f"- {CONTROLLER_LABEL.get(c, c)}: {sum(r['message_counts'].values())} "
+        lines.append(f"- {_label(c)}: {sum(r['message_counts'].values())} "
                      f"messages ({counts}); recorder sequence gaps: "
                      f"{r['recorder_sequence_gaps'] or 'not recorded'}")
         for wmsg in r['warnings']:
@@ -435,10 +459,13 @@ def analyze(bag_paths, out: Path | None = None, band: float = M.DEFAULT_BAND,
     for b in bags:
         run = load_run(b)
         key = run.controller or Path(b).parent.name or 'run'
+        variant = _variant_of(Path(b))
+        if variant:
+            key = f'{key}-{variant}'
         base, k = key, 2
         while key in results:
             key, k = f'{base}_{k}', k + 1
-        run.controller = run.controller or key
+        run.controller = key if variant else (run.controller or key)
         runs[key] = run
         results[key] = analyze_run(run, band, horizon)
     figs = {}

@@ -40,6 +40,7 @@ from __future__ import annotations
 import argparse
 import collections
 import datetime as _dt
+import copy
 import json
 import math
 import os
@@ -65,7 +66,9 @@ NODES = (  # (name, package, executable); started in this order (the plant last)
     ('plant', 'quad_ftc_sim', 'plant_node'),
 )
 SCENARIO_KEYS = {'description', 'duration', 'seed', 'controllers', 'record', 'fault_schedule',
-                 'fault_schedule_file', 'nodes', 'params_files', 'startup_timeout'}
+                 'fault_schedule_file', 'nodes', 'params_files', 'startup_timeout', 'variants'}
+# A variant (e.g. a plant profile) replaces these keys of the scenario for its runs.
+VARIANT_KEYS = {'description', 'seed', 'params_files', 'nodes'}
 GRACE_INT = 10.0    # s after SIGINT (the recorder closes its bag) before SIGTERM
 GRACE_TERM = 3.0    # s after SIGTERM before SIGKILL
 _PROGRESS = re.compile(r'progress t=([0-9.eE+-]+) s')
@@ -109,6 +112,47 @@ def scenario_path(name_or_path: str) -> Path:
     return cand
 
 
+def _resolve_params_files(path: Path, params_files) -> dict:
+    """``{node: [file, ...]}`` with each name resolved to an absolute path (the scenario's folder, then
+    the package's installed ``config/``)."""
+    pkg_of = {n: pkg for n, pkg, _ in NODES}
+    if not isinstance(params_files, dict) or set(params_files) - set(pkg_of):
+        raise LaunchError(f'{path}: params_files must map plant/controller/injector to lists of files')
+    resolved = {}
+    for node, files in params_files.items():
+        files = [files] if isinstance(files, str) else list(files or [])
+        out = []
+        for f in files:
+            cands = [Path(f) if Path(f).is_absolute() else path.parent / f,
+                     INSTALL / pkg_of[node] / 'share' / pkg_of[node] / 'config' / f]
+            hit = next((c for c in cands if c.is_file()), None)
+            if hit is None:
+                raise LaunchError(f'{path}: params file {f!r} for {node} not found (looked in '
+                                  f'{", ".join(str(c.parent) for c in cands)})')
+            out.append(str(hit.resolve()))
+        resolved[node] = out
+    return resolved
+
+
+def scenario_variants(scenario: dict) -> list[tuple[str | None, dict]]:
+    """``[(variant name, scenario for it)]``; ``[(None, scenario)]`` without variants. A variant's
+    ``params_files`` and ``seed`` replace the scenario's, its ``nodes`` overrides are merged per node."""
+    variants = scenario.get('variants')
+    if not variants:
+        return [(None, scenario)]
+    out = []
+    for name, v in variants.items():
+        sc = copy.deepcopy({k: val for k, val in scenario.items() if k != 'variants'})
+        if 'params_files' in v:
+            sc['params_files'] = copy.deepcopy(v['params_files'])
+        if 'seed' in v:
+            sc['seed'] = v['seed']
+        for node, over in (v.get('nodes') or {}).items():
+            sc['nodes'][node] = {**(sc['nodes'].get(node) or {}), **(over or {})}
+        out.append((name, sc))
+    return out
+
+
 def load_scenario(name_or_path: str) -> dict:
     """Read and check a scenario YAML; returns it with defaults filled in."""
     path = scenario_path(name_or_path)
@@ -129,24 +173,20 @@ def load_scenario(name_or_path: str) -> dict:
     doc.setdefault('startup_timeout', 60.0)
     if not isinstance(doc['nodes'], dict) or set(doc['nodes']) - {n for n, _, _ in NODES}:
         raise LaunchError(f'{path}: nodes must map plant/controller/injector to parameter overrides')
-    doc.setdefault('params_files', {})
-    pkg_of = {n: pkg for n, pkg, _ in NODES}
-    if not isinstance(doc['params_files'], dict) or set(doc['params_files']) - set(pkg_of):
-        raise LaunchError(f'{path}: params_files must map plant/controller/injector to lists of files')
-    resolved = {}
-    for node, files in doc['params_files'].items():
-        files = [files] if isinstance(files, str) else list(files or [])
-        out = []
-        for f in files:
-            cands = [Path(f) if Path(f).is_absolute() else path.parent / f,
-                     INSTALL / pkg_of[node] / 'share' / pkg_of[node] / 'config' / f]
-            hit = next((c for c in cands if c.is_file()), None)
-            if hit is None:
-                raise LaunchError(f'{path}: params file {f!r} for {node} not found (looked in '
-                                  f'{", ".join(str(c.parent) for c in cands)})')
-            out.append(str(hit.resolve()))
-        resolved[node] = out
-    doc['params_files'] = resolved
+    doc['params_files'] = _resolve_params_files(path, doc.get('params_files', {}))
+    variants = doc.get('variants')
+    if variants is not None:
+        if not isinstance(variants, dict) or not variants:
+            raise LaunchError(f'{path}: variants must map names to {{params_files, nodes, seed, description}}')
+        for vname, v in variants.items():
+            v = {} if v is None else v
+            if not isinstance(v, dict) or set(v) - VARIANT_KEYS:
+                raise LaunchError(f'{path}: variant {vname!r}: accepted keys {sorted(VARIANT_KEYS)}')
+            if 'nodes' in v and (not isinstance(v['nodes'], dict) or set(v['nodes']) - {n for n, _, _ in NODES}):
+                raise LaunchError(f'{path}: variant {vname!r}: nodes must map plant/controller/injector')
+            if 'params_files' in v:
+                v['params_files'] = _resolve_params_files(path, v['params_files'])
+            variants[vname] = v
     if 'fault_schedule_file' in doc:
         f = Path(doc['fault_schedule_file'])
         doc['fault_schedule_file'] = str(f if f.is_absolute() else (path.parent / f).resolve())
@@ -573,6 +613,8 @@ def parse_args(argv):
     ap.add_argument('--seed', type=int, help='plant noise seed (overrides the scenario)')
     ap.add_argument('--duration', type=float, help='sim time [s] (overrides the scenario)')
     ap.add_argument('--no-record', action='store_true', help='do not start the recorder')
+    ap.add_argument('--no-report', action='store_true',
+                    help='do not run scripts/analyze_bag.py on the bags at the end')
     return ap.parse_args(argv)
 
 
@@ -582,6 +624,18 @@ class _Terminated(Exception):
 
 def _on_sigterm(signum, frame):
     raise _Terminated()
+
+
+def write_report(out: Path) -> int:
+    """``scripts/analyze_bag.py OUT``: Table 1 beside the paper, metrics.json and the figures in
+    ``OUT/report``. A failed analysis fails the run (the bags stay)."""
+    cmd = [sys.executable, str(ROOT / 'scripts' / 'analyze_bag.py'), str(out), '--out', str(out / 'report')]
+    print(f'run_experiment: analysing the bags -> {out / "report"}', flush=True)
+    res = subprocess.run(cmd)
+    if res.returncode != 0:
+        print(f'run_experiment: error: analyze_bag exited {res.returncode}', file=sys.stderr, flush=True)
+        return 1
+    return 0
 
 
 def main(argv=None) -> int:
@@ -618,10 +672,19 @@ def main(argv=None) -> int:
     summaries = []
     code = 0
     try:
-        for ctl in controllers:
-            result = run_one(scenario, ctl, out / ctl, args.realtime, record, domain)
-            summaries.append(summarize(result, scenario))
-            sys.stdout.flush()
+        for variant, sc in scenario_variants(scenario):
+            if args.seed is not None:
+                sc['seed'] = args.seed
+            for ctl in controllers:
+                if variant is not None:
+                    print(f'run_experiment: variant {variant}: {ctl}', flush=True)
+                result = run_one(sc, ctl, out / variant / ctl if variant else out / ctl, args.realtime,
+                                 record, domain)
+                summary = summarize(result, sc)
+                if variant is not None:
+                    summary['variant'] = variant
+                summaries.append(summary)
+                sys.stdout.flush()
     except LaunchError as exc:
         print(f'\nrun_experiment: error: {exc}', file=sys.stderr, flush=True)
         code = 1
@@ -630,5 +693,7 @@ def main(argv=None) -> int:
         code = 130
     (out / 'summary.json').write_text(json.dumps({'scenario': scenario['name'], 'mode': mode,
                                                   'runs': summaries}, indent=2, default=str))
+    if code == 0 and record and RECORDER.is_file() and not args.no_report:
+        code = write_report(out)
     print(f'run_experiment: output in {out}', flush=True)
     return code

@@ -1,0 +1,39 @@
+"""A scenario with variants (the paper's: each controller on the ideal and the rig plant profile) runs
+every controller on every variant, keeps the bags apart and ends with one report holding a column per
+(controller, variant) beside the paper's Table 1."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = {
+    'description': 'variants: ideal and rig profiles, short', 'duration': 0.6, 'seed': 0,
+    'controllers': ['iifc'], 'record': True,
+    'fault_schedule': {'faults': [{'rotor': 3, 'pattern': 'loe', 'start': 0.3, 'lambda': 0.9}]},
+    'variants': {'ideal': {}, 'rig': {'seed': 1, 'params_files': {'plant': ['plant_rig.yaml'],
+                                                                   'controller': ['controller_rig.yaml']}}},
+}
+
+
+def test_variants_run_apart_and_share_one_report(tmp_path):
+    scenario = tmp_path / 'variants.yaml'
+    scenario.write_text(yaml.safe_dump(SCENARIO))
+    out = tmp_path / 'out'
+    res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'run_experiment.py'), str(scenario),
+                          '--out', str(out)], capture_output=True, text=True, timeout=240)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    for variant in ('ideal', 'rig'):
+        assert (out / variant / 'iifc' / 'bag' / 'metadata.yaml').is_file()
+    summary = json.loads((out / 'summary.json').read_text())
+    assert [r['variant'] for r in summary['runs']] == ['ideal', 'rig']
+    metrics = json.loads((out / 'report' / 'metrics.json').read_text())
+    assert set(metrics['runs']) == {'iifc-ideal', 'iifc-rig'}
+    report = (out / 'report' / 'report.md').read_text()
+    assert 'IIFC, proposed [ideal]: this run' in report and 'IIFC, proposed [rig]: this run' in report
+    # noise and lag make the rig flight differ from the ideal one
+    ideal = metrics['runs']['iifc-ideal']['table1'][0]['value']
+    rig = metrics['runs']['iifc-rig']['table1'][0]['value']
+    assert rig > 10 * ideal
