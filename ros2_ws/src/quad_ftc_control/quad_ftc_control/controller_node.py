@@ -52,7 +52,10 @@ from quad_ftc_control import ros_conv
 from quad_ftc_control.controller import (QUATERNION_NORM_TOLERANCE, AttitudeController, ControllerParamError,
                                          ControllerParams)
 
-LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+# Depth 2000 (4 s at 500 Hz): a reliable keep-last writer drops what a slow reader (the recorder
+# under load) has not acknowledged once its history is full; with 100, paper runs lost bursts of
+# 23-71 samples per topic in 3 of 4 runs, with 2000 none (bag engineer's measurement).
+LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
                           reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
 NODE_DEFAULTS = {
