@@ -301,13 +301,23 @@ class Child:
     proc: subprocess.Popen | None = None
     tail: collections.deque = field(default_factory=lambda: collections.deque(maxlen=30))
     reader: threading.Thread | None = None
+    rt_priority: int = 0     # > 0: SCHED_FIFO at this priority (real-time runs, plant and controller)
 
     def start(self, env: dict, events: queue.Queue) -> None:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        prio = self.rt_priority
+
+        def preexec():
+            _die_with_parent()
+            if prio > 0:
+                try:   # inherited by every thread the node starts (DDS threads included)
+                    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+                except (OSError, AttributeError):
+                    pass   # not permitted: normal scheduling; the launcher reports it
         self.proc = subprocess.Popen(self.cmd, env=env, cwd=ROOT, stdin=subprocess.DEVNULL,
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                      bufsize=1, start_new_session=True, errors='replace',
-                                     preexec_fn=_die_with_parent)
+                                     preexec_fn=preexec)
         self.reader = threading.Thread(target=self._read, args=(events,), daemon=True)
         self.reader.start()
 
@@ -466,11 +476,15 @@ def build_children(run_dir: Path, params: dict, realtime: bool, recording: bool,
 
 
 def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, record: bool,
-            domain_id: int, stream=sys.stdout) -> RunResult:
+            domain_id: int, stream=sys.stdout, rt_priority: int = 0) -> RunResult:
     recording = record and RECORDER.is_file()
     params = node_parameters(scenario, controller, realtime, recording)
     children = build_children(run_dir, params, realtime, recording, controller,
                               scenario.get('params_files'))
+    if realtime and rt_priority > 0:
+        for c in children:
+            if c.name in RT_NODES:
+                c.rt_priority = rt_priority
     env = dict(os.environ)
     env['ROS_DOMAIN_ID'] = str(domain_id)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -483,6 +497,11 @@ def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, reco
     try:
         for c in children:
             c.start(env, events)
+        rt = [c.name for c in children if c.rt_priority > 0]
+        if rt:
+            got = [c.name for c in children if c.rt_priority > 0 and _is_fifo(c.proc.pid)]
+            stream.write(f'run_experiment: SCHED_FIFO priority {rt_priority} for {", ".join(got) or "none"}'
+                         + ('' if got == rt else ' (not permitted: normal scheduling, expect jitter)') + '\n')
         while done is None:
             try:
                 name, line = events.get(timeout=0.1)
@@ -537,6 +556,17 @@ def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, reco
     return RunResult(controller, run_dir, time.monotonic() - wall0, float(done.group(1)),
                      float(done.group(2)), q, run_dir / 'bag' if recording else None,
                      list(rec.tail) if rec is not None else [])
+
+
+RT_NODES = ('plant', 'controller')   # the real-time loop: SCHED_FIFO with --rt-priority
+RT_PRIORITY = 10                     # default in real-time runs (0 = off)
+
+
+def _is_fifo(pid: int) -> bool:
+    try:
+        return os.sched_getscheduler(pid) == os.SCHED_FIFO
+    except (OSError, AttributeError):
+        return False
 
 
 def _drain_for_done(events: queue.Queue):
@@ -610,6 +640,10 @@ def parse_args(argv):
     ap.add_argument('--controller', help='comma-separated controllers (default: the scenario\'s)')
     ap.add_argument('--out', help='output directory (default runs/<scenario>-<YYYYmmdd-HHMMSS>)')
     ap.add_argument('--realtime', action='store_true', help='wall-clock mode instead of lockstep')
+    ap.add_argument('--rt-priority', type=int, default=RT_PRIORITY, metavar='N',
+                    help=f'real time: run plant and controller SCHED_FIFO at priority N, as a real-time '
+                         f'executive would (default {RT_PRIORITY}; 0 = normal scheduling; needs root or '
+                         f'CAP_SYS_NICE, else a warning)')
     ap.add_argument('--seed', type=int, help='plant noise seed (overrides the scenario)')
     ap.add_argument('--duration', type=float, help='sim time [s] (overrides the scenario)')
     ap.add_argument('--no-record', action='store_true', help='do not start the recorder')
@@ -679,7 +713,7 @@ def main(argv=None) -> int:
                 if variant is not None:
                     print(f'run_experiment: variant {variant}: {ctl}', flush=True)
                 result = run_one(sc, ctl, out / variant / ctl if variant else out / ctl, args.realtime,
-                                 record, domain)
+                                 record, domain, rt_priority=args.rt_priority)
                 summary = summarize(result, sc)
                 if variant is not None:
                     summary['variant'] = variant

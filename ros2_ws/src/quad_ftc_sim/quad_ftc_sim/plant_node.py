@@ -14,9 +14,10 @@ the core, publishes. Two time modes (parameter ``time_mode``):
     naming the missing peer.
 ``realtime``
     A periodic task at ``control_rate`` on absolute wall deadlines D_k = t0 + k / control_rate,
-    the way a real-time executive runs it. At D_k the plant integrates the control period just
-    ended (its ``plant_rate`` sub-steps, with the command latched at D_{k-1}), latches the command
-    for the period starting now, and publishes ``imu`` sample k. The latch rule: **the command
+    the way a real-time executive runs it. At D_k the plant latches the command for the period
+    starting now and publishes ``imu`` sample k (computed ahead: it depends only on the command
+    latched at D_{k-1}), then integrates the period just begun (its ``plant_rate`` sub-steps)
+    and prepares sample k+1. The latch rule: **the command
     answering sample k-1 (stamp t_{k-1}) is applied over [t_k, t_{k+1}) if the plant has received
     it by D_k; otherwise the previous command is held and a missed deadline is counted** (a late
     answer is never applied). So every command acts exactly one control period after the sample it
@@ -39,6 +40,7 @@ exits 0.
 from __future__ import annotations
 
 import dataclasses
+import gc
 import json
 import math
 import sys
@@ -56,6 +58,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
 from quad_ftc_fault.faults import FaultSchedule, FaultScheduleError
+from quad_ftc_fault.ros_conv import ParamsFileError, check_command_line
 from quad_ftc_sim import ros_conv
 from quad_ftc_sim.plant import ParamError, Plant, PlantParams
 
@@ -278,6 +281,12 @@ class PlantNode(Node):
         if not (isfinite(cmd[0]) and isfinite(cmd[1]) and isfinite(cmd[2]) and isfinite(cmd[3])):
             self._reject('rejected_cmd', 'rejected thrust_cmd: non-finite thrust')
             return
+        lo, hi = self._thrust_limits
+        if not (lo <= cmd[0] <= hi and lo <= cmd[1] <= hi and lo <= cmd[2] <= hi and lo <= cmd[3] <= hi):
+            # accepted, but the rotor driver (the plant core) clamps it to [thrust_min, thrust_max]
+            self.counters['clamped_cmd'] += 1
+            self.get_logger().warning(f'thrust_cmd outside [{lo}, {hi}] N: clamped per rotor',
+                                      throttle_duration_sec=1.0)
         expect = self._expect_ns
         if expect is not None:                   # lockstep: only the answer to the pending sample
             if ns == expect:
@@ -313,9 +322,12 @@ class PlantNode(Node):
 
     def _publish_imu(self, t_ns: int) -> None:
         # the critical path: the controller answers this while the rest is still going out
+        self._fill_imu(t_ns)
+        self._pub_imu.publish(self._imu)
+
+    def _fill_imu(self, t_ns: int) -> None:
         sample = self.plant.measure(self.control_period)
         ros_conv.fill_imu(self._imu, t_ns, sample.q_wxyz, sample.omega)
-        self._pub_imu.publish(self._imu)
 
     def _publish_aux(self, t_ns: int, k: int) -> None:
         if k % self._clock_every == 0:
@@ -463,9 +475,10 @@ class PlantNode(Node):
         """Run with plant time locked to the wall clock until ``duration`` (forever if 0).
 
         A periodic task on absolute deadlines D_k = t0 + k * T (T = 1 / control_rate; no drift).
-        At D_k: integrate [t_{k-1}, t_k) with the latched command (``plant_rate`` sub-steps), latch
-        the command for [t_k, t_{k+1}) -- the answer to sample k-1 if it has been received, else
-        hold the previous one and count ``missed_deadlines`` -- and publish sample k. Between
+        At D_k: latch the command for [t_k, t_{k+1}) -- the answer to sample k-1 if it has been
+        received, else hold the previous one and count ``missed_deadlines`` -- and publish sample
+        k; then integrate [t_k, t_{k+1}) with the latched command (``plant_rate`` sub-steps) and
+        prepare sample k+1, which depends on nothing else, so that D_{k+1} only publishes it. Between
         deadlines the node takes commands (through a :class:`SubscriptionWaiter` with ``fast``,
         peers in other processes; else ``executor.spin_once``) and services the executor about
         every 50 ms. A wake-up more than a period late handles every overdue deadline at once
@@ -484,14 +497,22 @@ class PlantNode(Node):
         counters.setdefault('missed_deadlines', 0)
         counters.setdefault('late_ticks', 0)
         tick_late = self.tick_late
+        publish = self._pub_imu.publish
+        imu = self._imu
         applied = list(self._cmd)            # command acting over the current period
         self._expect_ns = None
         k = 0
+        self._fill_imu(0)
         t0 = monotonic()
         self._rt_t0 = t0
         self._last_sample_ns = 0
-        self._publish_sample(0, 0)
+        publish(imu)
         tick_late.append(0.0)
+        self._publish_aux(0, 0)
+        # Sample k+1 depends only on the command latched at D_k, so it is computed right after
+        # sample k went out, and at D_{k+1} it is only published (no integration on the latency path).
+        self.plant.step(applied, T)
+        self._fill_imu(period_ns)
         next_service = t0 + 0.05
         answered = 0
         while True:
@@ -509,17 +530,16 @@ class PlantNode(Node):
             if due - k > 1:
                 counters['late_ticks'] += 1
             while k < due:
-                self.plant.step(applied, T)          # [t_k, t_{k+1}) with the command latched at D_k
-                k += 1
+                k += 1                       # D_k: latch for [t_k, t_{k+1}), publish sample k
                 if self._cmd_ns == (k - 1) * period_ns:
-                    applied = self._cmd              # the answer to sample k-1, in time
+                    applied = self._cmd      # the answer to sample k-1, in time
                     answered += 1
                 else:
                     counters['missed_deadlines'] += 1
                 t_ns = k * period_ns
                 self.steps = k
                 self._last_sample_ns = t_ns
-                self._publish_imu(t_ns)
+                publish(imu)                 # sample k, prepared at D_{k-1}
                 tick_late.append(woke - (t0 + k * T))
                 self._publish_aux(t_ns, k)
                 self._progress(k * T)
@@ -527,6 +547,8 @@ class PlantNode(Node):
                     self._finish_realtime(t0, k, substeps, answered)
                     self._finish(t_ns, monotonic() - t0, k)
                     return
+                self.plant.step(applied, T)  # [t_k, t_{k+1}) with the command just latched
+                self._fill_imu(t_ns + period_ns)
             now = monotonic()
             if now >= next_service:
                 executor.spin_once(timeout_sec=0)
@@ -569,6 +591,11 @@ def run(node: PlantNode, executor) -> int:
     node.get_logger().info(f'peers ready; starting {node.cfg["time_mode"]} run '
                            f'(control {node.cfg["control_rate"]:g} Hz, plant {node.params.plant_rate:g} Hz, '
                            f'duration {node.cfg["duration"]:g} s)')
+    # Everything allocated so far (rclpy, numpy, the messages: a few 100 k objects) goes to the
+    # permanent generation: a full collection would otherwise scan it all inside the loop (tens
+    # of ms, a missed real-time deadline); only the loop's few short-lived objects are collected.
+    gc.collect()
+    gc.freeze()
     if node.cfg['time_mode'] == 'lockstep':
         node.run_lockstep(executor, fast=list(executor.get_nodes()) == [node])
     else:
@@ -577,7 +604,14 @@ def run(node: PlantNode, executor) -> int:
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
+    argv = sys.argv if args is None else args
+    try:
+        # the params files first: rcl would print a traceback for a bad one
+        check_command_line(argv, 'plant')
+        rclpy.init(args=args)
+    except (ParamsFileError, RuntimeError) as exc:   # RCLError is a RuntimeError
+        print(f'plant_node: error: {str(exc).splitlines()[0]}', file=sys.stderr, flush=True)
+        return 2
     node = None
     code = 0
     try:
