@@ -1,21 +1,35 @@
 #!/usr/bin/env python3
 """Benchmarks of the rig: ``scripts/bench.py [--quick] [--out bench.json]``.
 
-(a) paper scenario in lockstep, three node processes: wall time and real-time factor (RTF);
-(b) real-time mode at 500 Hz control: achieved rates, control jitter, IMU-to-command latency, misses;
+(a) paper scenario (170 s, eq. (63), 1 kHz plant, 500 Hz control, the ideal profile) in lockstep,
+    the three nodes as separate processes started by the launcher: wall time and real-time factor
+    (RTF), per controller. (a1) is the plumbing alone (``--no-record``: plant, controller,
+    injector); (a2) the same with the recorder writing every topic, as ``run_experiment.py``
+    does by default (a shorter run: the cost per step is stationary, so its RTF is that of the
+    full run);
+(b) real-time mode at 500 Hz control, 60 s per controller (with the recorder, as run_experiment
+    runs it; plant and controller SCHED_FIFO when permitted): achieved plant, IMU and control
+    rates, control-period jitter (command inter-arrival at the plant minus 2 ms, and the plant's
+    wake-up lateness), IMU-to-command latency (IMU stamp -> the command's reception by the
+    plant), missed control deadlines, final attitude error;
 (c) headless run of the same scenario through the same cores (no ROS): RTF;
 (d) controller step compute time per call (smc, iifc);
-(e) floor: one-way latency of an rclpy ping-pong between two processes.
-Prints a table, writes bench.json. Speed is measured here, never in a test.
+(e) floor: one-way latency of an rclpy ping-pong between two processes (through the executor,
+    and through a wait set as the lockstep nodes take their messages).
+Prints the machine (CPU, cores, load, hypervisor steal time per part), a markdown table, writes
+bench.json. Speed is measured here, never in a test.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
+import re
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -32,6 +46,16 @@ EQ63 = [{'rotor': 3, 'pattern': 'loe', 'start': 80.0, 'lambda': 0.9},
         {'rotor': 2, 'pattern': 'loe', 'start': 125.0, 'lambda': 0.8}]
 
 
+def cpu_ticks() -> tuple[int, int]:
+    """(steal, total) jiffies of /proc/stat, to report the hypervisor's steal time of a part."""
+    try:
+        with open('/proc/stat') as f:
+            v = [int(x) for x in f.readline().split()[1:9]]
+        return v[7], sum(v)
+    except (OSError, ValueError, IndexError):
+        return 0, 0
+
+
 def machine() -> dict:
     model = 'unknown'
     try:
@@ -41,7 +65,8 @@ def machine() -> dict:
                 break
     except OSError:
         pass
-    return {'cpu': model, 'cores': os.cpu_count(), 'python': platform.python_version()}
+    return {'cpu': model, 'cores': os.cpu_count(), 'python': platform.python_version(),
+            'kernel': platform.release(), 'load_at_start': list(os.getloadavg())}
 
 
 def pct(values, q) -> float:
@@ -83,24 +108,104 @@ def bench_controller_step(n: int) -> dict:
     return out
 
 
-def bench_pingpong(n: int) -> dict:
+def bench_pingpong(n: int, mode: str = 'executor') -> dict:
     script = str(ROOT / 'scripts' / 'hils' / 'pingpong.py')
     child_env = dict(os.environ, ROS_DOMAIN_ID=str(100 + os.getpid() % 100),
                      ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    pong = subprocess.Popen([sys.executable, script, 'pong'], env=child_env, start_new_session=True,
+    pong = subprocess.Popen([sys.executable, script, 'pong', mode], env=child_env, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        res = subprocess.run([sys.executable, script, 'ping', str(n)], env=child_env, capture_output=True,
-                             text=True, timeout=120)
+        res = subprocess.run([sys.executable, script, 'ping', str(n), mode], env=child_env, capture_output=True,
+                             text=True, timeout=120, start_new_session=True)
         lat = json.loads(res.stdout.strip().splitlines()[-1])['one_way_us']
     finally:
-        os.killpg(pong.pid, 2)
+        _kill_group(pong)
+    return {'mode': mode, 'samples': len(lat), 'p50_us': pct(lat, 50), 'p99_us': pct(lat, 99),
+            'max_us': max(lat)}
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    for sig, wait in ((2, 5.0), (15, 3.0), (9, 3.0)):
         try:
-            pong.wait(timeout=5)
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            break
+        try:
+            proc.wait(timeout=wait)
+            break
         except subprocess.TimeoutExpired:
-            os.killpg(pong.pid, 9)
-            pong.wait()
-    return {'samples': len(lat), 'p50_us': pct(lat, 50), 'p99_us': pct(lat, 99), 'max_us': max(lat)}
+            continue
+
+
+# ----- (a), (b): the launcher --------------------------------------------------------------
+_DONE = re.compile(r'done t=([0-9.]+) s steps=(\d+) wall=([0-9.]+) s steps_per_s=(\d+) rtf=([0-9.]+) '
+                   r'q_wxyz=\[([^\]]*)\]')
+_SPLIT = re.compile(r'lockstep: (\d+) us per step waiting .*?, (\d+) us in the plant node')
+_RT = re.compile(r'realtime stats (\{.*\})')
+
+
+def paper_scenario(tmp: Path) -> Path:
+    """The paper scenario (scenarios/paper.yaml) on its own profile, the ideal one: the file
+    without its profile ``variants`` (those run the rig profile too)."""
+    import yaml
+    doc = yaml.safe_load((ROOT / 'scenarios' / 'paper.yaml').read_text())
+    doc.pop('variants', None)
+    path = tmp / 'paper_bench.yaml'
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def run_launcher(scenario: Path, out: Path, duration: float, extra: list) -> dict:
+    """``run_experiment.py SCENARIO --duration D --out OUT --no-report EXTRA``; per-controller
+    numbers from each plant log (the plant's own wall time and RTF of the stepping loop)."""
+    cmd = [sys.executable, str(ROOT / 'scripts' / 'run_experiment.py'), str(scenario), '--duration',
+           f'{duration:g}', '--out', str(out), '--no-report', *extra]
+    s0 = cpu_ticks()
+    t0 = time.monotonic()
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=1200)
+    wall_total = time.monotonic() - t0
+    s1 = cpu_ticks()
+    if res.returncode != 0:
+        raise RuntimeError(f'{" ".join(cmd)} exited {res.returncode}:\n{res.stdout[-1500:]}\n{res.stderr[-1500:]}')
+    runs = {}
+    for log in sorted(out.glob('*/logs/plant.log')):
+        ctl = log.parent.parent.name
+        text = log.read_text()
+        m = _DONE.search(text)
+        if m is None:
+            raise RuntimeError(f'{log}: no done line')
+        q = [float(x) for x in m.group(6).split(',')]
+        r = {'sim_s': float(m.group(1)), 'steps': int(m.group(2)), 'wall_s': float(m.group(3)),
+             'steps_per_s': int(m.group(4)), 'rtf': float(m.group(5)),
+             'final_attitude_error_deg': math.degrees(2.0 * math.acos(min(1.0, abs(q[0]))))}
+        sp = _SPLIT.search(text)
+        if sp:
+            r['wait_us_per_step'], r['plant_us_per_step'] = int(sp.group(1)), int(sp.group(2))
+        rt = _RT.search(text)
+        if rt:
+            r['realtime'] = json.loads(rt.group(1))
+        rec = out / ctl / 'logs' / 'recorder.log'
+        if rec.is_file():
+            lines = [ln for ln in rec.read_text().splitlines() if 'recorder: wrote' in ln]
+            r['recorder'] = lines[-1].strip() if lines else None
+        runs[ctl] = r
+    steal = 100.0 * (s1[0] - s0[0]) / max(1, s1[1] - s0[1])
+    return {'runs': runs, 'launcher_wall_s': wall_total, 'steal_pct': steal, 'load_after': list(os.getloadavg()),
+            'fifo': 'SCHED_FIFO priority' in res.stdout}
+
+
+def bench_lockstep(scenario: Path, tmp: Path, duration: float, record: bool) -> dict:
+    extra = ['--controller', 'iifc,smc'] + ([] if record else ['--no-record'])
+    out = run_launcher(scenario, tmp / ('a2_recorded' if record else 'a1_plumbing'), duration, extra)
+    out['recording'] = record
+    return out
+
+
+def bench_realtime(scenario: Path, tmp: Path, duration: float, record: bool) -> dict:
+    extra = ['--controller', 'iifc,smc', '--realtime'] + ([] if record else ['--no-record'])
+    out = run_launcher(scenario, tmp / 'b_realtime', duration, extra)
+    out['recording'] = record
+    return out
 
 
 def main() -> int:
@@ -109,27 +214,84 @@ def main() -> int:
     ap.add_argument('--out', default=str(ROOT / 'bench.json'))
     args = ap.parse_args()
     duration = 20.0 if args.quick else 170.0
-    results = {'machine': machine()}
-    print(f"machine: {results['machine']['cpu']}, {results['machine']['cores']} cores", flush=True)
-    results['e_pingpong'] = bench_pingpong(500 if args.quick else 3000)
-    print('(e) done', flush=True)
-    results['d_controller_step'] = bench_controller_step(2000 if args.quick else 20000)
-    print('(d) done', flush=True)
-    results['c_headless'] = bench_headless(duration)
-    print('(c) done', flush=True)
+    t_start = time.monotonic()
+    results = {'machine': machine(), 'quick': args.quick,
+               'command': 'scripts/bench.py' + (' --quick' if args.quick else '')}
+    m = results['machine']
+    print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, kernel {m['kernel']}, "
+          f"load average at start {m['load_at_start'][0]:.2f}", flush=True)
+
+    def part(key, label, fn, *a):
+        t0 = time.monotonic()
+        results[key] = fn(*a)
+        print(f'{label} done ({time.monotonic() - t0:.0f} s, {time.monotonic() - t_start:.0f} s in all)', flush=True)
+        Path(args.out).write_text(json.dumps(results, indent=2))
+
+    part('e_pingpong', '(e) executor ping-pong', bench_pingpong, 500 if args.quick else 3000, 'executor')
+    part('e_pingpong_waitset', '(e) wait-set ping-pong', bench_pingpong, 500 if args.quick else 3000, 'waitset')
+    part('d_controller_step', '(d)', bench_controller_step, 2000 if args.quick else 20000)
+    part('c_headless', '(c)', bench_headless, duration)
+    with tempfile.TemporaryDirectory(prefix='quad_ftc_bench-') as tmp:
+        tmp = Path(tmp)
+        scenario = paper_scenario(tmp)
+        part('a1_lockstep', '(a1) lockstep, no recorder', bench_lockstep, scenario, tmp, duration, False)
+        part('a2_lockstep_recorded', '(a2) lockstep with recorder', bench_lockstep, scenario, tmp,
+             10.0 if args.quick else 40.0, True)
+        part('b_realtime', '(b) real time', bench_realtime, scenario, tmp, 5.0 if args.quick else 60.0, True)
+    results['bench_wall_s'] = time.monotonic() - t_start
     Path(args.out).write_text(json.dumps(results, indent=2))
     print_table(results)
     return 0
 
 
+def _pcts(d, unit='us', scale=1.0) -> str:
+    if not d:
+        return 'n/a'
+    return f"{d['p50'] * scale:.0f} / {d['p99'] * scale:.0f} / {d['max'] * scale:.0f} {unit}"
+
+
 def print_table(r: dict) -> None:
-    print('\n| measurement | value |\n|---|---|')
-    e = r['e_pingpong']
-    print(f"| (e) rclpy ping-pong one-way latency p50 / p99 | {e['p50_us']:.0f} / {e['p99_us']:.0f} us |")
-    for name, d in r['d_controller_step'].items():
-        print(f"| (d) controller step `{name}` p50 / p99 | {d['p50_us']:.1f} / {d['p99_us']:.1f} us |")
+    m = r['machine']
+    print(f"\nmachine: {m['cpu']}, {m['cores']} cores, load average at start {m['load_at_start'][0]:.2f}; "
+          f"bench {r.get('bench_wall_s', 0):.0f} s")
+    print('\n| part | measurement | value |\n|---|---|---|')
+    for key, label in (('a1_lockstep', '(a1) lockstep, 3 node processes'),
+                       ('a2_lockstep_recorded', '(a2) lockstep + recorder')):
+        a = r.get(key)
+        if not a:
+            continue
+        for ctl, x in a['runs'].items():
+            split = (f"; per step {x['wait_us_per_step']} us waiting + {x['plant_us_per_step']} us in the plant"
+                     if 'wait_us_per_step' in x else '')
+            print(f"| {label} | `{ctl}` {x['sim_s']:.0f} s sim | RTF {x['rtf']:.2f} ({x['wall_s']:.1f} s wall, "
+                  f"{x['steps_per_s']} steps/s{split}) |")
+        print(f"| {label} | steal time, launcher wall (incl. start/stop) | {a['steal_pct']:.1f} %, "
+              f"{a['launcher_wall_s']:.0f} s |")
+    b = r.get('b_realtime')
+    if b:
+        for ctl, x in b['runs'].items():
+            s = x.get('realtime') or {}
+            hz = f"{s.get('plant_rate_hz', 0):.1f} / {s.get('imu_rate_hz', 0):.1f} / {s.get('control_rate_hz') or 0:.1f} Hz"
+            print(f"| (b) real time `{ctl}` {x['sim_s']:.0f} s | plant / IMU / control rate | {hz} |")
+            print(f"| (b) real time `{ctl}` | control-period jitter p50 / p99 / max (command inter-arrival - 2 ms) | "
+                  f"{_pcts(s.get('command_period_jitter_us'))} |")
+            print(f"| (b) real time `{ctl}` | plant wake-up lateness p50 / p99 / max | {_pcts(s.get('tick_lateness_us'))} |")
+            print(f"| (b) real time `{ctl}` | IMU-to-command latency p50 / p99 / max | "
+                  f"{_pcts(s.get('imu_to_command_latency_us'))} |")
+            print(f"| (b) real time `{ctl}` | missed control deadlines / late ticks / final error | "
+                  f"{s.get('missed_deadlines')} of {s.get('steps')} / {s.get('late_ticks')} / "
+                  f"{x['final_attitude_error_deg']:.4f} deg |")
+        print(f"| (b) real time | SCHED_FIFO, recorder, steal time | {'yes' if b['fifo'] else 'no'}, "
+              f"{'yes' if b['recording'] else 'no'}, {b['steal_pct']:.1f} % |")
     for name, c in r['c_headless'].items():
-        print(f"| (c) headless `{name}` {c['sim_s']:.0f} s scenario | RTF {c['rtf']:.1f} ({c['wall_s']:.1f} s wall) |")
+        print(f"| (c) headless | `{name}` {c['sim_s']:.0f} s scenario | RTF {c['rtf']:.1f} ({c['wall_s']:.1f} s wall) |")
+    for name, d in r['d_controller_step'].items():
+        print(f"| (d) controller step | `{name}` p50 / p99 | {d['p50_us']:.1f} / {d['p99_us']:.1f} us |")
+    for key in ('e_pingpong', 'e_pingpong_waitset'):
+        e = r.get(key)
+        if e:
+            print(f"| (e) rclpy ping-pong, 2 processes ({e['mode']}) | one-way latency p50 / p99 / max | "
+                  f"{e['p50_us']:.0f} / {e['p99_us']:.0f} / {e['max_us']:.0f} us |")
 
 
 if __name__ == '__main__':

@@ -1,8 +1,16 @@
 """Floor of this machine's ROS transport: one-way latency of an Imu ping-pong between two processes.
 
-``python pingpong.py pong`` echoes ``bench/ping`` to ``bench/pong``; ``python pingpong.py ping N``
-sends N pings, one at a time, and prints a JSON line with the one-way latencies (RTT / 2) in us.
-Reliable QoS, depth 10, like the lockstep pair. Run both under the same ROS_DOMAIN_ID.
+``python pingpong.py pong [MODE]`` echoes ``bench/ping`` to ``bench/pong``; ``python pingpong.py
+ping N [MODE]`` sends N pings, one at a time, and prints a JSON line with the one-way latencies
+(RTT / 2) in us. Reliable QoS, depth 10, like the lockstep pair. Run both under the same
+ROS_DOMAIN_ID. MODE:
+
+``executor`` (default)
+    both sides spin a ``SingleThreadedExecutor`` (what a plain rclpy node does);
+``waitset``
+    both sides wait on the one subscription through rclpy's wait-set binding and take the message
+    directly, as the lockstep nodes do (``SubscriptionWaiter`` in plant_node / controller_node):
+    the floor a lockstep step pays twice (IMU out, command back).
 """
 from __future__ import annotations
 
@@ -17,26 +25,64 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
 
-def pong() -> None:
+class _Waiter:
+    """Wait on one subscription and take its message (rclpy's wait-set binding)."""
+
+    def __init__(self, node, sub):
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        self.sub = sub
+        with node.context.handle:
+            self.ws = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, node.context.handle)
+
+    def take(self, timeout_ns: int):
+        sub, ws = self.sub, self.ws
+        with sub.handle:
+            ws.clear_entities()
+            ws.add_subscription(sub.handle)
+            ws.wait(timeout_ns)
+            if not ws.get_ready_entities('subscription'):
+                return None
+            taken = sub.handle.take_message(sub.msg_type, sub.raw)
+        return None if taken is None else taken[0]
+
+
+def pong(mode: str) -> None:
     rclpy.init()
     node = Node('bench_pong')
     pub = node.create_publisher(Imu, 'bench/pong', 10)
-    node.create_subscription(Imu, 'bench/ping', pub.publish, 10)
     try:
-        rclpy.spin(node)
+        if mode == 'waitset':
+            sub = node.create_subscription(Imu, 'bench/ping', lambda msg: None, 10)
+            waiter = _Waiter(node, sub)
+            while rclpy.ok():
+                msg = waiter.take(200_000_000)
+                if msg is not None:
+                    pub.publish(msg)
+        else:
+            node.create_subscription(Imu, 'bench/ping', pub.publish, 10)
+            rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:  # noqa: BLE001 - the wait set fails once SIGINT shut the context down
+        if rclpy.ok():
+            raise
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
 
 
-def ping(count: int) -> None:
+def ping(count: int, mode: str) -> None:
     rclpy.init()
     node = Node('bench_ping')
     got = threading.Event()
+    last = [None]
+
+    def on_pong(msg):
+        last[0] = msg
+        got.set()
+
     pub = node.create_publisher(Imu, 'bench/ping', 10)
-    node.create_subscription(Imu, 'bench/pong', lambda msg: got.set(), 10)
+    sub = node.create_subscription(Imu, 'bench/pong', on_pong, 10)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     deadline = time.monotonic() + 30.0
@@ -44,6 +90,7 @@ def ping(count: int) -> None:
             and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.05)
     msg = Imu()
+    msg.header.frame_id = 'base_link'
     # warm-up: discovery can complete on one side before the other
     while time.monotonic() < deadline:
         got.clear()
@@ -53,21 +100,36 @@ def ping(count: int) -> None:
             executor.spin_once(timeout_sec=0.01)
         if got.is_set():
             break
+    for _ in range(20):   # drain late answers of the warm-up
+        executor.spin_once(timeout_sec=0.01)
+    waiter = _Waiter(node, sub) if mode == 'waitset' else None
     one_way = []
-    for _ in range(count):
-        got.clear()
+    for k in range(1, count + 1):
+        msg.header.stamp.nanosec = k
         t0 = time.perf_counter()
         pub.publish(msg)
-        while not got.is_set():
-            executor.spin_once(timeout_sec=0.5)
+        if waiter is not None:
+            while True:
+                ans = waiter.take(500_000_000)
+                if ans is not None and ans.header.stamp.nanosec == k:
+                    break
+                if time.perf_counter() - t0 > 5.0:
+                    raise SystemExit(f'pingpong: no answer to ping {k}')
+        else:
+            got.clear()
+            while not (got.is_set() and last[0].header.stamp.nanosec == k):
+                got.clear()
+                executor.spin_once(timeout_sec=0.5)
+                if time.perf_counter() - t0 > 5.0:
+                    raise SystemExit(f'pingpong: no answer to ping {k}')
         one_way.append((time.perf_counter() - t0) * 0.5e6)
-    print(json.dumps({'one_way_us': one_way}), flush=True)
+    print(json.dumps({'mode': mode, 'one_way_us': one_way}), flush=True)
     node.destroy_node()
     rclpy.try_shutdown()
 
 
 if __name__ == '__main__':
     if sys.argv[1] == 'pong':
-        pong()
+        pong(sys.argv[2] if len(sys.argv) > 2 else 'executor')
     else:
-        ping(int(sys.argv[2]))
+        ping(int(sys.argv[2]), sys.argv[3] if len(sys.argv) > 3 else 'executor')
