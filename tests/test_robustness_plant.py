@@ -128,8 +128,6 @@ def test_plant_clamps_out_of_range_commands_per_rotor(plant_and_peer):
     assert np.all(np.isfinite(plant.plant.q_wxyz)) and np.all(np.isfinite(plant.plant.omega))
 
 
-@pytest.mark.xfail(strict=False, reason='plant_node does not count clamped commands (issue 6 point 4 asks for '
-                                       'it): needs a counter, e.g. clamped_cmd, raised in _on_cmd or step()')
 def test_plant_counts_clamped_commands(plant_and_peer):
     plant, peer, ex = plant_and_peer
     peer.send_bad = False
@@ -138,9 +136,6 @@ def test_plant_counts_clamped_commands(plant_and_peer):
     assert any('clamp' in k and v >= 2 for k, v in plant.counters.items()), plant.counters
 
 
-@pytest.mark.xfail(strict=False, reason='plant_node at 37a2b05 accepts, in realtime mode, a thrust_cmd stamped '
-                                        'ahead of plant time (ns >= last) and then drops every later, correct '
-                                        'command as stale; the realtime latch rework (in progress) rejects it')
 def test_plant_realtime_rejects_a_command_stamped_ahead_of_plant_time(ros_context):
     from quad_ftc_sim.plant_node import PlantNode
     plant = PlantNode(context=ros_context, parameter_overrides=[

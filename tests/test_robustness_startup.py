@@ -111,11 +111,6 @@ CASES = [
     ('plant-mixed-list', 'plant', 'plant:\n  ros__parameters:\n    inertia: [0.0134, 0.0131, 1]\n',
      r'inertia.*\[0\.0134, 0\.0131, 1\]'),
 ]
-# The plant node (not owned by the robustness work) still lets rcl's own params-file errors through
-# as a Python traceback with exit code 1; the change it needs is the controller's main(): run
-# quad_ftc_fault.ros_conv.check_command_line(argv, 'plant') before rclpy.init and catch RCLError.
-# Marked xfail (not strict, so that the fix does not turn the suite red): drop the marker with it.
-PLANT_PARAMS_FILE_GAP = {'plant-yaml', 'plant-mixed-list'}
 
 
 def run_exe(node: str, params_file: Path, timeout: float = 60.0) -> subprocess.CompletedProcess:
@@ -151,9 +146,6 @@ def results(tmp_path_factory):
 @pytest.mark.parametrize('case_id,node,pattern', [(c[0], c[1], c[3]) for c in CASES],
                          ids=[c[0] for c in CASES])
 def test_bad_start_is_one_line_error_and_exit_2(results, case_id, node, pattern, request):
-    if case_id in PLANT_PARAMS_FILE_GAP:
-        request.applymarker(pytest.mark.xfail(reason='plant_node lets rcl params-file errors through as a '
-                                                     'traceback (exit 1); see PLANT_PARAMS_FILE_GAP', strict=False))
     proc = results[case_id]
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert proc.returncode == 2, (proc.returncode, proc.stderr[-2000:])

@@ -210,7 +210,8 @@ class PlantNode(Node):
         self._cmd_ns = -1                    # stamp of the last accepted command
         self._last_sample_ns = -1            # realtime: stamp of the last published sample
         self.counters = {'rejected_cmd': 0, 'stale_cmd': 0, 'future_cmd': 0, 'imu_resent': 0,
-                         'schedules': 0}
+                         'schedules': 0, 'clamped_cmd': 0}
+        self._thrust_limits = (self.params.thrust_min, self.params.thrust_max)
         self.schedule: FaultSchedule | None = None
         self.done = False
         self.exit_code = 0
