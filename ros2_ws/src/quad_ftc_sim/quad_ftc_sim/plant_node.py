@@ -197,8 +197,13 @@ class PlantNode(Node):
         sample_rate = self.cfg['control_rate']
         gyro_var = (p.gyro_noise_density ** 2) * sample_rate  # per-sample variance [(rad/s)^2]
         att_var = p.attitude_noise_std ** 2
-        self._imu = ros_conv.make_imu(self.cfg['frame_id'], [att_var] * 3, [gyro_var] * 3)
+        self._imu_msg = ros_conv.make_imu(self.cfg['frame_id'], [att_var] * 3, [gyro_var] * 3)
+        cdr = ros_conv.ImuCdr(self._imu_msg)
+        self._imu_cdr = cdr if cdr.ok else None
+        self._imu = self._imu_msg          # what goes out: the message, or its CDR bytes
         self._state = ros_conv.make_rotor_state()
+        cdr = ros_conv.RotorStateCdr(self._state)
+        self._state_cdr = cdr if cdr.ok else None
         self._clock_msg = Clock()
 
         self._clock_every = self.cfg['clock_every']
@@ -328,15 +333,23 @@ class PlantNode(Node):
 
     def _fill_imu(self, t_ns: int) -> None:
         sample = self.plant.measure(self.control_period)
-        ros_conv.fill_imu(self._imu, t_ns, sample.q_wxyz, sample.omega)
+        if self._imu_cdr is not None:
+            self._imu = self._imu_cdr.pack(t_ns, sample.q_wxyz.tolist(), sample.omega.tolist())
+        else:
+            ros_conv.fill_imu(self._imu, t_ns, sample.q_wxyz, sample.omega)
 
     def _publish_aux(self, t_ns: int, k: int) -> None:
         if k % self._clock_every == 0:
             ros_conv.stamp_from_ns(t_ns, self._clock_msg.clock)
             self._pub_clock.publish(self._clock_msg)
         if k % self._state_every == 0:
-            ros_conv.fill_rotor_state(self._state, t_ns, self.plant.rotor_speed, self.plant.rotor_thrust)
-            self._pub_state.publish(self._state)
+            plant = self.plant
+            if self._state_cdr is not None:
+                self._pub_state.publish(self._state_cdr.pack(t_ns, plant.rotor_speed.tolist(),
+                                                             plant.rotor_thrust.tolist()))
+            else:
+                ros_conv.fill_rotor_state(self._state, t_ns, plant.rotor_speed, plant.rotor_thrust)
+                self._pub_state.publish(self._state)
 
     def publish_diagnostics(self, t_ns: int) -> None:
         msg = DiagnosticArray()
@@ -499,7 +512,6 @@ class PlantNode(Node):
         counters.setdefault('late_ticks', 0)
         tick_late = self.tick_late
         publish = self._pub_imu.publish
-        imu = self._imu
         applied = list(self._cmd)            # command acting over the current period
         self._expect_ns = None
         k = 0
@@ -507,7 +519,7 @@ class PlantNode(Node):
         t0 = monotonic()
         self._rt_t0 = t0
         self._last_sample_ns = 0
-        publish(imu)
+        publish(self._imu)
         tick_late.append(0.0)
         self._publish_aux(0, 0)
         # Sample k+1 depends only on the command latched at D_k, so it is computed right after
@@ -540,7 +552,7 @@ class PlantNode(Node):
                 t_ns = k * period_ns
                 self.steps = k
                 self._last_sample_ns = t_ns
-                publish(imu)                 # sample k, prepared at D_{k-1}
+                publish(self._imu)           # sample k, prepared at D_{k-1}
                 tick_late.append(woke - (t0 + k * T))
                 self._publish_aux(t_ns, k)
                 self._progress(k * T)

@@ -7,6 +7,7 @@ with the stamp of the command answering it is exact.
 """
 from __future__ import annotations
 
+import struct
 from collections.abc import Sequence
 
 import numpy as np
@@ -75,6 +76,89 @@ def fill_imu(msg: Imu, t_ns: int, q_wxyz: Sequence[float], omega: Sequence[float
     av = msg.angular_velocity
     av.x, av.y, av.z = (float(v) for v in omega)
     return msg
+
+
+_STAMP = struct.Struct('<iI')
+_QUAT_XYZW = struct.Struct('<4d')
+_VEC3 = struct.Struct('<3d')
+
+
+class ImuCdr:
+    """An Imu sample as CDR bytes, for ``Publisher.publish(bytes)`` on the plant's hot path.
+
+    The constant parts (encapsulation, frame_id, the covariances, the absent linear acceleration)
+    are serialised once from ``template`` (a message made by :func:`make_imu`); per sample only the
+    stamp, the orientation and the body rate are packed. That skips rclpy's Python -> C message
+    conversion (about 10 us a publish here). The layout is checked at construction by a round
+    trip through rclpy's deserialiser; ``ok`` is False if it does not hold (then publish messages).
+    """
+
+    def __init__(self, template: Imu):
+        from rclpy.serialization import deserialize_message, serialize_message
+        data = serialize_message(template)
+        n = len(template.header.frame_id.encode()) + 1                 # string length incl. NUL
+        o = 4 + ((12 + n + 7) // 8) * 8                                # orientation: 8-aligned
+        w = o + 32 + 72                                                # angular_velocity
+        self._head, self._frame = data[:4], data[12:o]
+        self._cov_o, self._rest = data[o + 32:w], data[w + 24:]
+        probe = self.pack(1_234_567_890_123, [0.5, -0.5, 0.25, -0.625], [0.1, -0.2, 0.3])
+        try:
+            m = deserialize_message(probe, Imu)
+            self.ok = (len(probe) == len(data) and m.header.frame_id == template.header.frame_id
+                       and (m.header.stamp.sec, m.header.stamp.nanosec) == (1234, 567_890_123)
+                       and [m.orientation.w, m.orientation.x, m.orientation.y, m.orientation.z]
+                       == [0.5, -0.5, 0.25, -0.625]
+                       and [m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z] == [0.1, -0.2, 0.3]
+                       and list(m.orientation_covariance) == list(template.orientation_covariance)
+                       and list(m.angular_velocity_covariance) == list(template.angular_velocity_covariance)
+                       and list(m.linear_acceleration_covariance) == list(template.linear_acceleration_covariance))
+        except Exception:  # noqa: BLE001 - any mismatch: not usable
+            self.ok = False
+
+    def pack(self, t_ns: int, q_wxyz: Sequence[float], omega: Sequence[float]) -> bytes:
+        """CDR of the template with stamp ``t_ns``, orientation ``q_wxyz`` (stored xyzw) and rate."""
+        sec, nsec = divmod(int(t_ns), _NS)
+        w, x, y, z = q_wxyz
+        return b''.join((self._head, _STAMP.pack(sec, nsec), self._frame, _QUAT_XYZW.pack(x, y, z, w),
+                         self._cov_o, _VEC3.pack(*omega), self._rest))
+
+
+_VEC4 = struct.Struct('<4d')
+
+
+class RotorStateCdr:
+    """rotors/state (JointState: the rotor names, velocity and effort of 4) as CDR bytes, packed per
+    sample into a template serialised once (see :class:`ImuCdr`); ``ok`` False if the layout check
+    fails."""
+
+    _V = (1.0e-300, 2.0e-300, 3.0e-300, 4.0e-300)     # sentinels that locate the arrays
+    _E = (5.0e-300, 6.0e-300, 7.0e-300, 8.0e-300)
+
+    def __init__(self, template: JointState):
+        from rclpy.serialization import deserialize_message, serialize_message
+        msg = JointState()
+        msg.header.frame_id = template.header.frame_id
+        msg.name = list(template.name)
+        msg.velocity, msg.effort = list(self._V), list(self._E)
+        data = serialize_message(msg)
+        v, e = data.find(_VEC4.pack(*self._V)), data.find(_VEC4.pack(*self._E))
+        self.ok = False
+        if 8 <= v < e:
+            self._head, self._mid, self._tail = data[:4], data[12:v], data[v + 32:e]
+            self._end = data[e + 32:]
+            probe = self.pack(3_000_000_007, [1.0, 2.0, 3.0, 4.0], [5.0, 6.0, 7.5, 8.0])
+            try:
+                m = deserialize_message(probe, JointState)
+                self.ok = (len(probe) == len(data) and list(m.name) == list(msg.name)
+                           and (m.header.stamp.sec, m.header.stamp.nanosec) == (3, 7) and len(m.position) == 0
+                           and list(m.velocity) == [1.0, 2.0, 3.0, 4.0] and list(m.effort) == [5.0, 6.0, 7.5, 8.0])
+            except Exception:  # noqa: BLE001 - any mismatch: not usable
+                self.ok = False
+
+    def pack(self, t_ns: int, velocity: Sequence[float], effort: Sequence[float]) -> bytes:
+        sec, nsec = divmod(int(t_ns), _NS)
+        return b''.join((self._head, _STAMP.pack(sec, nsec), self._mid, _VEC4.pack(*velocity), self._tail,
+                         _VEC4.pack(*effort), self._end))
 
 
 def make_rotor_state() -> JointState:
