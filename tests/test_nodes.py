@@ -192,7 +192,9 @@ def test_plant_realtime_mode_follows_the_wall_clock(ros_context):
     # every deadline either applied the answer to the previous sample or counted a miss
     st = plant.rt_stats
     assert st['commands_applied'] + st['missed_deadlines'] == 150 == st['steps']
-    assert st['samples'] == 151 and len(plant.latencies) == st['commands_received'] >= 1
+    assert st['samples'] == 151 and st['commands_applied'] <= st['commands_received']
+    # (answers still queued at the end arrive while the test spins on)
+    assert len(plant.latencies) >= st['commands_received'] and len(plant.latencies) >= 1
     assert min(plant.latencies) > 0.0          # a command answers a sample already sent
     # (no timing assertion: how many deadlines are met depends on the machine's load)
 

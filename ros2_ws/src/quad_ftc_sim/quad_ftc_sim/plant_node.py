@@ -598,6 +598,17 @@ class PlantNode(Node):
         self.get_logger().info('realtime stats ' + json.dumps(self.rt_stats, separators=(',', ':')))
 
 
+def _lock_memory() -> bool:
+    """mlockall(MCL_CURRENT | MCL_FUTURE), as a real-time task does: no page fault (swap, reclaim)
+    inside the loop. True if it worked (root or CAP_IPC_LOCK with a large enough RLIMIT_MEMLOCK)."""
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.mlockall(1 | 2) == 0
+    except (OSError, AttributeError):
+        return False
+
+
 def run(node: PlantNode, executor) -> int:
     """Drive ``node`` in its configured time mode until done; returns the exit code."""
     node.wait_for_peers(executor)
@@ -609,6 +620,8 @@ def run(node: PlantNode, executor) -> int:
     # of ms, a missed real-time deadline); only the loop's few short-lived objects are collected.
     gc.collect()
     gc.freeze()
+    if node.cfg['time_mode'] == 'realtime' and not _lock_memory():
+        node.get_logger().info('mlockall not permitted: pages may be faulted in during the run')
     if node.cfg['time_mode'] == 'lockstep':
         node.run_lockstep(executor, fast=list(executor.get_nodes()) == [node])
     else:
