@@ -227,6 +227,7 @@ class PlantNode(Node):
         self.tick_late: list[float] = []       # realtime: publish time of sample k - D_k [s]
         self.rt_stats: dict | None = None      # realtime: the summary logged at the end
         self.wait_s = 0.0                        # lockstep: wall time spent waiting for commands [s]
+        self.split_s = [0.0, 0.0, 0.0]           # lockstep: imu measure+publish, /clock+rotors/state, step [s]
         self._next_progress = self.cfg['progress_period']
 
     # ----- parameters -------------------------------------------------------------------------
@@ -421,16 +422,21 @@ class PlantNode(Node):
         monotonic = time.monotonic
         publish_imu = self._publish_imu
         publish_aux = self._publish_aux
+        split = self.split_s                 # wall time per part of the step [s], summed
         while max_steps is None or self.steps - steps0 < max_steps:
             k = self.steps
             t_ns = k * period_ns
             self._expect_ns = t_ns
+            t_a = monotonic()
             publish_imu(t_ns)
+            t_b = monotonic()
             publish_aux(t_ns, k)
             if duration > 0 and t_ns * 1e-9 >= duration - 1e-9:
                 self._finish(t_ns, monotonic() - wall0, self.steps - steps0)
                 break
             start = monotonic()
+            split[0] += t_b - t_a
+            split[1] += start - t_b
             next_resend = start + resend
             while self._cmd_ns != t_ns:
                 if waiter is not None:
@@ -452,8 +458,10 @@ class PlantNode(Node):
                 if waiter is not None and now >= next_service:
                     spin_once(timeout_sec=0)
                     next_service = now + 0.05
-            self.wait_s += monotonic() - start
+            t_d = monotonic()
+            self.wait_s += t_d - start
             self.plant.step(self._cmd, dt)
+            split[2] += monotonic() - t_d
             self.steps += 1
             self._progress(self.steps * period_ns * 1e-9)
             if waiter is not None:
@@ -476,9 +484,12 @@ class PlantNode(Node):
                 f'missed deadlines: {self.counters.get("missed_deadlines", 0)}, '
                 f'late ticks: {self.counters.get("late_ticks", 0)}')
         if self.cfg['time_mode'] == 'lockstep' and steps > 0:
+            imu, aux, step = (1e6 * x / steps for x in self.split_s)
             self.get_logger().info(
                 f'lockstep: {1e6 * self.wait_s / steps:.0f} us per step waiting for the command (publish -> '
-                f'answer received), {1e6 * (wall - self.wait_s) / steps:.0f} us in the plant node')
+                f'answer received), {1e6 * (wall - self.wait_s) / steps:.0f} us in the plant node (imu measure + '
+                f'publish {imu:.0f}, /clock + rotors/state {aux:.0f}, integration {step:.0f}, rest '
+                f'{1e6 * (wall - self.wait_s) / steps - imu - aux - step:.0f})')
         self.get_logger().info(
             f'done t={t_ns * 1e-9:.3f} s steps={steps} wall={wall:.2f} s steps_per_s={rate:.0f} '
             f'rtf={rtf:.2f} q_wxyz=[{q[0]:.9f}, {q[1]:.9f}, {q[2]:.9f}, {q[3]:.9f}]')
