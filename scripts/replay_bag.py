@@ -140,6 +140,7 @@ class Replayer:
         t0_wall = None
         t0_log = None
         n = 0
+        self.last_pass_span = 0.0        # wall time from the first to the last publish [s]
         for topic, _msgtype, log_ns, raw in raw_messages(self.bag):
             pub = self.publishers.get(topic)
             if pub is None:
@@ -156,6 +157,7 @@ class Replayer:
             pub.publish(bytes(raw))
             self.counts[pub.topic_name] += 1
             n += 1
+            self.last_pass_span = time.monotonic() - t0_wall
         return n
 
 
@@ -197,6 +199,7 @@ def replay_main(args) -> int:
         for topic, count in sorted(rep.counts.items()):
             print(f'replay: {topic} {count}')
         print(f'replay: published {total} messages in {passes} pass(es)', flush=True)
+        print(f'replay: last pass first-to-last publish {rep.last_pass_span:.3f} s wall', flush=True)
         return 0
     except (ValueError, FileNotFoundError) as exc:
         print(f'replay: error: {exc}', file=sys.stderr)

@@ -539,9 +539,15 @@ def test_replay_republishes_every_message_with_recorded_timing(ctx, tmp_path):
     assert len(got['imu']) == n and len(got['clock']) == n
     assert_allclose([s for _, s in got['imu']], np.arange(n) * dt, atol=1e-9)
     assert any(ln == 'replay: published 400 messages in 1 pass(es)' for ln in proc.all), proc.all
-    # paced by the recorded log times / rate: 199 * 5 ms / 2 = 0.4975 s between first and last
-    span = got['imu'][-1][0] - got['imu'][0][0]
-    assert 0.45 < span < 0.8, span
+    # paced by the recorded log times / rate: 199 * 5 ms / 2 = 0.4975 s between the first and the last
+    # publish, as the replayer measures it (pacing sleeps, so it cannot be shorter; under load it may
+    # be longer; the receive times in this process are not used: a starved test process takes a
+    # backlog in a burst)
+    (line,) = [ln for ln in proc.all if ln.startswith('replay: last pass first-to-last publish')]
+    span = float(line.split()[-3])
+    assert span >= 0.4975 - 1e-3, span
+    # and the order of reception is the recorded order
+    assert all(a[1] < b[1] for a, b in zip(got['imu'], got['imu'][1:]))
 
 
 def _control_available():

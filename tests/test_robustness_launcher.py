@@ -188,7 +188,9 @@ def test_two_runs_at_the_same_time_do_not_hear_each_other(tmp_path):
         # (the final sample, t = 1 s, is published just before the plant exits and the launcher
         # stops the recorder at the same moment: under load it was seen missing from the bag)
         assert len(imu_ns) in (500, 501) and imu_ns == [k * 2_000_000 for k in range(len(imu_ns))]
-        assert cmd_ns == imu_ns[:len(cmd_ns)] and len(cmd_ns) >= 499
+        # either tail sample may be the missing one (imu at t = 1 s, or the command answering it)
+        n = min(len(cmd_ns), len(imu_ns))
+        assert cmd_ns[:n] == imu_ns[:n] and len(cmd_ns) >= 499 and len(cmd_ns) <= len(imu_ns) + 1
         assert counts['/fault/schedule'] == 1
         log = (outs[name] / 'smc' / 'logs' / 'plant.log').read_text()
         assert 'done t=1.000 s steps=500' in log
