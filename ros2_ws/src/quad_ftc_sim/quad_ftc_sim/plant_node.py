@@ -62,7 +62,9 @@ from quad_ftc_fault.ros_conv import ParamsFileError, check_command_line
 from quad_ftc_sim import ros_conv
 from quad_ftc_sim.plant import ParamError, Plant, PlantParams
 
-LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+# Depth 2000 (4 s at 500 Hz), as the controller's: with 100 a loaded recorder lost bursts of 24-104
+# imu / rotors/state samples per 170 s paper run (publisher sequence gaps in the bag).
+LOCKSTEP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
                           reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
