@@ -147,7 +147,9 @@ def test_death_of_a_node_mid_run_fails_the_run_and_leaves_a_readable_bag(tmp_pat
     counts, imu_ns, cmd_ns = read_bag(bag)
     period = 2_000_000
     assert imu_ns[0] == 0 and np.all(np.diff(imu_ns) == period)  # every sample up to the death, no gap
-    assert imu_ns[-1] >= 500_000_000                              # past the progress line at 0.5 s
+    # the kill follows the plant's progress line at 0.5 s; samples still in flight from a SIGKILLed
+    # publisher are lost with it (seen: the bag ended at 0.498 s), so allow the last few
+    assert imu_ns[-1] >= 450_000_000
     assert cmd_ns == imu_ns[:len(cmd_ns)] and len(cmd_ns) >= len(imu_ns) - 1   # each answered (the
     # last sample's answer may be missing when the plant or the controller dies between the two)
     rec = (out / 'smc' / 'logs' / 'recorder.log').read_text()
