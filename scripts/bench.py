@@ -6,7 +6,8 @@
     (RTF), per controller. (a1) is the plumbing alone (``--no-record``: plant, controller,
     injector); (a2) the same with the recorder writing every topic, as ``run_experiment.py``
     does by default (a shorter run: the cost per step is stationary, so its RTF is that of the
-    full run);
+    full run); (a3) as (a1) with plant and controller SCHED_FIFO (``--rt-priority 10``: other
+    processes on the machine no longer preempt the round trip; 40 s);
 (b) real-time mode at 500 Hz control, 60 s per controller (with the recorder, as run_experiment
     runs it; plant and controller SCHED_FIFO when permitted): achieved plant, IMU and control
     rates, control-period jitter (command inter-arrival at the plant minus 2 ms, and the plant's
@@ -194,10 +195,12 @@ def run_launcher(scenario: Path, out: Path, duration: float, extra: list) -> dic
             'fifo': 'SCHED_FIFO priority' in res.stdout}
 
 
-def bench_lockstep(scenario: Path, tmp: Path, duration: float, record: bool) -> dict:
-    extra = ['--controller', 'iifc,smc'] + ([] if record else ['--no-record'])
-    out = run_launcher(scenario, tmp / ('a2_recorded' if record else 'a1_plumbing'), duration, extra)
+def bench_lockstep(scenario: Path, tmp: Path, duration: float, record: bool, rt_priority: int = 0) -> dict:
+    extra = ['--controller', 'iifc,smc', '--rt-priority', str(rt_priority)] + ([] if record else ['--no-record'])
+    name = ('a2_recorded' if record else 'a1_plumbing') + (f'_fifo{rt_priority}' if rt_priority else '')
+    out = run_launcher(scenario, tmp / name, duration, extra)
     out['recording'] = record
+    out['rt_priority'] = rt_priority
     return out
 
 
@@ -237,6 +240,8 @@ def main() -> int:
         part('a1_lockstep', '(a1) lockstep, no recorder', bench_lockstep, scenario, tmp, duration, False)
         part('a2_lockstep_recorded', '(a2) lockstep with recorder', bench_lockstep, scenario, tmp,
              10.0 if args.quick else 40.0, True)
+        part('a3_lockstep_fifo', '(a3) lockstep, no recorder, SCHED_FIFO', bench_lockstep, scenario, tmp,
+             10.0 if args.quick else 40.0, False, 10)
         part('b_realtime', '(b) real time', bench_realtime, scenario, tmp, 5.0 if args.quick else 60.0, True)
     results['bench_wall_s'] = time.monotonic() - t_start
     Path(args.out).write_text(json.dumps(results, indent=2))
@@ -256,7 +261,8 @@ def print_table(r: dict) -> None:
           f"bench {r.get('bench_wall_s', 0):.0f} s")
     print('\n| part | measurement | value |\n|---|---|---|')
     for key, label in (('a1_lockstep', '(a1) lockstep, 3 node processes'),
-                       ('a2_lockstep_recorded', '(a2) lockstep + recorder')):
+                       ('a2_lockstep_recorded', '(a2) lockstep + recorder'),
+                       ('a3_lockstep_fifo', '(a3) lockstep, plant + controller SCHED_FIFO')):
         a = r.get(key)
         if not a:
             continue

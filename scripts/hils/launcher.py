@@ -481,7 +481,7 @@ def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, reco
     params = node_parameters(scenario, controller, realtime, recording)
     children = build_children(run_dir, params, realtime, recording, controller,
                               scenario.get('params_files'))
-    if realtime and rt_priority > 0:
+    if rt_priority > 0:
         for c in children:
             if c.name in RT_NODES:
                 c.rt_priority = rt_priority
@@ -640,10 +640,11 @@ def parse_args(argv):
     ap.add_argument('--controller', help='comma-separated controllers (default: the scenario\'s)')
     ap.add_argument('--out', help='output directory (default runs/<scenario>-<YYYYmmdd-HHMMSS>)')
     ap.add_argument('--realtime', action='store_true', help='wall-clock mode instead of lockstep')
-    ap.add_argument('--rt-priority', type=int, default=RT_PRIORITY, metavar='N',
-                    help=f'real time: run plant and controller SCHED_FIFO at priority N, as a real-time '
-                         f'executive would (default {RT_PRIORITY}; 0 = normal scheduling; needs root or '
-                         f'CAP_SYS_NICE, else a warning)')
+    ap.add_argument('--rt-priority', type=int, default=None, metavar='N',
+                    help=f'run plant and controller SCHED_FIFO at priority N, as a real-time executive '
+                         f'would (default: {RT_PRIORITY} with --realtime, 0 = normal scheduling in '
+                         f'lockstep; needs root or CAP_SYS_NICE, else a warning). In lockstep it only '
+                         f'makes the run faster on a loaded machine; the flight is the same.')
     ap.add_argument('--seed', type=int, help='plant noise seed (overrides the scenario)')
     ap.add_argument('--duration', type=float, help='sim time [s] (overrides the scenario)')
     ap.add_argument('--no-record', action='store_true', help='do not start the recorder')
@@ -703,6 +704,7 @@ def main(argv=None) -> int:
     print(f'run_experiment: scenario {scenario["name"]} ({scenario["duration"]:g} s, {mode}, seed '
           f'{scenario["seed"]}), controllers {", ".join(controllers)}, ROS_DOMAIN_ID={domain}', flush=True)
     signal.signal(signal.SIGTERM, _on_sigterm)
+    rt_priority = args.rt_priority if args.rt_priority is not None else (RT_PRIORITY if args.realtime else 0)
     summaries = []
     code = 0
     try:
@@ -713,7 +715,7 @@ def main(argv=None) -> int:
                 if variant is not None:
                     print(f'run_experiment: variant {variant}: {ctl}', flush=True)
                 result = run_one(sc, ctl, out / variant / ctl if variant else out / ctl, args.realtime,
-                                 record, domain, rt_priority=args.rt_priority)
+                                 record, domain, rt_priority=rt_priority)
                 summary = summarize(result, sc)
                 if variant is not None:
                     summary['variant'] = variant
