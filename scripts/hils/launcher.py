@@ -540,7 +540,14 @@ def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, reco
     finally:
         progress_failed = done is None
         t_stop = time.monotonic()
-        ended = stop_all(children)
+        ended = {}
+        rec = next((c for c in children if c.name == 'recorder'), None)
+        if not progress_failed and rec is not None:
+            # normal end: the recorder first, while the controller and the injector still run, so
+            # their reliable writers deliver what a lagging recorder has not received yet (the
+            # plant waited for its readers' acknowledgements before 'done'); then the rest
+            ended = stop_all([rec])
+        ended.update(stop_all([c for c in children if c.name not in ended]))
         if progress_failed:
             progress.finish()
         forced = {n: how for n, how in ended.items() if 'SIGTERM' in how or 'SIGKILL' in how}

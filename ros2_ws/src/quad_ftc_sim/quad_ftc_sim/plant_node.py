@@ -475,6 +475,13 @@ class PlantNode(Node):
 
     def _finish(self, t_ns: int, wall: float, steps: int) -> None:
         self.publish_diagnostics(t_ns)
+        # every sample must reach every reader (the recorder may lag) before 'done': the launcher
+        # stops the run on that line, and what this process has not delivered dies with it
+        from rclpy.duration import Duration
+        for pub in (self._pub_imu, self._pub_state, self._pub_clock):
+            if not pub.wait_for_all_acked(Duration(seconds=5.0)):
+                self.get_logger().warning(f'{pub.topic_name}: not every reader acknowledged the last '
+                                          f'samples within 5 s')
         q = self.plant.q_wxyz
         rate = steps / wall if wall > 0 else float('nan')
         rtf = steps * self.control_period / wall if wall > 0 else float('nan')
