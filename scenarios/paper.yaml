@@ -18,8 +18,9 @@ nodes:
     omega_desired: [0.0, 0.0, 0.0]
   injector:
     publish_rate: 50.0
-# Both plant profiles, each controller on each (issue: rig realism): bags in <out>/<variant>/<controller>/
-# and one report with four columns beside the paper's Table 1 (<out>/report/report.md).
+# Both plant profiles, each controller on each (issue: rig realism), plus the paper's observer as printed
+# on the rig: bags in <out>/<variant>/<controller>/ and one report with five columns beside the paper's
+# Table 1 (<out>/report/report.md).
 variants:
   ideal: {}                                      # plant.yaml: no lag, no noise, no delay
   rig:                                           # lag, delay, IMU noise and bias, CoG torque (sourced values)
@@ -27,3 +28,11 @@ variants:
     params_files:
       plant: [plant_rig.yaml]
       controller: [controller_rig.yaml]
+  rig_commanded:                                 # the remedy taken away: as `rig`, but the observer's
+    seed: 1                                      # regressor Phi = J^-1 L F of eq. (17) with F the commanded
+    controllers: [iifc]                          # thrust, as printed: it reads the motor lag as lost
+    params_files:                                # effectiveness, the loop limit-cycles (docs/results.md §2)
+      plant: [plant_rig.yaml]
+      controller: [controller_rig.yaml]
+    nodes:
+      controller: {observer_regressor: commanded}

@@ -41,7 +41,8 @@ from hils import metrics as M  # noqa: E402
 from hils.bag_io import Run, load_run  # noqa: E402
 
 CONTROLLER_LABEL = {'iifc': 'IIFC, proposed', 'smc': 'standard SMC'}
-COLORS = {'iifc': 'tab:blue', 'smc': 'tab:red', 'iifc-rig': 'tab:cyan', 'smc-rig': 'tab:orange'}
+COLORS = {'iifc': 'tab:blue', 'smc': 'tab:red', 'iifc-rig': 'tab:cyan', 'smc-rig': 'tab:orange',
+          'iifc-rig_commanded': 'tab:purple'}
 
 
 def _base(key: str) -> str:

@@ -67,8 +67,9 @@ NODES = (  # (name, package, executable); started in this order (the plant last)
 )
 SCENARIO_KEYS = {'description', 'duration', 'seed', 'controllers', 'record', 'fault_schedule',
                  'fault_schedule_file', 'nodes', 'params_files', 'startup_timeout', 'variants'}
-# A variant (e.g. a plant profile) replaces these keys of the scenario for its runs.
-VARIANT_KEYS = {'description', 'seed', 'params_files', 'nodes'}
+# A variant (e.g. a plant profile) replaces these keys of the scenario for its runs; its
+# ``controllers`` narrows the scenario's list (a variant that only makes sense for one controller).
+VARIANT_KEYS = {'description', 'seed', 'params_files', 'nodes', 'controllers'}
 GRACE_INT = 10.0    # s after SIGINT (the recorder closes its bag) before SIGTERM
 GRACE_TERM = 3.0    # s after SIGTERM before SIGKILL
 _PROGRESS = re.compile(r'progress t=([0-9.eE+-]+) s')
@@ -136,7 +137,8 @@ def _resolve_params_files(path: Path, params_files) -> dict:
 
 def scenario_variants(scenario: dict) -> list[tuple[str | None, dict]]:
     """``[(variant name, scenario for it)]``; ``[(None, scenario)]`` without variants. A variant's
-    ``params_files`` and ``seed`` replace the scenario's, its ``nodes`` overrides are merged per node."""
+    ``params_files``, ``seed`` and ``controllers`` replace the scenario's, its ``nodes`` overrides are
+    merged per node."""
     variants = scenario.get('variants')
     if not variants:
         return [(None, scenario)]
@@ -147,10 +149,21 @@ def scenario_variants(scenario: dict) -> list[tuple[str | None, dict]]:
             sc['params_files'] = copy.deepcopy(v['params_files'])
         if 'seed' in v:
             sc['seed'] = v['seed']
+        if 'controllers' in v:
+            sc['controllers'] = list(v['controllers'])
+            sc['variant_controllers'] = True
         for node, over in (v.get('nodes') or {}).items():
             sc['nodes'][node] = {**(sc['nodes'].get(node) or {}), **(over or {})}
         out.append((name, sc))
     return out
+
+
+def variant_controllers(sc: dict, controllers: list[str], from_command_line: bool) -> list[str]:
+    """Controllers to run on one variant: its own ``controllers`` if it has them (narrowed to those
+    asked for with ``--controller``), else the run's list (``--controller``'s, or the scenario's)."""
+    if not sc.get('variant_controllers'):
+        return list(controllers)
+    return [c for c in sc['controllers'] if not from_command_line or c in controllers]
 
 
 def load_scenario(name_or_path: str) -> dict:
@@ -184,6 +197,10 @@ def load_scenario(name_or_path: str) -> dict:
                 raise LaunchError(f'{path}: variant {vname!r}: accepted keys {sorted(VARIANT_KEYS)}')
             if 'nodes' in v and (not isinstance(v['nodes'], dict) or set(v['nodes']) - {n for n, _, _ in NODES}):
                 raise LaunchError(f'{path}: variant {vname!r}: nodes must map plant/controller/injector')
+            if 'controllers' in v and (not isinstance(v['controllers'], list) or not v['controllers']
+                                       or set(v['controllers']) - {'iifc', 'smc'}):
+                raise LaunchError(f'{path}: variant {vname!r}: controllers must be a non-empty list of '
+                                  f'iifc, smc; got {v["controllers"]!r}')
             if 'params_files' in v:
                 v['params_files'] = _resolve_params_files(path, v['params_files'])
             variants[vname] = v
@@ -718,7 +735,7 @@ def main(argv=None) -> int:
         for variant, sc in scenario_variants(scenario):
             if args.seed is not None:
                 sc['seed'] = args.seed
-            for ctl in controllers:
+            for ctl in variant_controllers(sc, controllers, from_command_line=bool(args.controller)):
                 if variant is not None:
                     print(f'run_experiment: variant {variant}: {ctl}', flush=True)
                 result = run_one(sc, ctl, out / variant / ctl if variant else out / ctl, args.realtime,
