@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -47,8 +48,11 @@ def launcher_env() -> dict:
 
 def test_smoke_scenario_runs_both_controllers_and_leaves_no_process(tmp_path):
     out = tmp_path / 'smoke'
+    env = launcher_env()
+    for var in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE'):
+        env.pop(var, None)          # no profile of the user's: the launcher applies the rig's
     proc = subprocess.run([sys.executable, str(RUN_EXPERIMENT), 'smoke', '--out', str(out)],
-                          cwd=ROOT, env=launcher_env(), capture_output=True, text=True, timeout=150)
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=150)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert processes_mentioning(str(out)) == []
     summary = json.loads((out / 'summary.json').read_text())
@@ -63,6 +67,12 @@ def test_smoke_scenario_runs_both_controllers_and_leaves_no_process(tmp_path):
         assert plant['plant']['ros__parameters']['duration'] == 2.0
         log = (out / ctl / 'logs' / 'plant.log').read_text()
         assert 'done t=2.000 s steps=1000' in log
+        # the rig's Fast DDS profile reached the nodes: with its 50 ms heartbeat the controller
+        # acknowledges the last IMU samples within a few heartbeats (with Fast DDS's default 3 s
+        # heartbeat this took 1.2-2.9 s in 6 of 6 runs)
+        assert '<nanosec>50000000</nanosec>' in (out / ctl / 'fastdds_profile.xml').read_text()
+        acked = re.search(r'readers acknowledged /imu ([0-9.]+) s', log)
+        assert acked and float(acked.group(1)) < 1.0, log[-600:]
         if RECORDING:
             assert (out / ctl / 'bag' / 'metadata.yaml').is_file()
             assert 'table1' in r

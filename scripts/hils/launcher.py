@@ -56,6 +56,8 @@ from pathlib import Path
 
 import yaml
 
+from hils import fastdds_profile
+
 ROOT = Path(__file__).resolve().parents[2]
 INSTALL = ROOT / 'ros2_ws' / 'install'
 SCENARIOS = ROOT / 'scenarios'
@@ -507,6 +509,12 @@ def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, reco
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env['PYTHONUNBUFFERED'] = '1'
     env.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
+    # Every child's reliable writers use the rig's Fast DDS profile (50 ms heartbeat instead of 3 s,
+    # see hils/fastdds_profile.py) unless the user configured a profile of their own: a lost sample is
+    # repaired within 50 ms, and the plant's end-of-run wait for acknowledgements takes milliseconds
+    # (measured without it: /imu acknowledged 1.2-2.9 s after the last sample, every run).
+    run_dir.mkdir(parents=True, exist_ok=True)
+    fastdds_profile.apply(env, path=run_dir / 'fastdds_profile.xml')
     events: queue.Queue = queue.Queue()
     progress = Progress(controller, float(scenario['duration']), stream)
     wall0 = time.monotonic()

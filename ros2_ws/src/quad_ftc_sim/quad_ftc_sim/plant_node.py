@@ -478,10 +478,14 @@ class PlantNode(Node):
         # every sample must reach every reader (the recorder may lag) before 'done': the launcher
         # stops the run on that line, and what this process has not delivered dies with it
         from rclpy.duration import Duration
+        acked = []
         for pub in (self._pub_imu, self._pub_state, self._pub_clock):
+            t_wait = time.monotonic()
             if not pub.wait_for_all_acked(Duration(seconds=5.0)):
                 self.get_logger().warning(f'{pub.topic_name}: not every reader acknowledged the last '
                                           f'samples within 5 s')
+            acked.append(f'{pub.topic_name} {time.monotonic() - t_wait:.3f} s')
+        self.get_logger().info('end of run: readers acknowledged ' + ', '.join(acked))
         q = self.plant.q_wxyz
         rate = steps / wall if wall > 0 else float('nan')
         rtf = steps * self.control_period / wall if wall > 0 else float('nan')
