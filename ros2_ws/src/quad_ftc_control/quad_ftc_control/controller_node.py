@@ -32,6 +32,7 @@ Parameters: the :class:`ControllerParams` fields (``controller: iifc | smc``, ga
 from __future__ import annotations
 
 import dataclasses
+import gc
 import math
 import sys
 import time
@@ -389,6 +390,11 @@ def spin_fast(node: ControllerNode, executor, service_period: float = 0.02) -> N
         executor.spin()
         return
     context = node.context
+    # As the plant does before its loop: what start-up allocated (rclpy, numpy, messages) goes to
+    # the permanent generation, so that a full collection inside the loop does not scan it (tens of
+    # ms on the IMU -> command latency path); only the loop's short-lived objects are collected.
+    gc.collect()
+    gc.freeze()
     next_service = time.monotonic()
     try:
         while context.ok():
