@@ -27,14 +27,19 @@ class Allocator:
         M = np.vstack([self.L, np.ones(4)])
         self._M_inv_torque = np.linalg.inv(M)[:, :3]     # u_tau = M^-1 [tau; 0]
         self._rows = self._M_inv_torque.tolist()
+        self._rows_flat = tuple(x for row in self._rows for x in row)
         if not np.allclose(self.L @ np.ones(4), 0.0):
             raise ValueError('allocation assumes L [1 1 1 1]^T = 0 (true for eq. 3)')
 
     def allocate(self, torque, collective_thrust: float, lambda_hat) -> tuple[Vec, bool]:
         """Rotor thrusts f (4,) [N] and whether the limits changed the torque. Plain floats inside."""
         t0, t1, t2 = (float(x) for x in torque)
-        u_tau = [r[0] * t0 + r[1] * t1 + r[2] * t2 for r in self._rows]
         lam = [float(x) for x in lambda_hat]
+        if len(lam) >= 4:
+            f, saturated = self._allocate(t0, t1, t2, collective_thrust, lam[0], lam[1], lam[2], lam[3])
+            return np.array(f), saturated
+        # fewer than 4 effectiveness values: the rotors they name (as ever; the controller never does this)
+        u_tau = [r[0] * t0 + r[1] * t1 + r[2] * t2 for r in self._rows]
         f_min, f_max = self.thrust_min, self.thrust_max
         lo = max(f_min * l - u for l, u in zip(lam, u_tau))
         hi = min(f_max * l - u for l, u in zip(lam, u_tau))
@@ -45,3 +50,51 @@ class Allocator:
             c = 0.5 * (lo + hi)
         f = [min(max((u + c) / l, f_min), f_max) for u, l in zip(u_tau, lam)]
         return np.array(f), saturated
+
+    def _allocate(self, t0: float, t1: float, t2: float, collective_thrust: float,
+                  l0: float, l1: float, l2: float, l3: float) -> tuple[list, bool]:
+        """:meth:`allocate` on plain floats (torque t0..t2, effectiveness l0..l3); f as a list.
+
+        max()/min() of the interval bounds and the clamps are written out with the builtins' semantics
+        (a later value replaces the current one only if strictly greater / smaller)."""
+        r00, r01, r02, r10, r11, r12, r20, r21, r22, r30, r31, r32 = self._rows_flat
+        u0 = r00 * t0 + r01 * t1 + r02 * t2                  # u_tau = M^-1 [tau; 0]
+        u1 = r10 * t0 + r11 * t1 + r12 * t2
+        u2 = r20 * t0 + r21 * t1 + r22 * t2
+        u3 = r30 * t0 + r31 * t1 + r32 * t2
+        f_min, f_max = self.thrust_min, self.thrust_max
+        # the shifts c that keep every rotor in [f_min, f_max]: lo <= c <= hi
+        lo = f_min * l0 - u0
+        x = f_min * l1 - u1
+        if x > lo:
+            lo = x
+        x = f_min * l2 - u2
+        if x > lo:
+            lo = x
+        x = f_min * l3 - u3
+        if x > lo:
+            lo = x
+        hi = f_max * l0 - u0
+        x = f_max * l1 - u1
+        if x < hi:
+            hi = x
+        x = f_max * l2 - u2
+        if x < hi:
+            hi = x
+        x = f_max * l3 - u3
+        if x < hi:
+            hi = x
+        saturated = lo > hi
+        if not saturated:
+            c = 0.25 * collective_thrust                      # min(max(T/4, lo), hi)
+            c = lo if lo > c else c
+            c = hi if hi < c else c
+        else:
+            c = 0.5 * (lo + hi)
+        f0, f1, f2, f3 = (u0 + c) / l0, (u1 + c) / l1, (u2 + c) / l2, (u3 + c) / l3
+        f0 = f_min if f_min > f0 else f0                      # min(max(f_i, f_min), f_max)
+        f1 = f_min if f_min > f1 else f1
+        f2 = f_min if f_min > f2 else f2
+        f3 = f_min if f_min > f3 else f3
+        return [f_max if f_max < f0 else f0, f_max if f_max < f1 else f1,
+                f_max if f_max < f2 else f2, f_max if f_max < f3 else f3], saturated

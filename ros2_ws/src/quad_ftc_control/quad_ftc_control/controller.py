@@ -24,6 +24,7 @@ CONTROLLERS = ('iifc', 'smc')
 REGRESSORS = ('commanded', 'actuator_model')
 SIGN_MODES = ('boundary_layer', 'sign')
 QUATERNION_NORM_TOLERANCE = 1e-3   # |1 - ||q||| above this is rejected; within it q is normalised
+_F64 = np.dtype(np.float64)
 
 
 class ControllerParamError(ValueError):
@@ -151,16 +152,31 @@ class ControlOutput(NamedTuple):
 
 def validate_measurement(q_wxyz, omega) -> tuple[Vec, Vec]:
     """Check an IMU sample; returns (unit q, omega) or raises ValueError saying what is wrong."""
+    q, w = _validated(q_wxyz, omega)
+    return np.array(q), np.array(w)
+
+
+def _floats(x) -> list:
+    """x as a list of Python floats (a float64 vector through tolist(): the same values, faster)."""
+    if type(x) is np.ndarray and x.dtype is _F64 and x.ndim == 1:
+        return x.tolist()
+    return [float(v) for v in x]
+
+
+def _validated(q_wxyz, omega) -> tuple[list, list]:
+    """:func:`validate_measurement` with plain-float lists out."""
     if len(q_wxyz) != 4 or len(omega) != 3:
         raise ValueError(f'expected q of 4 and omega of 3 numbers, got {len(q_wxyz)} and {len(omega)}')
-    q = [float(x) for x in q_wxyz]
-    w = [float(x) for x in omega]
-    if not all(math.isfinite(x) for x in q + w):
+    q0, q1, q2, q3 = _floats(q_wxyz)
+    w = _floats(omega)
+    isfinite = math.isfinite
+    if not (isfinite(q0) and isfinite(q1) and isfinite(q2) and isfinite(q3)
+            and isfinite(w[0]) and isfinite(w[1]) and isfinite(w[2])):
         raise ValueError('non-finite value in the IMU sample')
-    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    n = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
     if abs(n - 1.0) > QUATERNION_NORM_TOLERANCE:
         raise ValueError(f'quaternion norm {n:.6f} is outside 1 +/- {QUATERNION_NORM_TOLERANCE}')
-    return np.array([x / n for x in q]), np.array(w)
+    return [q0 / n, q1 / n, q2 / n, q3 / n], w
 
 
 class AttitudeController:
@@ -190,7 +206,7 @@ class AttitudeController:
         self.actuator_model = ActuatorModel(params) if params.observer_regressor == 'actuator_model' else None
 
     def update(self, t: float, q_wxyz, omega) -> ControlOutput:
-        q, w = validate_measurement(q_wxyz, omega)
+        q, w = _validated(q_wxyz, omega)
         last = self._last
         if last is not None:
             if t == last.t:
@@ -205,27 +221,37 @@ class AttitudeController:
             else:
                 h = t - last.t
                 # thrust the rotors produced over the last interval, as the regressor sees it
-                f_interval = last.thrust if self.actuator_model is None else self.actuator_model.advance(h)
-                obs.update(w, h, f_interval)
-            lambda_hat = obs.lambda_hat
+                f_interval = (_floats(last.thrust) if self.actuator_model is None
+                              else self.actuator_model._advance(h))
+                obs._update(w, h, f_interval[0], f_interval[1], f_interval[2], f_interval[3])
+            l0, l1, l2, l3 = obs._lambda_list
         else:
-            lambda_hat = np.ones(4)
+            l0 = l1 = l2 = l3 = 1.0
         e, w_tilde, s, tau = sliding_mode_law(
-            q.tolist(), w.tolist(), self._q_desired, self._omega_desired, self._omega_desired_dot,
+            q, w, self._q_desired, self._omega_desired, self._omega_desired_dot,
             self._inertia, self._k_s, self._gamma_s, p.rho0, p.sign_mode, p.boundary_layer_width)
-        tau = np.array(tau)
-        lam_alloc = np.clip(lambda_hat, p.lambda_hat_min, p.lambda_hat_max)   # guards the division
-        thrust, saturated = self.allocator.allocate(tau, p.collective_thrust, lam_alloc)
+        # np.clip(lambda_hat, lambda_hat_min, lambda_hat_max), written out: guards the division
+        lo, hi = p.lambda_hat_min, p.lambda_hat_max
+        a0 = lo if lo > l0 else l0
+        a1 = lo if lo > l1 else l1
+        a2 = lo if lo > l2 else l2
+        a3 = lo if lo > l3 else l3
+        f, saturated = self.allocator._allocate(
+            tau[0], tau[1], tau[2], p.collective_thrust,
+            hi if hi < a0 else a0, hi if hi < a1 else a1, hi if hi < a2 else a2, hi if hi < a3 else a3)
+        thrust = np.array(f)
         if self.actuator_model is not None:
-            self.actuator_model.command(thrust)
+            self.actuator_model._command(f)
         if self.use_observer and last is not None:
-            fault_torque = obs.fault_torque(f_interval)
+            fault_torque = obs._fault_torque_of(f_interval)
             r, e_omega = obs.r, obs.e_omega
         else:
-            fault_torque = self.L @ (thrust * lambda_hat)
+            # L (f * lambda_hat): lambda_hat = 1 for smc, and after the observer's reset for iifc
+            fault_torque = self.L @ (thrust if l0 == l1 == l2 == l3 == 1.0     # f * 1.0 is f
+                                     else np.array([f[0] * l0, f[1] * l1, f[2] * l2, f[3] * l3]))
             r, e_omega = 1.0, np.zeros(3)
-        out = ControlOutput(t, thrust, tau, np.array(e), np.array(w_tilde), np.array(s), lambda_hat.copy(), r,
-                            e_omega, fault_torque, saturated)
+        out = ControlOutput(t, thrust, np.array(tau), np.array(e), np.array(w_tilde), np.array(s),
+                            np.array([l0, l1, l2, l3]), r, e_omega, fault_torque, saturated)
         self._last = out
         return out
 
@@ -236,31 +262,81 @@ class ActuatorModel:
     Commands act ``actuator_delay_steps`` control periods late and each rotor follows its command
     through a first-order lag of ``actuator_time_constant``. :meth:`advance` returns the mean modelled
     thrust over the interval just ended (the regressor held over that interval) and moves the state on.
+    The state is kept in plain-float lists; ``pending``, ``acting`` and ``thrust`` read it as arrays.
     """
 
     def __init__(self, params: ControllerParams):
-        initial = np.full(4, 0.25 * params.collective_thrust)
+        initial = [0.25 * params.collective_thrust] * 4
         self.tau_up = params.actuator_time_constant
         self.tau_down = (params.actuator_time_constant_down if params.actuator_time_constant_down > 0
                          else self.tau_up)
-        self.pending = [initial.copy() for _ in range(params.actuator_delay_steps)]
-        self.acting = initial.copy()    # command acting on the rotors over the current interval
-        self.thrust = initial.copy()    # modelled rotor thrust at the current sample
+        self._pending = [list(initial) for _ in range(params.actuator_delay_steps)]
+        self._acting = list(initial)    # command acting on the rotors over the current interval
+        self._thrust = list(initial)    # modelled rotor thrust at the current sample
+        self._lag_of: dict = {}         # (h, tau_up, tau_down) -> lag factors, see _lag_factors
+
+    @property
+    def pending(self) -> list:
+        return [np.array(f) for f in self._pending]
+
+    @property
+    def acting(self) -> Vec:
+        return np.array(self._acting)
+
+    @acting.setter
+    def acting(self, value) -> None:
+        self._acting = np.array(value, dtype=float).tolist()
+
+    @property
+    def thrust(self) -> Vec:
+        return np.array(self._thrust)
+
+    @thrust.setter
+    def thrust(self, value) -> None:
+        self._thrust = np.array(value, dtype=float).tolist()
 
     def command(self, thrust_cmd: Vec) -> None:
         """Register the command just issued (it starts acting after the delay)."""
-        self.pending.append(np.array(thrust_cmd, dtype=float))
-        self.acting = self.pending.pop(0)
+        self._command(np.array(thrust_cmd, dtype=float).tolist())
+
+    def _command(self, f: list) -> None:
+        self._pending.append(f)
+        self._acting = self._pending.pop(0)
 
     def advance(self, h: float) -> Vec:
-        c, f0 = self.acting, self.thrust
+        return np.array(self._advance(h))
+
+    def _lag_factors(self, h: float) -> tuple:
+        """Per spin direction (up, down): (exp(-h / tau), tau / h, 1 - exp(-h / tau)), with numpy's exp
+        as in the array form. Cached per h: t_k+1 - t_k takes only a few distinct values (rounding)."""
+        key = (h, self.tau_up, self.tau_down)
+        factors = self._lag_of.get(key)
+        if factors is None:
+            tau = np.array([self.tau_up, self.tau_down])
+            decay = np.exp(-h / tau)
+            ratio = tau / h
+            d_up, d_down = decay.tolist()
+            r_up, r_down = ratio.tolist()
+            factors = ((d_up, r_up, (1.0 - decay[0]).item()), (d_down, r_down, (1.0 - decay[1]).item()))
+            if len(self._lag_of) >= 256:
+                self._lag_of.clear()
+            self._lag_of[key] = factors
+        return factors
+
+    def _advance(self, h: float) -> list:
+        """:meth:`advance` on plain floats; returns the mean thrust as a list."""
+        c, f0 = self._acting, self._thrust
         if self.tau_up == 0.0:
-            self.thrust = c.copy()
+            self._thrust = list(c)
             return c
         # the plant picks spin-up or spin-down per rotor at each of its sub-steps; the model picks it
         # once per control interval (exact unless a rotor crosses its command inside the interval)
-        tau = np.where(c >= f0, self.tau_up, self.tau_down)
-        decay = np.exp(-h / tau)
-        mean = c + (f0 - c) * (tau / h) * (1.0 - decay)
-        self.thrust = c + (f0 - c) * decay
+        up, down = self._lag_factors(h)
+        mean = []
+        thrust = []
+        for ci, fi in zip(c, f0):
+            decay, ratio, one_minus_decay = up if ci >= fi else down
+            mean.append(ci + (fi - ci) * ratio * one_minus_decay)
+            thrust.append(ci + (fi - ci) * decay)
+        self._thrust = thrust
         return mean

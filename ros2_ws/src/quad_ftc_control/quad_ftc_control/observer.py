@@ -38,13 +38,17 @@ from numpy.typing import NDArray
 from quad_ftc_control.attitude import cross3
 
 Vec = NDArray[np.float64]
+_F64 = np.dtype(np.float64)
 
 
-def _dot4(a, b) -> float:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]
+def _floats(x) -> list:
+    """x as a list of Python floats (a float64 vector through tolist(): the same values, faster)."""
+    if type(x) is np.ndarray and x.dtype is _F64 and x.ndim == 1:
+        return x.tolist()
+    return [float(v) for v in x]
 
 
-def _solve_sym3(m00, m01, m02, m11, m12, m22, b):
+def _solve_sym3(m00, m01, m02, m11, m12, m22, b0, b1, b2):
     """Solve the symmetric positive definite 3x3 system M y = b (cofactors; M = I/alpha + Phi Phi^T)."""
     c00 = m11 * m22 - m12 * m12
     c01 = m02 * m12 - m01 * m22
@@ -53,9 +57,9 @@ def _solve_sym3(m00, m01, m02, m11, m12, m22, b):
     c12 = m01 * m02 - m00 * m12
     c22 = m00 * m11 - m01 * m01
     det = m00 * c00 + m01 * c01 + m02 * c02
-    return ((c00 * b[0] + c01 * b[1] + c02 * b[2]) / det,
-            (c01 * b[0] + c11 * b[1] + c12 * b[2]) / det,
-            (c02 * b[0] + c12 * b[1] + c22 * b[2]) / det)
+    return ((c00 * b0 + c01 * b1 + c02 * b2) / det,
+            (c01 * b0 + c11 * b1 + c12 * b2) / det,
+            (c02 * b0 + c12 * b1 + c22 * b2) / det)
 
 
 class ObserverGains(NamedTuple):
@@ -72,7 +76,12 @@ class ObserverGains(NamedTuple):
 
 
 class IIObserver:
-    """I&I observer with dynamic scaling; call :meth:`reset` once, then :meth:`update` each sample."""
+    """I&I observer with dynamic scaling; call :meth:`reset` once, then :meth:`update` each sample.
+
+    The state is kept in plain floats (``_lambda_list``, ``_omega_hat_list``, ``_omega_list``, the
+    regressor rows ``_P``); ``lambda_hat``, ``omega_hat`` and ``xi`` are numpy arrays built from it on
+    first access after each update.
+    """
 
     def __init__(self, inertia: Vec, L: Vec, gains: ObserverGains = ObserverGains()):
         self.inertia = np.asarray(inertia, dtype=float)
@@ -80,13 +89,48 @@ class IIObserver:
         self.gains = gains
         self._JinvL = self.L / self.inertia[:, None]
         self._JinvL_rows = [tuple(float(x) for x in row) for row in self._JinvL]
+        self._JinvL_flat = tuple(x for row in self._JinvL_rows for x in row)
         self._J_list = [float(x) for x in self.inertia]
+        self._leak_factor: dict = {}      # (null_leakage, h) -> 1 - exp(-null_leakage h); h = t_k+1 - t_k
+                                          # takes only a few distinct values (rounding)
         self.delta_bar = np.zeros(3)   # ||Delta_j|| upper bounds of eq. (42); exactly 0, see docstring
         self.r_capped = 0              # how many updates hit r_max
-        self.lambda_hat = np.ones(4)
-        self.omega_hat = np.zeros(3)
         self.r = gains.r0
         self.reset(np.zeros(3))
+
+    # --- state as numpy arrays (built on demand from the plain-float state) ---------------------
+    @property
+    def lambda_hat(self) -> Vec:
+        """lambda_hat = xi + beta (eq. 20), (4,)."""
+        if self._lambda_arr is None:
+            self._lambda_arr = np.array(self._lambda_list)
+        return self._lambda_arr
+
+    @lambda_hat.setter
+    def lambda_hat(self, value) -> None:
+        self._lambda_arr = value
+
+    @property
+    def omega_hat(self) -> Vec:
+        """omega_hat of eq. (24), (3,) [rad/s]."""
+        if self._omega_hat_arr is None:
+            self._omega_hat_arr = np.array(self._omega_hat_list)
+        return self._omega_hat_arr
+
+    @omega_hat.setter
+    def omega_hat(self, value) -> None:
+        self._omega_hat_arr = value
+
+    @property
+    def xi(self) -> Vec:
+        """xi = lambda_hat - beta (eq. 20), (4,)."""
+        if self._xi_arr is None:
+            self._xi_arr = np.array(self._lambda_list) - self.beta
+        return self._xi_arr
+
+    @xi.setter
+    def xi(self, value) -> None:
+        self._xi_arr = value
 
     # --- model pieces ---------------------------------------------------------------------------
     def regressor(self, thrust: Vec) -> Vec:
@@ -100,24 +144,26 @@ class IIObserver:
     @property
     def beta(self) -> Vec:
         """beta = gamma Phi^T omega for the regressor of the current interval (decision 1)."""
-        return self.gains.gamma * self._phi.T @ self._omega
+        return self.gains.gamma * np.array(self._P).T @ np.array(self._omega_list)
 
     @property
     def e_omega(self) -> Vec:
         """e_omega = omega_hat - omega [rad/s]."""
-        return self.omega_hat - self._omega
+        wh, w = self._omega_hat_list, self._omega_list
+        return np.array([wh[0] - w[0], wh[1] - w[1], wh[2] - w[2]])
 
     # --- time stepping --------------------------------------------------------------------------
     def reset(self, omega: Vec, lambda_hat: Vec | None = None) -> None:
-        self._omega = np.array(omega, dtype=float)
-        self.lambda_hat = np.ones(4) if lambda_hat is None else np.array(lambda_hat, dtype=float)
-        self.omega_hat = self._omega.copy()
+        omega = np.array(omega, dtype=float)
+        lam = np.ones(4) if lambda_hat is None else np.array(lambda_hat, dtype=float)
         self.r = self.gains.r0
-        self._phi = np.zeros((3, 4))
-        self.xi = self.lambda_hat.copy()
-        self._omega_list = self._omega.tolist()
-        self._omega_hat_list = self.omega_hat.tolist()
-        self._lambda_list = self.lambda_hat.tolist()
+        self._P = ((0.0, 0.0, 0.0, 0.0),) * 3          # Phi = 0 before the first interval
+        self._omega_list = omega.tolist()
+        self._omega_hat_list = omega.tolist()
+        self._lambda_list = lam.tolist()
+        self._lambda_arr = lam
+        self._omega_hat_arr = omega.copy()
+        self._xi_arr = lam.copy()
 
     def update(self, omega_next: Vec, h: float, thrust: Vec) -> None:
         """Advance over one control interval of length h [s] during which ``thrust`` (4,) [N] was held,
@@ -130,55 +176,96 @@ class IIObserver:
         3x3 system of the Woodbury identity. Scalar Python: 3- and 4-vectors are cheaper without numpy.
         (tests/test_observer.py checks this against the xi form solved with numpy.linalg.)
         """
+        f0, f1, f2, f3 = _floats(thrust)
+        wn = _floats(omega_next)
+        if len(wn) != 3:
+            wn[2]                                           # IndexError for fewer than 3, as ever
+            raise ValueError(f'omega_next must have 3 components, got {len(wn)}')
+        self._update(wn, h, f0, f1, f2, f3)
+
+    def _update(self, wn: list, h: float, f0: float, f1: float, f2: float, f3: float) -> None:
+        """:meth:`update` on plain floats: ``wn`` the list of the 3 rates, f0..f3 the held thrusts."""
         g = self.gains
         gam = g.gamma
-        f0, f1, f2, f3 = (float(x) for x in thrust)
-        A = self._JinvL_rows
-        P = [(a[0] * f0, a[1] * f1, a[2] * f2, a[3] * f3) for a in A]        # Phi = J^-1 L diag(f)
-        wk = self._omega_list
-        wn = [float(x) for x in omega_next]
-        ak = self._drift_list(wk)
-        an = self._drift_list(wn)
-        am = [0.5 * (x + y) for x, y in zip(ak, an)]                          # trapezoid for a(omega)
-        dw = [wn[j] - wk[j] - h * am[j] for j in range(3)]
-        lam = self._lambda_list
-        v = [lam[i] + gam * (P[0][i] * dw[0] + P[1][i] * dw[1] + P[2][i] * dw[2]) for i in range(4)]
+        a00, a01, a02, a03, a10, a11, a12, a13, a20, a21, a22, a23 = self._JinvL_flat
+        # Phi = J^-1 L diag(f), row by row
+        p00, p01, p02, p03 = a00 * f0, a01 * f1, a02 * f2, a03 * f3
+        p10, p11, p12, p13 = a10 * f0, a11 * f1, a12 * f2, a13 * f3
+        p20, p21, p22, p23 = a20 * f0, a21 * f1, a22 * f2, a23 * f3
+        # a(omega) = -J^-1 (omega x J omega) at both samples, trapezoid for its mean
+        jx, jy, jz = self._J_list
+        wk0, wk1, wk2 = self._omega_list
+        wn0, wn1, wn2 = wn
+        hx, hy, hz = jx * wk0, jy * wk1, jz * wk2
+        ak0, ak1, ak2 = -(wk1 * hz - wk2 * hy) / jx, -(wk2 * hx - wk0 * hz) / jy, -(wk0 * hy - wk1 * hx) / jz
+        hx, hy, hz = jx * wn0, jy * wn1, jz * wn2
+        an0, an1, an2 = -(wn1 * hz - wn2 * hy) / jx, -(wn2 * hx - wn0 * hz) / jy, -(wn0 * hy - wn1 * hx) / jz
+        am0, am1, am2 = 0.5 * (ak0 + an0), 0.5 * (ak1 + an1), 0.5 * (ak2 + an2)
+        dw0, dw1, dw2 = wn0 - wk0 - h * am0, wn1 - wk1 - h * am1, wn2 - wk2 - h * am2
+        # v = lambda_hat_k + gamma Phi^T (omega_k+1 - omega_k - h a_mean)
+        l0, l1, l2, l3 = self._lambda_list
+        v0 = l0 + gam * (p00 * dw0 + p10 * dw1 + p20 * dw2)
+        v1 = l1 + gam * (p01 * dw0 + p11 * dw1 + p21 * dw2)
+        v2 = l2 + gam * (p02 * dw0 + p12 * dw1 + p22 * dw2)
+        v3 = l3 + gam * (p03 * dw0 + p13 * dw1 + p23 * dw2)
         # (I + alpha Phi^T Phi)^-1 v = v - Phi^T (I / alpha + Phi Phi^T)^-1 Phi v, alpha = h gamma
         inv_alpha = 1.0 / (h * gam)
-        Pv = [p[0] * v[0] + p[1] * v[1] + p[2] * v[2] + p[3] * v[3] for p in P]
-        m00 = _dot4(P[0], P[0]) + inv_alpha
-        m11 = _dot4(P[1], P[1]) + inv_alpha
-        m22 = _dot4(P[2], P[2]) + inv_alpha
-        m01 = _dot4(P[0], P[1])
-        m02 = _dot4(P[0], P[2])
-        m12 = _dot4(P[1], P[2])
-        y0, y1, y2 = _solve_sym3(m00, m01, m02, m11, m12, m22, Pv)
-        lam = [v[i] - (P[0][i] * y0 + P[1][i] * y1 + P[2][i] * y2) for i in range(4)]
+        y0, y1, y2 = _solve_sym3(
+            p00 * p00 + p01 * p01 + p02 * p02 + p03 * p03 + inv_alpha,
+            p00 * p10 + p01 * p11 + p02 * p12 + p03 * p13,
+            p00 * p20 + p01 * p21 + p02 * p22 + p03 * p23,
+            p10 * p10 + p11 * p11 + p12 * p12 + p13 * p13 + inv_alpha,
+            p10 * p20 + p11 * p21 + p12 * p22 + p13 * p23,
+            p20 * p20 + p21 * p21 + p22 * p22 + p23 * p23 + inv_alpha,
+            p00 * v0 + p01 * v1 + p02 * v2 + p03 * v3,
+            p10 * v0 + p11 * v1 + p12 * v2 + p13 * v3,
+            p20 * v0 + p21 * v1 + p22 * v2 + p23 * v3)
+        l0 = v0 - (p00 * y0 + p10 * y1 + p20 * y2)
+        l1 = v1 - (p01 * y0 + p11 * y1 + p21 * y2)
+        l2 = v2 - (p02 * y0 + p12 * y1 + p22 * y2)
+        l3 = v3 - (p03 * y0 + p13 * y1 + p23 * y2)
         # projection onto [lambda_min, lambda_max]^4: the box holds the true lambda, so clipping never
         # moves lambda_hat away from it (||z|| of eq. 45 still never grows); it bounds what one bad
-        # sample can do and lets the estimate come back
+        # sample can do and lets the estimate come back. (min(max(x, lo), hi), written out.)
         lo, hi = g.lambda_min, g.lambda_max
-        lam = [min(max(x, lo), hi) for x in lam]
-        self._phi = np.array(P)
+        l0 = lo if lo > l0 else l0
+        l1 = lo if lo > l1 else l1
+        l2 = lo if lo > l2 else l2
+        l3 = lo if lo > l3 else l3
+        self._P = ((p00, p01, p02, p03), (p10, p11, p12, p13), (p20, p21, p22, p23))
         self._omega_list = wn
-        self._omega = np.array(wn)
-        self._lambda_list = lam
-        self.lambda_hat = np.array(lam)
-        self.xi = self.lambda_hat - self.beta                                  # eq. (20)
+        self._lambda_list = [hi if hi < l0 else l0, hi if hi < l1 else l1,
+                             hi if hi < l2 else l2, hi if hi < l3 else l3]
+        self._lambda_arr = self._xi_arr = None       # eq. (20): xi = lambda_hat - beta, on demand
         if g.null_leakage > 0.0:
-            self._leak_along_null_space(self._phi, h)
+            self._leak_along_null_space(h)
         # eq. (24) with the sign of eq. (41), K of eq. (43), backward Euler
         r2 = self.r * self.r
-        D = [d * d for d in self.delta_bar]
-        lam = self._lambda_list
-        Plam = [p[0] * lam[0] + p[1] * lam[1] + p[2] * lam[2] + p[3] * lam[3] for p in P]
-        wh = self._omega_hat_list
+        l0, l1, l2, l3 = self._lambda_list
+        Plam0 = p00 * l0 + p01 * l1 + p02 * l2 + p03 * l3
+        Plam1 = p10 * l0 + p11 * l1 + p12 * l2 + p13 * l3
+        Plam2 = p20 * l0 + p21 * l1 + p22 * l2 + p23 * l3
+        wh0, wh1, wh2 = self._omega_hat_list
+        db = self.delta_bar
+        d0, d1, d2 = db.tolist() if type(db) is np.ndarray else (1.0, 1.0, 1.0)
+        if d0 * d0 == 0.0 and d1 * d1 == 0.0 and d2 * d2 == 0.0:
+            # Delta = 0 (decision 2): K = m r^2 I, and r' = 0 in eq. (42)
+            K = g.m * r2
+            den = 1.0 + h * K
+            self._omega_hat_list = [(wh0 + h * (am0 + Plam0 + K * wn0)) / den,
+                                    (wh1 + h * (am1 + Plam1 + K * wn1)) / den,
+                                    (wh2 + h * (am2 + Plam2 + K * wn2)) / den]
+            self._omega_hat_arr = None
+            return
+        # a non-zero bound plugged into delta_bar
+        D = [d * d for d in db]
+        am, Plam, wh = (am0, am1, am2), (Plam0, Plam1, Plam2), (wh0, wh1, wh2)
         new_wh = []
         for j in range(3):
             K = g.m * r2 + g.p * g.c * r2 * D[j]                               # diagonal of K
             new_wh.append((wh[j] + h * (am[j] + Plam[j] + K * wn[j])) / (1.0 + h * K))
         self._omega_hat_list = new_wh
-        self.omega_hat = np.array(new_wh)
+        self._omega_hat_arr = None
         # eq. (42): r' = c r sum_j e_wj^2 ||Delta_j||^2, exact for a held right-hand side
         rate = g.c * sum((new_wh[j] - wn[j]) ** 2 * D[j] for j in range(3))
         if rate > 0.0:
@@ -188,24 +275,35 @@ class IIObserver:
                 self.r_capped += 1
             self.r = r_new
 
-    def _drift_list(self, w: list) -> list:
-        """a(omega) = -J^-1 (omega x J omega) on plain floats."""
-        jx, jy, jz = self._J_list
-        hx, hy, hz = jx * w[0], jy * w[1], jz * w[2]
-        return [-(w[1] * hz - w[2] * hy) / jx, -(w[2] * hx - w[0] * hz) / jy, -(w[0] * hy - w[1] * hx) / jz]
-
-    def _leak_along_null_space(self, phi: Vec, h: float) -> None:
+    def _leak_along_null_space(self, h: float) -> None:
         """Pull lambda_hat toward 1 along null(Phi) only, so L F lambda_hat (all the attitude sees) is
-        untouched. null(L) = span([1 1 1 1]) for eq. (3), so null(Phi) = span(diag(f)^-1 [1 1 1 1])."""
-        f = phi[0] / self._JinvL[0]                       # recover the thrusts from the regressor
-        if np.any(np.abs(f) < 1e-6):
+        untouched. null(L) = span([1 1 1 1]) for eq. (3), so null(Phi) = span(diag(f)^-1 [1 1 1 1]).
+        Plain floats except the two dot products, which stay numpy's (BLAS rounds them its own way)."""
+        a = self._JinvL_rows[0]
+        p = self._P[0]
+        f = [p[0] / a[0], p[1] / a[1], p[2] / a[2], p[3] / a[3]]   # recover the thrusts from the regressor
+        if abs(f[0]) < 1e-6 or abs(f[1]) < 1e-6 or abs(f[2]) < 1e-6 or abs(f[3]) < 1e-6:
             return                                        # a rotor at zero thrust: null space differs
-        n = 1.0 / f
-        n /= np.linalg.norm(n)
-        self.lambda_hat = self.lambda_hat - (1.0 - np.exp(-self.gains.null_leakage * h)) * n * (n @ (self.lambda_hat - 1.0))
-        self._lambda_list = self.lambda_hat.tolist()
-        self.xi = self.lambda_hat - self.beta
+        n = np.array([1.0 / f[0], 1.0 / f[1], 1.0 / f[2], 1.0 / f[3]])
+        n /= math.sqrt(n.dot(n))
+        key = (self.gains.null_leakage, h)
+        k = self._leak_factor.get(key)
+        if k is None:
+            k = float(1.0 - np.exp(-self.gains.null_leakage * h))     # numpy's exp, as ever
+            if len(self._leak_factor) >= 256:
+                self._leak_factor.clear()
+            self._leak_factor[key] = k
+        l0, l1, l2, l3 = self._lambda_list
+        n0, n1, n2, n3 = n.tolist()
+        dot = float(n.dot(np.array([l0 - 1.0, l1 - 1.0, l2 - 1.0, l3 - 1.0])))
+        self._lambda_list = [l0 - k * n0 * dot, l1 - k * n1 * dot, l2 - k * n2 * dot, l3 - k * n3 * dot]
+        self._lambda_arr = self._xi_arr = None
 
     def fault_torque(self, thrust: Vec) -> Vec:
         """Torque-level estimate L diag(f) lambda_hat [N m] (the identifiable part of lambda)."""
         return self.L @ (np.asarray(thrust, dtype=float) * self.lambda_hat)
+
+    def _fault_torque_of(self, f: list) -> Vec:
+        """:meth:`fault_torque` for a list of 4 floats."""
+        lam = self._lambda_list
+        return self.L @ np.array([f[0] * lam[0], f[1] * lam[1], f[2] * lam[2], f[3] * lam[3]])

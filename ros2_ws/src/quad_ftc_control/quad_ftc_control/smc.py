@@ -68,17 +68,20 @@ def sliding_mode_law(q, omega, q_d, omega_d, omega_d_dot, inertia, k_s, gamma, r
     e1 = d0 * q1 - q0 * d1 + (q2 * d3 - q3 * d2)
     e2 = d0 * q2 - q0 * d2 + (q3 * d1 - q1 * d3)
     e3 = d0 * q3 - q0 * d3 + (q1 * d2 - q2 * d1)
-    # eq. (14) applied to omega_d and omega_d': R~ v = (e0^2 - ev.ev) v + 2 ev (ev.v) - 2 e0 ev x v
+    # eq. (14) applied to omega_d (b) and omega_d' (a):
+    # R~ v = (e0^2 - ev.ev) v + 2 ev (ev.v) - 2 e0 ev x v
     c = e0 * e0 - (e1 * e1 + e2 * e2 + e3 * e3)
-
-    def rt(v0, v1, v2):
-        dot = e1 * v0 + e2 * v1 + e3 * v2
-        return (c * v0 + 2.0 * e1 * dot - 2.0 * e0 * (e2 * v2 - e3 * v1),
-                c * v1 + 2.0 * e2 * dot - 2.0 * e0 * (e3 * v0 - e1 * v2),
-                c * v2 + 2.0 * e3 * dot - 2.0 * e0 * (e1 * v1 - e2 * v0))
-
-    b0, b1, b2 = rt(*omega_d)
-    a0, a1, a2 = rt(*omega_d_dot)
+    te0, te1, te2, te3 = 2.0 * e0, 2.0 * e1, 2.0 * e2, 2.0 * e3
+    v0, v1, v2 = omega_d
+    dot = e1 * v0 + e2 * v1 + e3 * v2
+    b0 = c * v0 + te1 * dot - te0 * (e2 * v2 - e3 * v1)
+    b1 = c * v1 + te2 * dot - te0 * (e3 * v0 - e1 * v2)
+    b2 = c * v2 + te3 * dot - te0 * (e1 * v1 - e2 * v0)
+    v0, v1, v2 = omega_d_dot
+    dot = e1 * v0 + e2 * v1 + e3 * v2
+    a0 = c * v0 + te1 * dot - te0 * (e2 * v2 - e3 * v1)
+    a1 = c * v1 + te2 * dot - te0 * (e3 * v0 - e1 * v2)
+    a2 = c * v2 + te3 * dot - te0 * (e1 * v1 - e2 * v0)
     # eq. (15), consistent reading: omega~ = omega - R~ omega_d
     t0, t1, t2 = wx - b0, wy - b1, wz - b2
     # eq. (52)
@@ -92,9 +95,18 @@ def sliding_mode_law(q, omega, q_d, omega_d, omega_d_dot, inertia, k_s, gamma, r
     p2 = -(wx * hy - wy * hx) + jz * ((t0 * b1 - t1 * b0) - a2) + 0.5 * jz * k2 * ((e1 * t1 - e2 * t0) + e0 * t2)
     # eq. (58): tau = -(Pi + Gamma s + rho0 sign(s))
     if mode == 'sign':
-        sw = [1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0) for x in (s0, s1, s2)]
+        w0 = 1.0 if s0 > 0.0 else (-1.0 if s0 < 0.0 else 0.0)
+        w1 = 1.0 if s1 > 0.0 else (-1.0 if s1 < 0.0 else 0.0)
+        w2 = 1.0 if s2 > 0.0 else (-1.0 if s2 < 0.0 else 0.0)
     else:
-        sw = [min(1.0, max(-1.0, x / width)) for x in (s0, s1, s2)]
+        # sat(s / width) = min(1, max(-1, s / width)), written out
+        w0, w1, w2 = s0 / width, s1 / width, s2 / width
+        w0 = w0 if w0 > -1.0 else -1.0
+        w1 = w1 if w1 > -1.0 else -1.0
+        w2 = w2 if w2 > -1.0 else -1.0
+        w0 = w0 if w0 < 1.0 else 1.0
+        w1 = w1 if w1 < 1.0 else 1.0
+        w2 = w2 if w2 < 1.0 else 1.0
     g0, g1, g2 = gamma
-    tau = (-(p0 + g0 * s0 + rho0 * sw[0]), -(p1 + g1 * s1 + rho0 * sw[1]), -(p2 + g2 * s2 + rho0 * sw[2]))
+    tau = (-(p0 + g0 * s0 + rho0 * w0), -(p1 + g1 * s1 + rho0 * w1), -(p2 + g2 * s2 + rho0 * w2))
     return (e0, e1, e2, e3), (t0, t1, t2), (s0, s1, s2), tau

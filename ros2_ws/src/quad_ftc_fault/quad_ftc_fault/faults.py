@@ -283,22 +283,33 @@ class FaultApplier:
         self.thrust_min = float(thrust_min)
         self.thrust_max = float(thrust_max)
         self._stuck_value: dict[tuple[int, float], float] = {}
+        # (schedule, t_lo, t_hi, gain, offset): the map last evaluated, valid for every t in [t_lo, t_hi)
+        # (no entry starts inside, and no active pattern depends on t)
+        self._constant_map: tuple | None = None
 
     def affine(self, t: float, thrust_actual) -> tuple[list[float], list[float]]:
         """Gain and offset per rotor (lists of 4) for the sub-step starting at t [s].
 
-        Plain lists: this runs at the plant rate, where numpy's per-call overhead dominates.
+        Plain lists: this runs at the plant rate, where numpy's per-call overhead dominates. Between two
+        entry start times a map with no ``loe_ramp`` or ``intermittent`` entry in force is constant,
+        so it is reused.
         """
+        cached = self._constant_map
+        if cached is not None and cached[0] is self.schedule and cached[1] <= t < cached[2]:
+            return list(cached[3]), list(cached[4])
         gain = [1.0, 1.0, 1.0, 1.0]
         offset = [0.0, 0.0, 0.0, 0.0]
         if not self.schedule.entries:
             return gain, offset
+        constant = True
         for i in range(N_ROTORS):
             e = self.schedule.active_entry(i, t)
             if e is None or e.pattern == 'none':
                 continue
             if e.pattern in ('loe', 'loe_ramp', 'intermittent'):
                 gain[i] = e.lambda_at(t)
+                if e.pattern != 'loe':
+                    constant = False
             elif e.pattern == 'stuck':
                 key = (i, e.start)
                 if key not in self._stuck_value:
@@ -310,6 +321,17 @@ class FaultApplier:
             elif e.pattern == 'hard_over':
                 gain[i] = 0.0
                 offset[i] = self.thrust_max if e.level == 'max' else self.thrust_min
+        if constant and t == t:
+            # the entries in force change only at a start time: valid from the last start <= t to the
+            # first start > t
+            t_lo, t_hi = -math.inf, math.inf
+            for e in self.schedule.entries:
+                if e.start <= t:
+                    if e.start > t_lo:
+                        t_lo = e.start
+                elif e.start < t_hi:
+                    t_hi = e.start
+            self._constant_map = (self.schedule, t_lo, t_hi, tuple(gain), tuple(offset))
         return gain, offset
 
     def apply(self, t: float, thrust_actual: np.ndarray) -> np.ndarray:

@@ -20,9 +20,11 @@ import numpy as np
 
 from quad_ftc_fault.faults import FaultApplier, FaultSchedule
 from quad_ftc_fault.paramcheck import ParamError, fill_dataclass, require
-from quad_ftc_sim.dynamics import quat_from_rotvec_wxyz, quat_multiply_wxyz, thrust_map
+from quad_ftc_sim.dynamics import thrust_map
 
 __all__ = ['PlantParams', 'Plant', 'ImuSample', 'ParamError']
+
+_F64 = np.dtype(np.float64)
 
 # Hover of the nominal vehicle used to state the rig's collective thrust (attitude-only rig):
 # mass 1.5 kg, g = 9.81 m/s^2 -> 14.715 N in all, 3.67875 N per rotor.
@@ -98,7 +100,7 @@ class Plant:
         self.params = params
         self._dt = 1.0 / params.plant_rate
         self._jx, self._jy, self._jz = params.inertia
-        self._L = [list(row) for row in thrust_map(params.arm_length, params.yaw_coefficient)]
+        self._L = thrust_map(params.arm_length, params.yaw_coefficient).tolist()   # Python floats
         self._tau_d = tuple(params.disturbance_torque)
         self._faults = FaultApplier(fault_schedule, params.thrust_min, params.thrust_max)
         self._rng = np.random.default_rng(params.seed)
@@ -110,6 +112,14 @@ class Plant:
         self._tau_down = params.motor_time_constant_down if params.motor_time_constant_down > 0 else self._tau_up
         # transport delay: a FIFO of commands, pre-filled with the initial thrust
         self._cmd_queue = [[params.initial_rotor_thrust] * 4 for _ in range(params.command_delay_steps)]
+        # hot-path constants: L of eq. (3) flattened, and the exact rotor-lag factors of one sub-step,
+        # (exp(-h/2 / tau), exp(-h / tau)) for spin-up and spin-down (h and tau are fixed)
+        self._L_flat = tuple(x for row in self._L for x in row)
+        if self._tau_up != 0.0:
+            h = self._dt
+            self._lag_up = (math.exp(-0.5 * h / self._tau_up), math.exp(-h / self._tau_up))
+            self._lag_down = (math.exp(-0.5 * h / self._tau_down), math.exp(-h / self._tau_down))
+        self._substeps_of = (None, 0)      # (duration, substeps_for(duration)) of the last step()
 
     # ----- state access ---------------------------------------------------------------------------
     @property
@@ -162,17 +172,33 @@ class Plant:
         Non-finite commands raise ValueError (the node rejects them before this point); commands outside
         the rotor limits are clamped, as the rotor driver would.
         """
-        cmd = [float(c) for c in thrust_cmd]
-        if len(cmd) != 4 or not all(math.isfinite(c) for c in cmd):
+        if type(thrust_cmd) is np.ndarray and thrust_cmd.dtype is _F64 and thrust_cmd.ndim == 1:
+            cmd = thrust_cmd.tolist()            # the same floats as float(c) for each c, much faster
+        else:
+            cmd = [float(c) for c in thrust_cmd]
+        isfinite = math.isfinite
+        if len(cmd) != 4 or not (isfinite(cmd[0]) and isfinite(cmd[1]) and isfinite(cmd[2])
+                                 and isfinite(cmd[3])):
             raise ValueError(f'thrust command must be 4 finite numbers, got {thrust_cmd!r}')
         lo, hi = self.params.thrust_min, self.params.thrust_max
-        cmd = [min(max(c, lo), hi) for c in cmd]
+        # min(max(c, lo), hi) per rotor, written out
+        c0, c1, c2, c3 = cmd
+        c0 = lo if lo > c0 else c0
+        c1 = lo if lo > c1 else c1
+        c2 = lo if lo > c2 else c2
+        c3 = lo if lo > c3 else c3
+        cmd = [hi if hi < c0 else c0, hi if hi < c1 else c1, hi if hi < c2 else c2, hi if hi < c3 else c3]
         if self._cmd_queue:
             self._cmd_queue.append(cmd)
             cmd = self._cmd_queue.pop(0)
         self.thrust_cmd_clamped = np.array(cmd)
-        for _ in range(self.substeps_for(duration)):
-            self._substep(cmd)
+        last_duration, n = self._substeps_of
+        if duration != last_duration:
+            n = self.substeps_for(duration)
+            self._substeps_of = (duration, n)
+        substep = self._substep
+        for _ in range(n):
+            substep(cmd)
 
     def _substep(self, cmd: list) -> None:
         """One plant sub-step of length h.
@@ -183,50 +209,62 @@ class Plant:
         """
         h = self._dt
         y = self._y
-        f0 = y[7:11]
-        gain, offset = self._faults.affine(self.t, f0)
+        gain, offset = self._faults.affine(self._steps / self.params.plant_rate, y[7:11])
+        torque = self._torque
         if self._tau_up == 0.0:
-            f0 = list(cmd)                 # ideal rotor: thrust follows the command at once
-            f_end = f0
-            tq0 = tq1 = tq2 = self._torque(f0, gain, offset)
+            f_end = list(cmd)              # ideal rotor: thrust follows the command at once
+            tq0 = tq1 = tq2 = torque(f_end, gain, offset)
         else:
             # per rotor, spin-up or spin-down time constant, chosen at the sub-step start
-            taus = [self._tau_up if c >= fi else self._tau_down for c, fi in zip(cmd, f0)]
-            f_half = [c + (fi - c) * math.exp(-0.5 * h / tm) for c, fi, tm in zip(cmd, f0, taus)]
-            f_end = [c + (fi - c) * math.exp(-h / tm) for c, fi, tm in zip(cmd, f0, taus)]
-            tq0 = self._torque(f0, gain, offset)
-            tq1 = self._torque(f_half, gain, offset)
-            tq2 = self._torque(f_end, gain, offset)
+            up, down = self._lag_up, self._lag_down
+            f0 = y[7:11]
+            f_half = []
+            f_end = []
+            for c, fi in zip(cmd, f0):
+                e_half, e_full = up if c >= fi else down
+                f_half.append(c + (fi - c) * e_half)
+                f_end.append(c + (fi - c) * e_full)
+            tq0 = torque(f0, gain, offset)
+            tq1 = torque(f_half, gain, offset)
+            tq2 = torque(f_end, gain, offset)
         d = self._rigid_body_derivative
         q0, q1, q2, q3, wx, wy, wz = y[0:7]
-        a = d(q0, q1, q2, q3, wx, wy, wz, tq0)
+        a0, a1, a2, a3, a4, a5, a6 = d(q0, q1, q2, q3, wx, wy, wz, tq0)
         hh = 0.5 * h
-        b = d(q0 + hh * a[0], q1 + hh * a[1], q2 + hh * a[2], q3 + hh * a[3],
-              wx + hh * a[4], wy + hh * a[5], wz + hh * a[6], tq1)
-        c = d(q0 + hh * b[0], q1 + hh * b[1], q2 + hh * b[2], q3 + hh * b[3],
-              wx + hh * b[4], wy + hh * b[5], wz + hh * b[6], tq1)
-        e = d(q0 + h * c[0], q1 + h * c[1], q2 + h * c[2], q3 + h * c[3],
-              wx + h * c[4], wy + h * c[5], wz + h * c[6], tq2)
+        b0, b1, b2, b3, b4, b5, b6 = d(q0 + hh * a0, q1 + hh * a1, q2 + hh * a2, q3 + hh * a3,
+                                       wx + hh * a4, wy + hh * a5, wz + hh * a6, tq1)
+        c0, c1, c2, c3, c4, c5, c6 = d(q0 + hh * b0, q1 + hh * b1, q2 + hh * b2, q3 + hh * b3,
+                                       wx + hh * b4, wy + hh * b5, wz + hh * b6, tq1)
+        e0, e1, e2, e3, e4, e5, e6 = d(q0 + h * c0, q1 + h * c1, q2 + h * c2, q3 + h * c3,
+                                       wx + h * c4, wy + h * c5, wz + h * c6, tq2)
         h6 = h / 6.0
-        out = [v + h6 * (ka + 2.0 * kb + 2.0 * kc + ke) for v, ka, kb, kc, ke in zip(y[0:7], a, b, c, e)]
-        n = math.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2] + out[3] * out[3])
-        out[0] /= n
-        out[1] /= n
-        out[2] /= n
-        out[3] /= n
-        out.extend(f_end)
-        self._y = out
+        o0 = q0 + h6 * (a0 + 2.0 * b0 + 2.0 * c0 + e0)
+        o1 = q1 + h6 * (a1 + 2.0 * b1 + 2.0 * c1 + e1)
+        o2 = q2 + h6 * (a2 + 2.0 * b2 + 2.0 * c2 + e2)
+        o3 = q3 + h6 * (a3 + 2.0 * b3 + 2.0 * c3 + e3)
+        n = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2 + o3 * o3)
+        g0, g1, g2, g3 = gain
+        k0, k1, k2, k3 = offset
+        f0, f1, f2, f3 = f_end
+        self._y = [o0 / n, o1 / n, o2 / n, o3 / n,
+                   wx + h6 * (a4 + 2.0 * b4 + 2.0 * c4 + e4),
+                   wy + h6 * (a5 + 2.0 * b5 + 2.0 * c5 + e5),
+                   wz + h6 * (a6 + 2.0 * b6 + 2.0 * c6 + e6),
+                   f0, f1, f2, f3]
         self._steps += 1
-        self._thrust_out = [g * fi + o for g, fi, o in zip(gain, f_end, offset)]
+        self._thrust_out = [g0 * f0 + k0, g1 * f1 + k1, g2 * f2 + k2, g3 * f3 + k3]
 
     def _torque(self, motor_thrust, gain, offset) -> tuple:
         """tau = L f' + tau_d with f' = gain * f + offset the thrust after the fault [N m]."""
-        f = [g * fi + o for g, fi, o in zip(gain, motor_thrust, offset)]
-        L = self._L
-        d = self._tau_d
-        return (L[0][0] * f[0] + L[0][1] * f[1] + L[0][2] * f[2] + L[0][3] * f[3] + d[0],
-                L[1][0] * f[0] + L[1][1] * f[1] + L[1][2] * f[2] + L[1][3] * f[3] + d[1],
-                L[2][0] * f[0] + L[2][1] * f[1] + L[2][2] * f[2] + L[2][3] * f[3] + d[2])
+        m0, m1, m2, m3 = motor_thrust
+        g0, g1, g2, g3 = gain
+        k0, k1, k2, k3 = offset
+        f0, f1, f2, f3 = g0 * m0 + k0, g1 * m1 + k1, g2 * m2 + k2, g3 * m3 + k3
+        l00, l01, l02, l03, l10, l11, l12, l13, l20, l21, l22, l23 = self._L_flat
+        d0, d1, d2 = self._tau_d
+        return (l00 * f0 + l01 * f1 + l02 * f2 + l03 * f3 + d0,
+                l10 * f0 + l11 * f1 + l12 * f2 + l13 * f3 + d1,
+                l20 * f0 + l21 * f1 + l22 * f2 + l23 * f3 + d2)
 
     def _rigid_body_derivative(self, q0, q1, q2, q3, wx, wy, wz, torque) -> tuple:
         tx, ty, tz = torque
@@ -252,11 +290,33 @@ class Plant:
         whatever the settings, so the random stream does not depend on which noises are enabled.
         """
         p = self.params
-        noise = self._rng.standard_normal(6)
-        omega = np.array(self._y[4:7]) + np.asarray(p.gyro_bias) \
-            + noise[:3] * (p.gyro_noise_density / math.sqrt(sample_period))
-        q = np.array(self._y[0:4])
-        if p.attitude_noise_std > 0.0:
-            q = quat_multiply_wxyz(q, quat_from_rotvec_wxyz(noise[3:] * p.attitude_noise_std))
-            q /= np.linalg.norm(q)
-        return ImuSample(self.t, q, omega)
+        # plain floats, the same operations as the numpy form (the dot products stay numpy's: BLAS
+        # rounds them differently from a Python sum, and the samples must not change)
+        n0, n1, n2, n3, n4, n5 = self._rng.standard_normal(6).tolist()
+        k = p.gyro_noise_density / math.sqrt(sample_period)
+        b0, b1, b2 = p.gyro_bias
+        y = self._y
+        omega = np.array([(y[4] + b0) + n0 * k, (y[5] + b1) + n1 * k, (y[6] + b2) + n2 * k])
+        std = p.attitude_noise_std
+        if std > 0.0:
+            # q (x) p with p = quat_from_rotvec_wxyz(std * noise[3:]) (dynamics.py), then normalised;
+            # written out as there, with quat_multiply_wxyz
+            r0, r1, r2 = n3 * std, n4 * std, n5 * std
+            rv = np.array([r0, r1, r2])
+            angle = math.sqrt(rv.dot(rv))
+            if angle < 1e-12:
+                dq = np.array([1.0, 0.5 * r0, 0.5 * r1, 0.5 * r2])
+                p0, p1, p2, p3 = (dq / np.linalg.norm(dq)).tolist()
+            else:
+                s = math.sin(0.5 * angle)
+                p0, p1, p2, p3 = math.cos(0.5 * angle), s * (r0 / angle), s * (r1 / angle), s * (r2 / angle)
+            q0, q1, q2, q3 = y[0:4]
+            qv_dot_pv = np.array([q1, q2, q3]).dot(np.array([p1, p2, p3]))
+            q = np.array([q0 * p0 - qv_dot_pv,
+                          (q0 * p1 + p0 * q1) + (q2 * p3 - q3 * p2),
+                          (q0 * p2 + p0 * q2) + (q3 * p1 - q1 * p3),
+                          (q0 * p3 + p0 * q3) + (q1 * p2 - q2 * p1)])
+            q /= math.sqrt(q.dot(q))
+        else:
+            q = np.array(y[0:4])
+        return ImuSample(self._steps / p.plant_rate, q, omega)
