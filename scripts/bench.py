@@ -298,6 +298,37 @@ def print_table(r: dict) -> None:
         if e:
             print(f"| (e) rclpy ping-pong, 2 processes ({e['mode']}) | one-way latency p50 / p99 / max | "
                   f"{e['p50_us']:.0f} / {e['p99_us']:.0f} / {e['max_us']:.0f} us |")
+    for row in floor_ratios(r):
+        print(row)
+
+
+def floor_ratios(r: dict) -> list[str]:
+    """Table rows that read (a) and (b) against the floor (e): a lockstep step is two hops (IMU out,
+    command back) plus the Python on the path, so 2 ms / (2 x one-way p50) is the RTF this transport
+    allows with no computation at all; a real-time command is one hop after the IMU one."""
+    e = r.get('e_pingpong_waitset')
+    if not e or not e.get('p50_us'):
+        return []
+    hop = e['p50_us']
+    period_us = 2000.0
+    rows = [f"| floor (e) | RTF bound of two wait-set hops per 2 ms step, no computation | "
+            f"{period_us / (2 * hop):.2f} |"]
+    a = r.get('a1_lockstep')
+    for ctl, x in ((a or {}).get('runs') or {}).items():
+        step_us = period_us / x['rtf'] if x.get('rtf') else float('nan')
+        rows.append(f"| floor (e) | (a1) `{ctl}` step time / two hops | {step_us:.0f} us / {2 * hop:.0f} us = "
+                    f"{step_us / (2 * hop):.2f} |")
+    b = r.get('b_realtime')
+    for ctl, x in ((b or {}).get('runs') or {}).items():
+        lat = (x.get('realtime') or {}).get('imu_to_command_latency_us')
+        if lat:
+            rows.append(f"| floor (e) | (b) `{ctl}` IMU-to-command latency p50 / p99 over a two-hop round trip | "
+                        f"{lat['p50'] / (2 * hop):.2f} / {lat['p99'] / (2 * hop):.2f} |")
+    c = r.get('c_headless') or {}
+    for ctl, x in ((a or {}).get('runs') or {}).items():
+        if ctl in c and x.get('rtf'):
+            rows.append(f"| ratio | (c) headless RTF / (a1) lockstep RTF, `{ctl}` | {c[ctl]['rtf'] / x['rtf']:.1f} |")
+    return rows
 
 
 if __name__ == '__main__':
