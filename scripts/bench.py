@@ -16,7 +16,10 @@
 (c) headless run of the same scenario through the same cores (no ROS): RTF;
 (d) controller step compute time per call (smc, iifc);
 (e) floor: one-way latency of an rclpy ping-pong between two processes (through the executor,
-    and through a wait set as the lockstep nodes take their messages).
+    and through a wait set as the lockstep nodes take their messages);
+(f) the platform's own scheduling floor: a compiled SCHED_FIFO 1 kHz loop (scripts/hils/cyclictest.c,
+    built with the machine's cc; skipped, and said so, without one), wake-up lateness over 60 s: what
+    it shows late, no node can be on time for (the real-time target's floor).
 Prints the machine (CPU, cores, load, hypervisor steal time per part), a markdown table, writes
 bench.json. Speed is measured here, never in a test.
 """
@@ -123,6 +126,20 @@ def bench_pingpong(n: int, mode: str = 'executor') -> dict:
         _kill_group(pong)
     return {'mode': mode, 'samples': len(lat), 'p50_us': pct(lat, 50), 'p99_us': pct(lat, 99),
             'max_us': max(lat)}
+
+
+def bench_cyclictest(seconds: float, tmp: Path) -> dict:
+    """Part (f): build and run scripts/hils/cyclictest.c (1 ms period); its JSON line."""
+    src = ROOT / 'scripts' / 'hils' / 'cyclictest.c'
+    exe = tmp / 'cyclictest'
+    cc = os.environ.get('CC', 'cc')
+    try:
+        subprocess.run([cc, '-O2', '-o', str(exe), str(src)], check=True, capture_output=True, timeout=60)
+    except (OSError, subprocess.CalledProcessError, subprocess.TimeoutExpired) as exc:
+        return {'skipped': f'no C compiler ({cc}): {exc}'}
+    res = subprocess.run([str(exe), f'{seconds:g}', '1000000'], capture_output=True, text=True,
+                         timeout=seconds + 30)
+    return json.loads(res.stdout.strip().splitlines()[-1])
 
 
 def _kill_group(proc: subprocess.Popen) -> None:
@@ -243,6 +260,8 @@ def main() -> int:
         part('a3_lockstep_fifo', '(a3) lockstep, no recorder, SCHED_FIFO', bench_lockstep, scenario, tmp,
              10.0 if args.quick else 40.0, False, 10)
         part('b_realtime', '(b) real time', bench_realtime, scenario, tmp, 5.0 if args.quick else 60.0, True)
+        part('f_cyclictest', '(f) platform floor, compiled FIFO loop', bench_cyclictest,
+             5.0 if args.quick else 60.0, tmp)
     results['bench_wall_s'] = time.monotonic() - t_start
     Path(args.out).write_text(json.dumps(results, indent=2))
     print_table(results)
@@ -298,6 +317,14 @@ def print_table(r: dict) -> None:
         if e:
             print(f"| (e) rclpy ping-pong, 2 processes ({e['mode']}) | one-way latency p50 / p99 / max | "
                   f"{e['p50_us']:.0f} / {e['p99_us']:.0f} / {e['max_us']:.0f} us |")
+    f = r.get('f_cyclictest')
+    if f and 'skipped' in f:
+        print(f"| (f) platform floor | compiled FIFO loop | skipped: {f['skipped']} |")
+    elif f:
+        print(f"| (f) platform floor, compiled 1 kHz loop {f['seconds']:g} s (FIFO {'yes' if f['fifo'] else 'no'}) | "
+              f"wake-up lateness p50 / p99 / max | {f['p50_us']:.0f} / {f['p99_us']:.0f} / {f['max_us']:.0f} us |")
+        print(f"| (f) platform floor | wake-ups later than 0.5 / 1 / 2 ms | {f['over_500us']} / {f['over_1ms']} / "
+              f"{f['over_2ms']} of {f['wakeups']} |")
     for row in floor_ratios(r):
         print(row)
 
