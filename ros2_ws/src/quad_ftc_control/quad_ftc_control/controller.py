@@ -184,6 +184,7 @@ class AttitudeController:
         self.params = params
         self.inertia = np.array(params.inertia)
         self.L = thrust_map(params.arm_length, params.yaw_coefficient)
+        self._L_dot = self.L.dot        # L @ x, the same BLAS gemv call, without the operator's dispatch
         self.allocator = Allocator(self.L, params.thrust_min, params.thrust_max)
         self.k_s = np.array(params.k_s)
         self.gamma_s = np.array(params.gamma_s)
@@ -239,19 +240,24 @@ class AttitudeController:
         f, saturated = self.allocator._allocate(
             tau[0], tau[1], tau[2], p.collective_thrust,
             hi if hi < a0 else a0, hi if hi < a1 else a1, hi if hi < a2 else a2, hi if hi < a3 else a3)
-        thrust = np.array(f)
         if self.actuator_model is not None:
             self.actuator_model._command(f)
         if self.use_observer and last is not None:
-            fault_torque = obs._fault_torque_of(f_interval)
-            r, e_omega = obs.r, obs.e_omega
+            # L diag(f) lambda_hat over the interval just ended, and e_omega = omega_hat - omega
+            g, wh, wo = f_interval, obs._omega_hat_list, obs._omega_list
+            r = obs.r
+            vals = [g[0] * l0, g[1] * l1, g[2] * l2, g[3] * l3, *f, *tau, *e, *w_tilde, *s,
+                    l0, l1, l2, l3, wh[0] - wo[0], wh[1] - wo[1], wh[2] - wo[2]]
         else:
             # L (f * lambda_hat): lambda_hat = 1 for smc, and after the observer's reset for iifc
-            fault_torque = self.L @ (thrust if l0 == l1 == l2 == l3 == 1.0     # f * 1.0 is f
-                                     else np.array([f[0] * l0, f[1] * l1, f[2] * l2, f[3] * l3]))
-            r, e_omega = 1.0, np.zeros(3)
-        out = ControlOutput(t, thrust, np.array(tau), np.array(e), np.array(w_tilde), np.array(s),
-                            np.array([l0, l1, l2, l3]), r, e_omega, fault_torque, saturated)
+            r = 1.0
+            vals = [f[0] * l0, f[1] * l1, f[2] * l2, f[3] * l3, *f, *tau, *e, *w_tilde, *s,
+                    l0, l1, l2, l3, 0.0, 0.0, 0.0]
+        # one array for all the vector fields, each field a slice of it (one numpy call instead of eight;
+        # the slices do not overlap, so each field is still a separate (n,) float64 array)
+        a = np.array(vals)
+        out = ControlOutput(t, a[4:8], a[8:11], a[11:15], a[15:18], a[18:21], a[21:25], r, a[25:28],
+                            self._L_dot(a[0:4]), saturated)
         self._last = out
         return out
 

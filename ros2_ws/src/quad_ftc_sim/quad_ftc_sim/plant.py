@@ -25,6 +25,7 @@ from quad_ftc_sim.dynamics import thrust_map
 __all__ = ['PlantParams', 'Plant', 'ImuSample', 'ParamError']
 
 _F64 = np.dtype(np.float64)
+_NOISE_BLOCK = 256                # IMU samples of noise drawn per call of the generator
 
 # Hover of the nominal vehicle used to state the rig's collective thrust (attitude-only rig):
 # mass 1.5 kg, g = 9.81 m/s^2 -> 14.715 N in all, 3.67875 N per rotor.
@@ -104,6 +105,8 @@ class Plant:
         self._tau_d = tuple(params.disturbance_torque)
         self._faults = FaultApplier(fault_schedule, params.thrust_min, params.thrust_max)
         self._rng = np.random.default_rng(params.seed)
+        self._noise: list = []            # normals drawn ahead from _rng, 6 per measure(); see measure
+        self._noise_at = 0
         self._steps = 0
         self._y = [*params.initial_attitude_wxyz, *params.initial_rate, *([params.initial_rotor_thrust] * 4)]
         self._thrust_out = [params.initial_rotor_thrust] * 4
@@ -196,89 +199,121 @@ class Plant:
         if duration != last_duration:
             n = self.substeps_for(duration)
             self._substeps_of = (duration, n)
-        substep = self._substep
-        for _ in range(n):
-            substep(cmd)
+        self._integrate(cmd, n)
 
-    def _substep(self, cmd: list) -> None:
-        """One plant sub-step of length h.
+    def _integrate(self, cmd: list, n: int) -> None:
+        """``n`` plant sub-steps of length h with the command ``cmd`` held.
 
         The rotor lag is linear and decoupled, so each rotor's thrust is integrated exactly,
         f(t0 + s) = c + (f0 - c) exp(-s / tau); the rigid body (eqs. 1 and 9) is integrated with classical
-        RK4 using the exact torque at the stage times t0, t0 + h/2, t0 + h.
+        RK4 using the exact torque at the stage times t0, t0 + h/2, t0 + h. The fault acts as the affine map
+        f' = gain * f + offset of each sub-step start (FaultApplier.affine).
+
+        Written out on local floats: per sub-step, the calls of a torque and a derivative function (2 and 4,
+        with tuple arguments and results) and the attribute reads were a third of the time.
         """
         h = self._dt
-        y = self._y
-        gain, offset = self._faults.affine(self._steps / self.params.plant_rate, y[7:11])
-        torque = self._torque
-        if self._tau_up == 0.0:
-            f_end = list(cmd)              # ideal rotor: thrust follows the command at once
-            tq0 = tq1 = tq2 = torque(f_end, gain, offset)
-        else:
-            # per rotor, spin-up or spin-down time constant, chosen at the sub-step start
-            up, down = self._lag_up, self._lag_down
-            f0 = y[7:11]
-            f_half = []
-            f_end = []
-            for c, fi in zip(cmd, f0):
-                e_half, e_full = up if c >= fi else down
-                f_half.append(c + (fi - c) * e_half)
-                f_end.append(c + (fi - c) * e_full)
-            tq0 = torque(f0, gain, offset)
-            tq1 = torque(f_half, gain, offset)
-            tq2 = torque(f_end, gain, offset)
-        d = self._rigid_body_derivative
-        q0, q1, q2, q3, wx, wy, wz = y[0:7]
-        a0, a1, a2, a3, a4, a5, a6 = d(q0, q1, q2, q3, wx, wy, wz, tq0)
         hh = 0.5 * h
-        b0, b1, b2, b3, b4, b5, b6 = d(q0 + hh * a0, q1 + hh * a1, q2 + hh * a2, q3 + hh * a3,
-                                       wx + hh * a4, wy + hh * a5, wz + hh * a6, tq1)
-        c0, c1, c2, c3, c4, c5, c6 = d(q0 + hh * b0, q1 + hh * b1, q2 + hh * b2, q3 + hh * b3,
-                                       wx + hh * b4, wy + hh * b5, wz + hh * b6, tq1)
-        e0, e1, e2, e3, e4, e5, e6 = d(q0 + h * c0, q1 + h * c1, q2 + h * c2, q3 + h * c3,
-                                       wx + h * c4, wy + h * c5, wz + h * c6, tq2)
         h6 = h / 6.0
-        o0 = q0 + h6 * (a0 + 2.0 * b0 + 2.0 * c0 + e0)
-        o1 = q1 + h6 * (a1 + 2.0 * b1 + 2.0 * c1 + e1)
-        o2 = q2 + h6 * (a2 + 2.0 * b2 + 2.0 * c2 + e2)
-        o3 = q3 + h6 * (a3 + 2.0 * b3 + 2.0 * c3 + e3)
-        n = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2 + o3 * o3)
-        g0, g1, g2, g3 = gain
-        k0, k1, k2, k3 = offset
-        f0, f1, f2, f3 = f_end
-        self._y = [o0 / n, o1 / n, o2 / n, o3 / n,
-                   wx + h6 * (a4 + 2.0 * b4 + 2.0 * c4 + e4),
-                   wy + h6 * (a5 + 2.0 * b5 + 2.0 * c5 + e5),
-                   wz + h6 * (a6 + 2.0 * b6 + 2.0 * c6 + e6),
-                   f0, f1, f2, f3]
-        self._steps += 1
-        self._thrust_out = [g0 * f0 + k0, g1 * f1 + k1, g2 * f2 + k2, g3 * f3 + k3]
-
-    def _torque(self, motor_thrust, gain, offset) -> tuple:
-        """tau = L f' + tau_d with f' = gain * f + offset the thrust after the fault [N m]."""
-        m0, m1, m2, m3 = motor_thrust
-        g0, g1, g2, g3 = gain
-        k0, k1, k2, k3 = offset
-        f0, f1, f2, f3 = g0 * m0 + k0, g1 * m1 + k1, g2 * m2 + k2, g3 * m3 + k3
+        rate = self.params.plant_rate
+        affine = self._faults.affine
+        jx, jy, jz = self._jx, self._jy, self._jz
         l00, l01, l02, l03, l10, l11, l12, l13, l20, l21, l22, l23 = self._L_flat
         d0, d1, d2 = self._tau_d
-        return (l00 * f0 + l01 * f1 + l02 * f2 + l03 * f3 + d0,
-                l10 * f0 + l11 * f1 + l12 * f2 + l13 * f3 + d1,
-                l20 * f0 + l21 * f1 + l22 * f2 + l23 * f3 + d2)
-
-    def _rigid_body_derivative(self, q0, q1, q2, q3, wx, wy, wz, torque) -> tuple:
-        tx, ty, tz = torque
-        jx, jy, jz = self._jx, self._jy, self._jz
-        # eq. (1): J w' = -w x (J w) + tau
-        hx, hy, hz = jx * wx, jy * wy, jz * wz
-        # eq. (9): q0' = -1/2 qv.w ; qv' = 1/2 (qv x w + q0 w)
-        return (-0.5 * (q1 * wx + q2 * wy + q3 * wz),
-                0.5 * ((q2 * wz - q3 * wy) + q0 * wx),
-                0.5 * ((q3 * wx - q1 * wz) + q0 * wy),
-                0.5 * ((q1 * wy - q2 * wx) + q0 * wz),
-                (tx - (wy * hz - wz * hy)) / jx,
-                (ty - (wz * hx - wx * hz)) / jy,
-                (tz - (wx * hy - wy * hx)) / jz)
+        ideal = self._tau_up == 0.0
+        if not ideal:
+            up, down = self._lag_up, self._lag_down
+        u0, u1, u2, u3 = cmd
+        steps = self._steps
+        q0, q1, q2, q3, wx, wy, wz, m0, m1, m2, m3 = self._y
+        for _ in range(n):
+            (g0, g1, g2, g3), (k0, k1, k2, k3) = affine(steps / rate, [m0, m1, m2, m3])
+            # motor thrust m at t0, t0 + h/2 and t0 + h -> fault -> torque tau = L f' + tau_d (eq. 3)
+            if ideal:
+                m0, m1, m2, m3 = u0, u1, u2, u3      # ideal rotor: thrust follows the command at once
+                f0, f1, f2, f3 = g0 * m0 + k0, g1 * m1 + k1, g2 * m2 + k2, g3 * m3 + k3
+                tx0 = tx1 = tx2 = l00 * f0 + l01 * f1 + l02 * f2 + l03 * f3 + d0
+                ty0 = ty1 = ty2 = l10 * f0 + l11 * f1 + l12 * f2 + l13 * f3 + d1
+                tz0 = tz1 = tz2 = l20 * f0 + l21 * f1 + l22 * f2 + l23 * f3 + d2
+            else:
+                f0, f1, f2, f3 = g0 * m0 + k0, g1 * m1 + k1, g2 * m2 + k2, g3 * m3 + k3
+                tx0 = l00 * f0 + l01 * f1 + l02 * f2 + l03 * f3 + d0
+                ty0 = l10 * f0 + l11 * f1 + l12 * f2 + l13 * f3 + d1
+                tz0 = l20 * f0 + l21 * f1 + l22 * f2 + l23 * f3 + d2
+                # per rotor, spin-up or spin-down time constant, chosen at the sub-step start
+                e_half0, e_full0 = up if u0 >= m0 else down
+                e_half1, e_full1 = up if u1 >= m1 else down
+                e_half2, e_full2 = up if u2 >= m2 else down
+                e_half3, e_full3 = up if u3 >= m3 else down
+                f0 = g0 * (u0 + (m0 - u0) * e_half0) + k0
+                f1 = g1 * (u1 + (m1 - u1) * e_half1) + k1
+                f2 = g2 * (u2 + (m2 - u2) * e_half2) + k2
+                f3 = g3 * (u3 + (m3 - u3) * e_half3) + k3
+                tx1 = l00 * f0 + l01 * f1 + l02 * f2 + l03 * f3 + d0
+                ty1 = l10 * f0 + l11 * f1 + l12 * f2 + l13 * f3 + d1
+                tz1 = l20 * f0 + l21 * f1 + l22 * f2 + l23 * f3 + d2
+                m0, m1, m2, m3 = (u0 + (m0 - u0) * e_full0, u1 + (m1 - u1) * e_full1,
+                                  u2 + (m2 - u2) * e_full2, u3 + (m3 - u3) * e_full3)
+                f0, f1, f2, f3 = g0 * m0 + k0, g1 * m1 + k1, g2 * m2 + k2, g3 * m3 + k3
+                tx2 = l00 * f0 + l01 * f1 + l02 * f2 + l03 * f3 + d0
+                ty2 = l10 * f0 + l11 * f1 + l12 * f2 + l13 * f3 + d1
+                tz2 = l20 * f0 + l21 * f1 + l22 * f2 + l23 * f3 + d2
+            # RK4 stages a, b, c, e; each is [q, omega]' at a stage state (p0..p3, vx, vy, vz):
+            #   eq. (9): q0' = -1/2 qv.w ; qv' = 1/2 (qv x w + q0 w)
+            #   eq. (1): J w' = -w x (J w) + tau
+            hx, hy, hz = jx * wx, jy * wy, jz * wz
+            a0 = -0.5 * (q1 * wx + q2 * wy + q3 * wz)
+            a1 = 0.5 * ((q2 * wz - q3 * wy) + q0 * wx)
+            a2 = 0.5 * ((q3 * wx - q1 * wz) + q0 * wy)
+            a3 = 0.5 * ((q1 * wy - q2 * wx) + q0 * wz)
+            a4 = (tx0 - (wy * hz - wz * hy)) / jx
+            a5 = (ty0 - (wz * hx - wx * hz)) / jy
+            a6 = (tz0 - (wx * hy - wy * hx)) / jz
+            p0, p1, p2, p3 = q0 + hh * a0, q1 + hh * a1, q2 + hh * a2, q3 + hh * a3
+            vx, vy, vz = wx + hh * a4, wy + hh * a5, wz + hh * a6
+            hx, hy, hz = jx * vx, jy * vy, jz * vz
+            b0 = -0.5 * (p1 * vx + p2 * vy + p3 * vz)
+            b1 = 0.5 * ((p2 * vz - p3 * vy) + p0 * vx)
+            b2 = 0.5 * ((p3 * vx - p1 * vz) + p0 * vy)
+            b3 = 0.5 * ((p1 * vy - p2 * vx) + p0 * vz)
+            b4 = (tx1 - (vy * hz - vz * hy)) / jx
+            b5 = (ty1 - (vz * hx - vx * hz)) / jy
+            b6 = (tz1 - (vx * hy - vy * hx)) / jz
+            p0, p1, p2, p3 = q0 + hh * b0, q1 + hh * b1, q2 + hh * b2, q3 + hh * b3
+            vx, vy, vz = wx + hh * b4, wy + hh * b5, wz + hh * b6
+            hx, hy, hz = jx * vx, jy * vy, jz * vz
+            c0 = -0.5 * (p1 * vx + p2 * vy + p3 * vz)
+            c1 = 0.5 * ((p2 * vz - p3 * vy) + p0 * vx)
+            c2 = 0.5 * ((p3 * vx - p1 * vz) + p0 * vy)
+            c3 = 0.5 * ((p1 * vy - p2 * vx) + p0 * vz)
+            c4 = (tx1 - (vy * hz - vz * hy)) / jx
+            c5 = (ty1 - (vz * hx - vx * hz)) / jy
+            c6 = (tz1 - (vx * hy - vy * hx)) / jz
+            p0, p1, p2, p3 = q0 + h * c0, q1 + h * c1, q2 + h * c2, q3 + h * c3
+            vx, vy, vz = wx + h * c4, wy + h * c5, wz + h * c6
+            hx, hy, hz = jx * vx, jy * vy, jz * vz
+            e0 = -0.5 * (p1 * vx + p2 * vy + p3 * vz)
+            e1 = 0.5 * ((p2 * vz - p3 * vy) + p0 * vx)
+            e2 = 0.5 * ((p3 * vx - p1 * vz) + p0 * vy)
+            e3 = 0.5 * ((p1 * vy - p2 * vx) + p0 * vz)
+            e4 = (tx2 - (vy * hz - vz * hy)) / jx
+            e5 = (ty2 - (vz * hx - vx * hz)) / jy
+            e6 = (tz2 - (vx * hy - vy * hx)) / jz
+            # y + h/6 (a + 2 b + 2 c + e), the quaternion renormalised
+            p0 = q0 + h6 * (a0 + 2.0 * b0 + 2.0 * c0 + e0)
+            p1 = q1 + h6 * (a1 + 2.0 * b1 + 2.0 * c1 + e1)
+            p2 = q2 + h6 * (a2 + 2.0 * b2 + 2.0 * c2 + e2)
+            p3 = q3 + h6 * (a3 + 2.0 * b3 + 2.0 * c3 + e3)
+            nq = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2 + p3 * p3)
+            q0, q1, q2, q3 = p0 / nq, p1 / nq, p2 / nq, p3 / nq
+            wx = wx + h6 * (a4 + 2.0 * b4 + 2.0 * c4 + e4)
+            wy = wy + h6 * (a5 + 2.0 * b5 + 2.0 * c5 + e5)
+            wz = wz + h6 * (a6 + 2.0 * b6 + 2.0 * c6 + e6)
+            steps += 1
+        self._y = [q0, q1, q2, q3, wx, wy, wz, m0, m1, m2, m3]
+        self._steps = steps
+        if n:                                    # (step() never integrates n = 0 sub-steps)
+            self._thrust_out = [g0 * m0 + k0, g1 * m1 + k1, g2 * m2 + k2, g3 * m3 + k3]
 
     # ----- sensing --------------------------------------------------------------------------------
     def measure(self, sample_period: float) -> ImuSample:
@@ -286,13 +321,20 @@ class Plant:
 
         Gyro white noise per sample has std = gyro_noise_density / sqrt(sample_period) (the discrete
         equivalent of a continuous density, as in common IMU noise models); attitude noise is a small
-        body-frame rotation with std ``attitude_noise_std`` per axis. Six normals are drawn every call,
+        body-frame rotation with std ``attitude_noise_std`` per axis. Six normals are used every call,
         whatever the settings, so the random stream does not depend on which noises are enabled.
         """
         p = self.params
         # plain floats, the same operations as the numpy form (the dot products stay numpy's: BLAS
         # rounds them differently from a Python sum, and the samples must not change)
-        n0, n1, n2, n3, n4, n5 = self._rng.standard_normal(6).tolist()
+        # the six normals of this sample: the stream standard_normal(6) per call would give, drawn
+        # _NOISE_BLOCK samples at a time (the generator fills any size one normal after another)
+        i = self._noise_at
+        if i == len(self._noise):
+            self._noise = self._rng.standard_normal(6 * _NOISE_BLOCK).tolist()
+            i = 0
+        self._noise_at = i + 6
+        n0, n1, n2, n3, n4, n5 = self._noise[i:i + 6]
         k = p.gyro_noise_density / math.sqrt(sample_period)
         b0, b1, b2 = p.gyro_bias
         y = self._y
