@@ -274,6 +274,14 @@ def _pcts(d, unit='us', scale=1.0) -> str:
     return f"{d['p50'] * scale:.0f} / {d['p99'] * scale:.0f} / {d['max'] * scale:.0f} {unit}"
 
 
+def _missed_at(times) -> str:
+    """Where the missed deadlines were (plant time of the first few): one burst or spread out."""
+    if not times:
+        return ''
+    shown = ', '.join(f'{t:g}' for t in times[:6])
+    return f"; missed at t = {shown}{', ...' if len(times) > 6 else ''} s"
+
+
 def print_table(r: dict) -> None:
     m = r['machine']
     print(f"\nmachine: {m['cpu']}, {m['cores']} cores, load average at start {m['load_at_start'][0]:.2f}; "
@@ -301,11 +309,13 @@ def print_table(r: dict) -> None:
             print(f"| (b) real time `{ctl}` | control-period jitter p50 / p99 / max (command inter-arrival - 2 ms) | "
                   f"{_pcts(s.get('command_period_jitter_us'))} |")
             print(f"| (b) real time `{ctl}` | plant wake-up lateness p50 / p99 / max | {_pcts(s.get('tick_lateness_us'))} |")
+            at = s.get('max_latency_at_s')
             print(f"| (b) real time `{ctl}` | IMU-to-command latency p50 / p99 / max | "
-                  f"{_pcts(s.get('imu_to_command_latency_us'))} |")
+                  f"{_pcts(s.get('imu_to_command_latency_us'))}" + (f" (max at t = {at:.3f} s)" if at is not None else '')
+                  + " |")
             print(f"| (b) real time `{ctl}` | missed control deadlines / late ticks / final error | "
                   f"{s.get('missed_deadlines')} of {s.get('steps')} / {s.get('late_ticks')} / "
-                  f"{x['final_attitude_error_deg']:.4f} deg |")
+                  f"{x['final_attitude_error_deg']:.4f} deg" + _missed_at(s.get('missed_at_s')) + " |")
         print(f"| (b) real time | SCHED_FIFO, recorder, steal time | {'yes' if b['fifo'] else 'no'}, "
               f"{'yes' if b['recording'] else 'no'}, {b['steal_pct']:.1f} % |")
     for name, c in r['c_headless'].items():

@@ -226,6 +226,8 @@ class PlantNode(Node):
         self._rt_t0: float | None = None
         self.latencies: list[float] = []       # realtime: IMU stamp -> command reception [s]
         self.cmd_wall: list[float] = []        # realtime: wall time of each accepted command [s]
+        self.latency_stamps: list[int] = []    # realtime: stamp [ns] of the sample each latency is for
+        self.missed_at: list[float] = []       # realtime: plant times [s] of the first missed deadlines
         self.tick_late: list[float] = []       # realtime: publish time of sample k - D_k [s]
         self.rt_stats: dict | None = None      # realtime: the summary logged at the end
         self.wait_s = 0.0                        # lockstep: wall time spent waiting for commands [s]
@@ -316,6 +318,7 @@ class PlantNode(Node):
                 now = time.monotonic()
                 self.cmd_wall.append(now)
                 self.latencies.append(now - self._rt_t0 - ns * 1e-9)
+                self.latency_stamps.append(ns)
         else:
             self.counters['stale_cmd'] += 1      # repeated or older answer
 
@@ -573,6 +576,8 @@ class PlantNode(Node):
                     answered += 1
                 else:
                     counters['missed_deadlines'] += 1
+                    if len(self.missed_at) < 50:   # where they were: one burst or spread out
+                        self.missed_at.append(round(k * T, 3))
                 t_ns = k * period_ns
                 self.steps = k
                 self._last_sample_ns = t_ns
@@ -618,6 +623,8 @@ class PlantNode(Node):
             'tick_lateness_us': stats(late[1:]),        # wake-up for sample k - D_k
             'command_period_jitter_us': stats(jitter),  # |inter-arrival of commands - T|
             'imu_to_command_latency_us': stats(lat),    # stamp (plant time) -> reception
+            'max_latency_at_s': self.latency_stamps[int(lat.argmax())] * 1e-9 if lat.size else None,
+            'missed_at_s': self.missed_at,               # the first 50, plant time of the sample
         }
         self.get_logger().info('realtime stats ' + json.dumps(self.rt_stats, separators=(',', ':')))
 
