@@ -11,9 +11,24 @@ rclpy is imported lazily so the pure-core tests do not pay for it.
 from __future__ import annotations
 
 import os
+import sys
 import time
+from pathlib import Path
 
 import pytest
+
+
+@pytest.fixture(scope='session', autouse=True)
+def _no_fastdds_files_left_behind():
+    """At the end of the session, delete the Fast DDS shared-memory files that appeared during it
+    and that no live process uses: the tests that SIGKILL a node leave that node's segments in
+    /dev/shm otherwise (``hils/shm_cleanup.py``)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'scripts'))
+    from hils import shm_cleanup
+    before = shm_cleanup.fastdds_files()
+    yield
+    shm_cleanup.remove_stale(shm_cleanup.fastdds_files() - before, min_age_s=2.0)
+
 
 # Own ROS domain per test run: 10..49 (the launcher picks 50..99 from its pid, test_bags 150..209).
 TEST_DOMAIN_ID = 10 + os.getpid() % 40

@@ -567,10 +567,12 @@ def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, reco
         t_stop = time.monotonic()
         ended = {}
         rec = next((c for c in children if c.name == 'recorder'), None)
-        if not progress_failed and rec is not None:
-            # normal end: the recorder first, while the controller and the injector still run, so
-            # their reliable writers deliver what a lagging recorder has not received yet (the
-            # plant waited for its readers' acknowledgements before 'done'); then the rest
+        if rec is not None:
+            # the recorder first, while the other nodes still run, so their reliable writers
+            # deliver (and repair) what a lagging recorder has not received yet; then the rest. On a
+            # normal end the plant waited for its readers' acknowledgements before 'done'; when a
+            # node died, the survivors' last messages still reach the bag (a SIGKILLed plant's bag
+            # lost 2-4 of the live controller's last commands when all were stopped at once)
             ended = stop_all([rec])
         ended.update(stop_all([c for c in children if c.name not in ended]))
         if progress_failed:
