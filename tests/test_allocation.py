@@ -29,3 +29,10 @@ def test_collective_thrust_is_given_up_first_on_saturation():
     f2, saturated2 = alloc.allocate(np.array([5.0, 0.0, 0.0]), 14.715, np.ones(4))   # infeasible
     assert saturated2
     assert np.all((f2 >= 0.0) & (f2 <= 8.0))
+
+
+@pytest.mark.parametrize('tau,lam', [(np.zeros(3), np.ones(3)), (np.zeros(3), np.ones(5)), (np.zeros(2), np.ones(4))])
+def test_wrong_lengths_are_rejected(tau, lam):
+    """A torque not of 3 or an effectiveness not of 4 values is an error, not an allocation of some rotors."""
+    with pytest.raises(ValueError, match='torque of 3 and lambda_hat of 4'):
+        Allocator(L, 0.0, 8.0).allocate(tau, 14.715, lam)

@@ -26,29 +26,20 @@ class Allocator:
         self.thrust_max = float(thrust_max)
         M = np.vstack([self.L, np.ones(4)])
         self._M_inv_torque = np.linalg.inv(M)[:, :3]     # u_tau = M^-1 [tau; 0]
-        self._rows = self._M_inv_torque.tolist()
-        self._rows_flat = tuple(x for row in self._rows for x in row)
+        self._rows_flat = tuple(x for row in self._M_inv_torque.tolist() for x in row)
         if not np.allclose(self.L @ np.ones(4), 0.0):
             raise ValueError('allocation assumes L [1 1 1 1]^T = 0 (true for eq. 3)')
 
     def allocate(self, torque, collective_thrust: float, lambda_hat) -> tuple[Vec, bool]:
-        """Rotor thrusts f (4,) [N] and whether the limits changed the torque. Plain floats inside."""
-        t0, t1, t2 = (float(x) for x in torque)
+        """Rotor thrusts f (4,) [N] and whether the limits changed the torque. Plain floats inside.
+
+        ``torque`` must have 3 and ``lambda_hat`` 4 components (ValueError otherwise)."""
+        t = [float(x) for x in torque]
         lam = [float(x) for x in lambda_hat]
-        if len(lam) >= 4:
-            f, saturated = self._allocate(t0, t1, t2, collective_thrust, lam[0], lam[1], lam[2], lam[3])
-            return np.array(f), saturated
-        # fewer than 4 effectiveness values: the rotors they name (as ever; the controller never does this)
-        u_tau = [r[0] * t0 + r[1] * t1 + r[2] * t2 for r in self._rows]
-        f_min, f_max = self.thrust_min, self.thrust_max
-        lo = max(f_min * l - u for l, u in zip(lam, u_tau))
-        hi = min(f_max * l - u for l, u in zip(lam, u_tau))
-        saturated = lo > hi
-        if not saturated:
-            c = min(max(0.25 * collective_thrust, lo), hi)
-        else:
-            c = 0.5 * (lo + hi)
-        f = [min(max((u + c) / l, f_min), f_max) for u, l in zip(u_tau, lam)]
+        if len(t) != 3 or len(lam) != 4:
+            raise ValueError(f'allocation needs a torque of 3 and lambda_hat of 4 components, got '
+                             f'{len(t)} and {len(lam)}')
+        f, saturated = self._allocate(t[0], t[1], t[2], collective_thrust, lam[0], lam[1], lam[2], lam[3])
         return np.array(f), saturated
 
     def _allocate(self, t0: float, t1: float, t2: float, collective_thrust: float,

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quad_ftc_control.allocation import Allocator
-from quad_ftc_control.observer import IIObserver, ObserverGains
+from quad_ftc_control.observer import IIObserver, ObserverGains, as_floats
 from quad_ftc_control.smc import sliding_mode_law
 
 Vec = NDArray[np.float64]
@@ -24,7 +24,6 @@ CONTROLLERS = ('iifc', 'smc')
 REGRESSORS = ('commanded', 'actuator_model')
 SIGN_MODES = ('boundary_layer', 'sign')
 QUATERNION_NORM_TOLERANCE = 1e-3   # |1 - ||q||| above this is rejected; within it q is normalised
-_F64 = np.dtype(np.float64)
 
 
 class ControllerParamError(ValueError):
@@ -150,25 +149,13 @@ class ControlOutput(NamedTuple):
     saturated: bool         # the rotor limits changed the torque
 
 
-def validate_measurement(q_wxyz, omega) -> tuple[Vec, Vec]:
-    """Check an IMU sample; returns (unit q, omega) or raises ValueError saying what is wrong."""
-    q, w = _validated(q_wxyz, omega)
-    return np.array(q), np.array(w)
-
-
-def _floats(x) -> list:
-    """x as a list of Python floats (a float64 vector through tolist(): the same values, faster)."""
-    if type(x) is np.ndarray and x.dtype is _F64 and x.ndim == 1:
-        return x.tolist()
-    return [float(v) for v in x]
-
-
-def _validated(q_wxyz, omega) -> tuple[list, list]:
-    """:func:`validate_measurement` with plain-float lists out."""
+def validate_measurement(q_wxyz, omega) -> tuple[list, list]:
+    """Check an IMU sample; returns (unit q, omega) as lists of floats or raises ValueError saying what
+    is wrong."""
     if len(q_wxyz) != 4 or len(omega) != 3:
         raise ValueError(f'expected q of 4 and omega of 3 numbers, got {len(q_wxyz)} and {len(omega)}')
-    q0, q1, q2, q3 = _floats(q_wxyz)
-    w = _floats(omega)
+    q0, q1, q2, q3 = as_floats(q_wxyz)
+    w = as_floats(omega)
     isfinite = math.isfinite
     if not (isfinite(q0) and isfinite(q1) and isfinite(q2) and isfinite(q3)
             and isfinite(w[0]) and isfinite(w[1]) and isfinite(w[2])):
@@ -207,7 +194,7 @@ class AttitudeController:
         self.actuator_model = ActuatorModel(params) if params.observer_regressor == 'actuator_model' else None
 
     def update(self, t: float, q_wxyz, omega) -> ControlOutput:
-        q, w = _validated(q_wxyz, omega)
+        q, w = validate_measurement(q_wxyz, omega)
         last = self._last
         if last is not None:
             if t == last.t:
@@ -222,7 +209,7 @@ class AttitudeController:
             else:
                 h = t - last.t
                 # thrust the rotors produced over the last interval, as the regressor sees it
-                f_interval = (_floats(last.thrust) if self.actuator_model is None
+                f_interval = (as_floats(last.thrust) if self.actuator_model is None
                               else self.actuator_model._advance(h))
                 obs._update(w, h, f_interval[0], f_interval[1], f_interval[2], f_interval[3])
             l0, l1, l2, l3 = obs._lambda_list

@@ -41,8 +41,9 @@ Vec = NDArray[np.float64]
 _F64 = np.dtype(np.float64)
 
 
-def _floats(x) -> list:
-    """x as a list of Python floats (a float64 vector through tolist(): the same values, faster)."""
+def as_floats(x) -> list:
+    """x as a list of Python floats (a float64 vector through tolist(): the same values, faster).
+    Shared with controller.py."""
     if type(x) is np.ndarray and x.dtype is _F64 and x.ndim == 1:
         return x.tolist()
     return [float(v) for v in x]
@@ -98,17 +99,14 @@ class IIObserver:
         self.r = gains.r0
         self.reset(np.zeros(3))
 
-    # --- state as numpy arrays (built on demand from the plain-float state) ---------------------
+    # --- state as numpy arrays (built on demand from the plain-float state; read-only: the state is
+    # set by reset() and update() only, so an array view can never disagree with it) -------------
     @property
     def lambda_hat(self) -> Vec:
         """lambda_hat = xi + beta (eq. 20), (4,)."""
         if self._lambda_arr is None:
             self._lambda_arr = np.array(self._lambda_list)
         return self._lambda_arr
-
-    @lambda_hat.setter
-    def lambda_hat(self, value) -> None:
-        self._lambda_arr = value
 
     @property
     def omega_hat(self) -> Vec:
@@ -117,20 +115,12 @@ class IIObserver:
             self._omega_hat_arr = np.array(self._omega_hat_list)
         return self._omega_hat_arr
 
-    @omega_hat.setter
-    def omega_hat(self, value) -> None:
-        self._omega_hat_arr = value
-
     @property
     def xi(self) -> Vec:
         """xi = lambda_hat - beta (eq. 20), (4,)."""
         if self._xi_arr is None:
             self._xi_arr = np.array(self._lambda_list) - self.beta
         return self._xi_arr
-
-    @xi.setter
-    def xi(self, value) -> None:
-        self._xi_arr = value
 
     # --- model pieces ---------------------------------------------------------------------------
     def regressor(self, thrust: Vec) -> Vec:
@@ -176,12 +166,11 @@ class IIObserver:
         3x3 system of the Woodbury identity. Scalar Python: 3- and 4-vectors are cheaper without numpy.
         (tests/test_observer.py checks this against the xi form solved with numpy.linalg.)
         """
-        f0, f1, f2, f3 = _floats(thrust)
-        wn = _floats(omega_next)
-        if len(wn) != 3:
-            wn[2]                                           # IndexError for fewer than 3, as ever
-            raise ValueError(f'omega_next must have 3 components, got {len(wn)}')
-        self._update(wn, h, f0, f1, f2, f3)
+        f = as_floats(thrust)
+        wn = as_floats(omega_next)
+        if len(wn) != 3 or len(f) != 4:
+            raise ValueError(f'omega_next must have 3 and thrust 4 components, got {len(wn)} and {len(f)}')
+        self._update(wn, h, f[0], f[1], f[2], f[3])
 
     def _update(self, wn: list, h: float, f0: float, f1: float, f2: float, f3: float) -> None:
         """:meth:`update` on plain floats: ``wn`` the list of the 3 rates, f0..f3 the held thrusts."""
@@ -247,7 +236,7 @@ class IIObserver:
         Plam2 = p20 * l0 + p21 * l1 + p22 * l2 + p23 * l3
         wh0, wh1, wh2 = self._omega_hat_list
         db = self.delta_bar
-        d0, d1, d2 = db.tolist() if type(db) is np.ndarray else (1.0, 1.0, 1.0)
+        d0, d1, d2 = (float(d) for d in db)
         if d0 * d0 == 0.0 and d1 * d1 == 0.0 and d2 * d2 == 0.0:
             # Delta = 0 (decision 2): K = m r^2 I, and r' = 0 in eq. (42)
             K = g.m * r2
@@ -302,8 +291,3 @@ class IIObserver:
     def fault_torque(self, thrust: Vec) -> Vec:
         """Torque-level estimate L diag(f) lambda_hat [N m] (the identifiable part of lambda)."""
         return self.L @ (np.asarray(thrust, dtype=float) * self.lambda_hat)
-
-    def _fault_torque_of(self, f: list) -> Vec:
-        """:meth:`fault_torque` for a list of 4 floats."""
-        lam = self._lambda_list
-        return self.L @ np.array([f[0] * lam[0], f[1] * lam[1], f[2] * lam[2], f[3] * lam[3]])
