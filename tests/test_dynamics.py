@@ -107,3 +107,19 @@ def test_noise_is_seeded_and_reproducible():
 def test_bad_parameters_are_rejected_with_their_name(key, value, needle):
     with pytest.raises(ValueError, match=needle):
         PlantParams.from_mapping({key: value})
+
+
+def test_quat_times_rotvec_is_the_composed_numpy_routines_bit_for_bit():
+    """The plant's scalar IMU-noise rotation equals normalise(q (x) quat_from_rotvec(r)) computed with the
+    numpy routines, to the last bit, for noise-sized, large and below-threshold rotation vectors."""
+    from quad_ftc_sim.dynamics import quat_from_rotvec_wxyz, quat_times_rotvec_wxyz
+    rng = np.random.default_rng(5)
+    for scale in (1e-3, 0.5, 3.0, 1e-14):
+        for _ in range(300):
+            q = rng.standard_normal(4)
+            q /= np.linalg.norm(q)
+            r = scale * rng.standard_normal(3)
+            ref = quat_multiply_wxyz(q, quat_from_rotvec_wxyz(r))
+            ref /= np.linalg.norm(ref)
+            got = quat_times_rotvec_wxyz(q.tolist(), *r.tolist())
+            np.testing.assert_array_equal(got, ref)

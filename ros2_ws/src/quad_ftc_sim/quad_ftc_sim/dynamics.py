@@ -5,6 +5,8 @@ body {B} vectors into the inertial frame {I}; angular velocity omega is the body
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -64,6 +66,29 @@ def quat_from_rotvec_wxyz(rotvec: Vec) -> Vec:
         return q / np.linalg.norm(q)
     axis = rotvec / angle
     return np.concatenate(([np.cos(0.5 * angle)], np.sin(0.5 * angle) * axis))
+
+
+def quat_times_rotvec_wxyz(q, r0: float, r1: float, r2: float) -> Vec:
+    """normalise(q (x) quat_from_rotvec_wxyz([r0, r1, r2])), q wxyz, on plain floats: the plant's IMU
+    attitude noise at every sample. The same operations as the two numpy routines above, in the same
+    order (the dot products stay numpy's, whose BLAS rounds them differently from a Python sum), so it
+    gives the same bits (tests/test_dynamics.py), in a fifth of the time."""
+    rv = np.array([r0, r1, r2])
+    angle = math.sqrt(rv.dot(rv))
+    if angle < 1e-12:
+        dq = np.array([1.0, 0.5 * r0, 0.5 * r1, 0.5 * r2])
+        p0, p1, p2, p3 = (dq / np.linalg.norm(dq)).tolist()
+    else:
+        s = math.sin(0.5 * angle)
+        p0, p1, p2, p3 = math.cos(0.5 * angle), s * (r0 / angle), s * (r1 / angle), s * (r2 / angle)
+    q0, q1, q2, q3 = q
+    qv_dot_pv = np.array([q1, q2, q3]).dot(np.array([p1, p2, p3]))
+    out = np.array([q0 * p0 - qv_dot_pv,
+                    (q0 * p1 + p0 * q1) + (q2 * p3 - q3 * p2),
+                    (q0 * p2 + p0 * q2) + (q3 * p1 - q1 * p3),
+                    (q0 * p3 + p0 * q3) + (q1 * p2 - q2 * p1)])
+    out /= math.sqrt(out.dot(out))
+    return out
 
 
 def quat_from_euler_zyx_wxyz(roll: float, pitch: float, yaw: float) -> Vec:

@@ -20,7 +20,7 @@ import numpy as np
 
 from quad_ftc_fault.faults import FaultApplier, FaultSchedule
 from quad_ftc_fault.paramcheck import ParamError, fill_dataclass, require
-from quad_ftc_sim.dynamics import thrust_map
+from quad_ftc_sim.dynamics import quat_times_rotvec_wxyz, thrust_map
 
 __all__ = ['PlantParams', 'Plant', 'ImuSample', 'ParamError']
 
@@ -325,8 +325,6 @@ class Plant:
         whatever the settings, so the random stream does not depend on which noises are enabled.
         """
         p = self.params
-        # plain floats, the same operations as the numpy form (the dot products stay numpy's: BLAS
-        # rounds them differently from a Python sum, and the samples must not change)
         # the six normals of this sample: the stream standard_normal(6) per call would give, drawn
         # _NOISE_BLOCK samples at a time (the generator fills any size one normal after another)
         i = self._noise_at
@@ -341,24 +339,7 @@ class Plant:
         omega = np.array([(y[4] + b0) + n0 * k, (y[5] + b1) + n1 * k, (y[6] + b2) + n2 * k])
         std = p.attitude_noise_std
         if std > 0.0:
-            # q (x) p with p = quat_from_rotvec_wxyz(std * noise[3:]) (dynamics.py), then normalised;
-            # written out as there, with quat_multiply_wxyz
-            r0, r1, r2 = n3 * std, n4 * std, n5 * std
-            rv = np.array([r0, r1, r2])
-            angle = math.sqrt(rv.dot(rv))
-            if angle < 1e-12:
-                dq = np.array([1.0, 0.5 * r0, 0.5 * r1, 0.5 * r2])
-                p0, p1, p2, p3 = (dq / np.linalg.norm(dq)).tolist()
-            else:
-                s = math.sin(0.5 * angle)
-                p0, p1, p2, p3 = math.cos(0.5 * angle), s * (r0 / angle), s * (r1 / angle), s * (r2 / angle)
-            q0, q1, q2, q3 = y[0:4]
-            qv_dot_pv = np.array([q1, q2, q3]).dot(np.array([p1, p2, p3]))
-            q = np.array([q0 * p0 - qv_dot_pv,
-                          (q0 * p1 + p0 * q1) + (q2 * p3 - q3 * p2),
-                          (q0 * p2 + p0 * q2) + (q3 * p1 - q1 * p3),
-                          (q0 * p3 + p0 * q3) + (q1 * p2 - q2 * p1)])
-            q /= math.sqrt(q.dot(q))
+            q = quat_times_rotvec_wxyz(y[0:4], n3 * std, n4 * std, n5 * std)
         else:
             q = np.array(y[0:4])
         return ImuSample(self._steps / p.plant_rate, q, omega)
