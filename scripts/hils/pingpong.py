@@ -24,26 +24,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
-
-class _Waiter:
-    """Wait on one subscription and take its message (rclpy's wait-set binding)."""
-
-    def __init__(self, node, sub):
-        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-        self.sub = sub
-        with node.context.handle:
-            self.ws = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, node.context.handle)
-
-    def take(self, timeout_ns: int):
-        sub, ws = self.sub, self.ws
-        with sub.handle:
-            ws.clear_entities()
-            ws.add_subscription(sub.handle)
-            ws.wait(timeout_ns)
-            if not ws.get_ready_entities('subscription'):
-                return None
-            taken = sub.handle.take_message(sub.msg_type, sub.raw)
-        return None if taken is None else taken[0]
+# the wait-set path of the lockstep nodes themselves (plant_node and controller_node take messages so)
+from quad_ftc_sim.plant_node import SubscriptionWaiter
 
 
 def pong(mode: str) -> None:
@@ -52,12 +34,12 @@ def pong(mode: str) -> None:
     pub = node.create_publisher(Imu, 'bench/pong', 10)
     try:
         if mode == 'waitset':
-            sub = node.create_subscription(Imu, 'bench/ping', lambda msg: None, 10)
-            waiter = _Waiter(node, sub)
+            sub = node.create_subscription(Imu, 'bench/ping', pub.publish, 10)
+            waiter = SubscriptionWaiter(node.context, sub)
+            if not waiter.available:
+                raise SystemExit('pingpong: rclpy wait-set binding not available')
             while rclpy.ok():
-                msg = waiter.take(200_000_000)
-                if msg is not None:
-                    pub.publish(msg)
+                waiter.wait_and_take(200_000_000)
         else:
             node.create_subscription(Imu, 'bench/ping', pub.publish, 10)
             rclpy.spin(node)
@@ -102,16 +84,17 @@ def ping(count: int, mode: str) -> None:
             break
     for _ in range(20):   # drain late answers of the warm-up
         executor.spin_once(timeout_sec=0.01)
-    waiter = _Waiter(node, sub) if mode == 'waitset' else None
+    waiter = SubscriptionWaiter(node.context, sub) if mode == 'waitset' else None
+    if waiter is not None and not waiter.available:
+        raise SystemExit('pingpong: rclpy wait-set binding not available')
     one_way = []
     for k in range(1, count + 1):
         msg.header.stamp.nanosec = k
         t0 = time.perf_counter()
         pub.publish(msg)
         if waiter is not None:
-            while True:
-                ans = waiter.take(500_000_000)
-                if ans is not None and ans.header.stamp.nanosec == k:
+            while True:                  # on_pong runs inside wait_and_take, as a node's callback does
+                if waiter.wait_and_take(500_000_000) and last[0].header.stamp.nanosec == k:
                     break
                 if time.perf_counter() - t0 > 5.0:
                     raise SystemExit(f'pingpong: no answer to ping {k}')
