@@ -1,22 +1,17 @@
 #!/usr/bin/env python3
 """Run an experiment: ``scripts/run_experiment.py SCENARIO [--controller iifc,smc] [--out DIR]
-[--realtime] [--seed N] [--duration S] [--no-record]``.
+[--realtime] [--seed N] [--duration S] [--no-record]`` (``--help`` for all options).
 
-SCENARIO is a name in ``scenarios/`` (``paper``: the paper's eq. (63), 170 s, both controllers;
-``smoke``: a few seconds) or a path to a scenario YAML. Sets up ``.venv`` and builds ``ros2_ws``
-on first use, then starts the nodes as separate processes (see ``scripts/hils/launcher.py``),
-prints progress and a summary per controller, and the output directory at the end.
+SCENARIO is a name in ``scenarios/`` (``paper``: the paper's eq. (63), 170 s; ``smoke``: a few
+seconds) or a path to a scenario YAML. Sets up ``.venv`` and builds ``ros2_ws`` on first use, then
+runs ``quad_ftc_experiment.launcher`` (the same as ``ros2 run quad_ftc_experiment run_experiment``).
 """
 import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / 'scripts'))
+import bootstrap
 
-from hils import env  # noqa: E402
+bootstrap.bootstrap(__file__)
 
-env.bootstrap(__file__)
+from quad_ftc_experiment.launcher import main  # noqa: E402
 
-from hils import launcher  # noqa: E402
-
-sys.exit(launcher.main())
+sys.exit(main())

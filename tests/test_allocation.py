@@ -5,6 +5,8 @@ import pytest
 from quad_ftc_control.allocation import Allocator
 from quad_ftc_control.controller import thrust_map
 
+pytestmark = pytest.mark.unit
+
 L = thrust_map(0.225, 0.25)
 
 

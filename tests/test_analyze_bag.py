@@ -1,20 +1,18 @@
 """analyze_bag.py on small synthetic bags of both controllers, and the loader's decode paths."""
 
-import importlib.util
 import json
 import math
-import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
+import pytest
+from helpers import ROOT
 from numpy.testing import assert_allclose
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / 'scripts'))
+from quad_ftc_experiment import analysis, bag_io, metrics
 
-from hils import bag_io, metrics  # noqa: E402
+pytestmark = pytest.mark.unit
 
 FAULTS = [{'rotor': 3, 'pattern': 'loe', 'start': 5.0, 'lambda': 0.9},
           {'rotor': 2, 'pattern': 'loe', 'start': 12.0, 'lambda': 0.8}]
@@ -78,24 +76,15 @@ def synthetic_flight(controller, duration=20.0, rate=50.0):
     return t, pitch, msgs
 
 
-def _load_analyzer():
-    spec = importlib.util.spec_from_file_location('analyze_bag', ROOT / 'scripts' / 'analyze_bag.py')
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_analyze_two_controllers_report_metrics_and_figures(tmp_path):
     run_dir = tmp_path / 'paperlike_run'
     truth = {}
     for c in ('iifc', 'smc'):
         t, pitch, msgs = synthetic_flight(c)
-        bag_io.write_bag(run_dir / c / 'bag', msgs, custom_data={'hils.controller': c})
+        bag_io.write_bag(run_dir / c / 'bag', msgs, custom_data={'quad_ftc.controller': c})
         truth[c] = (t, pitch)
-    env = dict(os.environ)
-    env['QUAD_FTC_HILS_ENV'] = str(ROOT)  # already in .venv: no bootstrap re-exec
     proc = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'analyze_bag.py'), str(run_dir)],
-                          capture_output=True, text=True, env=env, timeout=120)
+                          capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
     report = (run_dir / 'report.md').read_text()
     doc = json.loads((run_dir / 'metrics.json').read_text())
@@ -134,7 +123,7 @@ def test_analyze_two_controllers_report_metrics_and_figures(tmp_path):
 
 
 def test_z_and_lambda_lookup_helpers():
-    ab = _load_analyzer()
+    ab = analysis
     t_src = np.array([0.0, 1.0, 2.0])
     v = np.array([[1.0], [0.9], [0.8]])
     got = ab.previous_value(t_src, v, np.array([-0.5, 0.0, 0.5, 1.0, 2.5]))

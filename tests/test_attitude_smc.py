@@ -2,10 +2,13 @@
 import numpy as np
 import pytest
 
-from quad_ftc_control.attitude import attitude_error_wxyz, error_angle, omega_error, rotation_error
+from quad_ftc_common.quaternion import error_angle_rad
+from quad_ftc_control.attitude import attitude_error_wxyz, omega_error, rotation_error
 from quad_ftc_control.controller import AttitudeController, ControllerParams
 from quad_ftc_control.smc import desired_torque, pi_term, sliding_surface, switching
 from quad_ftc_sim.dynamics import quat_from_rotvec_wxyz, quat_multiply_wxyz
+
+pytestmark = pytest.mark.unit
 
 J = np.array([1.34e-2, 1.31e-2, 2.54e-2])
 KS = np.array([2.2, 2.5, 4.0])
@@ -98,7 +101,7 @@ def test_sliding_variable_and_torque_match_a_hand_computation():
     # the rotors deliver that torque: L diag(1) f = tau, sum f = T
     np.testing.assert_allclose(ctrl.L @ out.thrust, expected_tau, atol=1e-12)
     assert out.thrust.sum() == pytest.approx(1.5 * 9.81)
-    assert error_angle(out.e_q_wxyz) == pytest.approx(np.radians(20))
+    assert error_angle_rad(out.e_q_wxyz) == pytest.approx(np.radians(20))
 
 
 def test_boundary_layer_saturates_outside_and_is_linear_inside():

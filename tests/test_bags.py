@@ -5,8 +5,6 @@ localhost discovery), so these tests need no plant/controller nodes. Subprocesse
 process group and are always reaped.
 """
 
-import json
-import math
 import os
 import queue
 import signal
@@ -19,170 +17,34 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import rclpy
+from helpers import ROOT, ros_env
 from numpy.testing import assert_allclose
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from table_stream import TablePublishers, make_messages, quat_xyzw
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / 'scripts'))
+from quad_ftc_common import topics
+from quad_ftc_experiment import bag_io, fastdds_profile, paths
+from quad_ftc_experiment.recorder import Recorder
 
-DOMAIN_ID = str(150 + os.getpid() % 60)  # own domain, away from the launcher's and other tests'
+pytestmark = pytest.mark.node
+
 PY = sys.executable
-
-import rclpy  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-
-from hils import bag_io, fastdds_profile, topics  # noqa: E402
-from hils.recorder import Recorder  # noqa: E402
-
-from builtin_interfaces.msg import Time as TimeMsg  # noqa: E402
-
-
-@pytest.fixture(scope='module', autouse=True)
-def ros_env():
-    saved = {k: os.environ.get(k) for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE')}
-    os.environ['ROS_DOMAIN_ID'] = DOMAIN_ID
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    yield
-    _PROFILE_PATH.unlink(missing_ok=True)
-    for k, v in saved.items():
-        if v is None:
-            os.environ.pop(k, None)
-        else:
-            os.environ[k] = v
 
 
 @pytest.fixture
-def ctx():
-    c = Context()
-    rclpy.init(context=c)
-    yield c
-    rclpy.try_shutdown(context=c)
+def ctx(ros_context):
+    return ros_context
 
 
-def child_env():
-    env = dict(os.environ)
-    env['ROS_DOMAIN_ID'] = DOMAIN_ID
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env.setdefault('AMENT_PREFIX_PATH', str(ROOT / '.venv'))
-    env['QUAD_FTC_HILS_ENV'] = str(ROOT)  # already in .venv: scripts skip the bootstrap re-exec
-    env['PYTHONUNBUFFERED'] = '1'
-    # The rig's writer profile (50 ms heartbeat, see hils/fastdds_profile.py): without it a sample
-    # lost in transport on a loaded machine freezes its topic for up to 3 s.
-    fastdds_profile.apply(env, path=_PROFILE_PATH)
+@pytest.fixture
+def child_env(ros_domain, tmp_path):
+    """Environment of the processes of one test: its domain, and the rig's writer profile (50 ms
+    heartbeat): without it a sample lost in transport on a loaded machine freezes its topic."""
+    env = ros_env(ros_domain, PYTHONUNBUFFERED=1)
+    fastdds_profile.apply(env, path=tmp_path / 'fastdds_profile.xml')
     return env
-
-
-_PROFILE_PATH = Path(os.environ.get('TMPDIR', '/tmp')) / f'test_bags_fastdds_{os.getpid()}.xml'
-
-
-# -- synthetic session ----------------------------------------------------------------------------
-SCHEDULE = {'faults': [{'rotor': 3, 'pattern': 'loe', 'start': 5.0, 'lambda': 0.9}]}
-LAMBDA = lambda t: [1.0, 1.0, 0.9 if t >= 5.0 else 1.0, 1.0]  # noqa: E731
-
-
-def stamp(t: float) -> TimeMsg:
-    sec = int(math.floor(t))
-    return TimeMsg(sec=sec, nanosec=int(round((t - sec) * 1e9)))
-
-
-def quat_xyzw(i: int):
-    """A known unit quaternion per step (xyzw): rotation of 0.001*i rad about (1, 2, 2)/3."""
-    h = 0.0005 * i
-    ax = np.array([1.0, 2.0, 2.0]) / 3.0
-    v = math.sin(h) * ax
-    return [v[0], v[1], v[2], math.cos(h)]
-
-
-def make_messages(i: int, t: float):
-    """One control step of every table topic except fault/schedule (which is latched, once)."""
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-    from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
-    from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import Imu, JointState
-
-    st = stamp(t)
-    out = {'/clock': Clock(clock=st)}
-    imu = Imu()
-    imu.header.stamp, imu.header.frame_id = st, 'base_link'
-    x, y, z, w = quat_xyzw(i)
-    imu.orientation.x, imu.orientation.y, imu.orientation.z, imu.orientation.w = x, y, z, w
-    imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = 0.1 * i, -0.2, 0.3
-    imu.linear_acceleration_covariance[0] = -1.0
-    out['imu'] = imu
-    names = [f'rotor_{k}' for k in range(1, 5)]
-
-    def js(**kw):
-        m = JointState()
-        m.header.stamp = st
-        m.name = list(names)
-        for key, val in kw.items():
-            setattr(m, key, [float(v) for v in val])
-        return m
-
-    out['rotors/thrust_cmd'] = js(effort=[3.0 + 0.001 * i, 3.1, 3.2, 3.3])
-    out['rotors/state'] = js(velocity=[400.0 + i, 401, 402, 403], effort=[2.9, 3.0, 3.1, 3.2])
-    out['fault/lambda'] = js(position=LAMBDA(t))
-    out['observer/lambda_hat'] = js(position=[1.0, 1.0, 1.0 - 0.01 * (t >= 5.0), 1.0])
-    sc = JointState()
-    sc.header.stamp, sc.name, sc.position = st, ['r'], [1.0 + 0.5 * t]
-    out['observer/scaling'] = sc
-    q = QuaternionStamped()
-    q.header.stamp = st
-    q.quaternion.x, q.quaternion.y, q.quaternion.z, q.quaternion.w = quat_xyzw(i)
-    out['control/attitude_error'] = q
-    for k, name in enumerate(('control/omega_error', 'control/sliding_surface',
-                              'control/torque_cmd', 'observer/omega_error',
-                              'observer/fault_torque')):
-        v = Vector3Stamped()
-        v.header.stamp = st
-        v.vector.x, v.vector.y, v.vector.z = float(k), float(i), -float(k)
-        out[name] = v
-    for name in ('fault/state', 'diagnostics'):
-        d = DiagnosticArray()
-        d.header.stamp = st
-        d.status = [DiagnosticStatus(name=name, hardware_id='rotor_3', message=f'step {i}',
-                                     values=[KeyValue(key='i', value=str(i))])]
-        out[name] = d
-    return out
-
-
-class TablePublishers:
-    """One publisher per table topic on a node of the given context."""
-
-    def __init__(self, context, namespace='', depth=1000):
-        from std_msgs.msg import String
-        self.node = rclpy.create_node('table_pub', namespace=namespace or None, context=context)
-        self.pubs = {}
-        for spec in topics.TOPICS:
-            latched = spec.latched
-            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1 if latched else depth,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
-                             else DurabilityPolicy.VOLATILE)
-            self.pubs[spec.name] = self.node.create_publisher(
-                topics.message_class(spec.msgtype), spec.name, qos)
-        self.pubs['fault/schedule'].publish(String(data=json.dumps(SCHEDULE, sort_keys=True)))
-        self.published = Counter({'fault/schedule': 1})
-
-    def wait_matched(self, n=1, timeout=10.0, spin=None):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if all(p.get_subscription_count() >= n for p in self.pubs.values()):
-                return True
-            if spin:
-                spin()
-            else:
-                time.sleep(0.01)
-        return False
-
-    def step(self, i, t):
-        for name, msg in make_messages(i, t).items():
-            self.pubs[name].publish(msg)
-            self.published[name] += 1
-
-    def destroy(self):
-        self.node.destroy_node()
 
 
 # -- readers --------------------------------------------------------------------------------------
@@ -245,7 +107,7 @@ def test_record_short_scenario_in_process_and_read_back_with_both_readers(ctx, t
     bag = tmp_path / 'iifc' / 'bag'
     rec = Recorder(bag, namespace=ns, context=ctx, flush_period=0.2,
                    parameter_overrides=[Parameter('use_sim_time', value=True)],
-                   custom_data={'hils.controller': 'iifc'})
+                   custom_data={'quad_ftc.controller': 'iifc'})
     try:
         missing = rec.setup([s.name for s in topics.TOPICS], timeout=10.0)
         assert missing == []
@@ -330,9 +192,9 @@ def test_record_short_scenario_in_process_and_read_back_with_both_readers(ctx, t
 class Proc:
     """A child in its own process group with its stdout lines on a queue; always reaped."""
 
-    def __init__(self, cmd):
+    def __init__(self, cmd, env):
         self.p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                  env=child_env(), cwd=ROOT, start_new_session=True)
+                                  env=env, cwd=ROOT, start_new_session=True)
         self.lines = queue.Queue()
         self.all = []
         threading.Thread(target=self._pump, daemon=True).start()
@@ -378,30 +240,31 @@ class Proc:
 RATE = 400.0  # steps per second of the streaming publisher (x 15 topics = 6000 msg/s)
 
 
-def start_recorder(bag, ns, *extra):
-    return Proc([PY, str(ROOT / 'scripts' / 'hils' / 'recorder.py'), '--output', str(bag),
-                 '--namespace', ns, '--wait-timeout', '10', *extra])
+def start_recorder(env, bag, ns, *extra):
+    """``ros2 run quad_ftc_experiment recorder`` (the installed executable)."""
+    return Proc([str(paths.executable('quad_ftc_experiment', 'recorder')), '--output', str(bag),
+                 '--namespace', ns, '--wait-timeout', '10', *extra], env)
 
 
-def start_publisher(ns, steps, signal_at=None, pgid=None, sig='SIGINT'):
-    cmd = [PY, str(ROOT / 'tests' / 'table_stream_publisher.py'), ns, str(RATE), str(steps)]
+def start_publisher(env, ns, steps, signal_at=None, pgid=None, sig='SIGINT'):
+    cmd = [PY, str(ROOT / 'tests' / 'table_stream.py'), ns, str(RATE), str(steps)]
     if signal_at is not None:
         cmd += ['--signal-at', str(signal_at), '--signal-pgid', str(pgid), '--signal', sig]
-    return Proc(cmd)
+    return Proc(cmd, env)
 
 
 @pytest.mark.parametrize('sig', ['SIGINT', 'SIGTERM'])
-def test_signal_mid_stream_leaves_a_complete_bag_with_everything_before_it(tmp_path, sig):
+def test_signal_mid_stream_leaves_a_complete_bag_with_everything_before_it(tmp_path, child_env, sig):
     ns = f'/rec_t2_{sig.lower()}'
     bag = tmp_path / 'smc' / 'bag'
     n_before, n_total = int(1.5 * RATE), int(1.8 * RATE)
     t_start = time.monotonic()
-    rec = start_recorder(bag, ns, '--controller', 'iifc')
+    rec = start_recorder(child_env, bag, ns, '--controller', 'iifc')
     pub = None
     try:
         # the publisher waits for the recorder's subscriptions, signals the recorder's process
         # group right after step n_before - 1 and goes on publishing while the recorder drains
-        pub = start_publisher(ns, n_total, signal_at=n_before, pgid=rec.p.pid, sig=sig)
+        pub = start_publisher(child_env, ns, n_total, signal_at=n_before, pgid=rec.p.pid, sig=sig)
         assert rec.wait_line('recorder: ready', 20) is not None, rec.all
         assert pub.wait_line('pub: signalled at', 30) == f'pub: signalled at {n_before}', pub.all
         rc = rec.reap()
@@ -440,9 +303,9 @@ def test_signal_mid_stream_leaves_a_complete_bag_with_everything_before_it(tmp_p
     print(f'\n{sig} test: {n_written} messages ({n_before} steps before it), {wall:.1f} s')
 
 
-def test_signal_while_waiting_for_publishers_exits_promptly_with_an_empty_valid_bag(tmp_path):
+def test_signal_while_waiting_for_publishers_exits_promptly_with_an_empty_valid_bag(tmp_path, child_env):
     bag = tmp_path / 'bag'
-    rec = start_recorder(bag, '/rec_t4_nobody')
+    rec = start_recorder(child_env, bag, '/rec_t4_nobody')
     try:
         time.sleep(1.5)  # imported, node up, waiting for publishers (none come)
         t0 = time.monotonic()
@@ -461,15 +324,15 @@ def test_signal_while_waiting_for_publishers_exits_promptly_with_an_empty_valid_
     assert sum(counts.values()) == 0
 
 
-def test_kill9_loses_at_most_the_last_flush_period(tmp_path):
+def test_kill9_loses_at_most_the_last_flush_period(tmp_path, child_env):
     ns = '/rec_t3'
     bag = tmp_path / 'bag'
     flush = 0.25
     n_kill = int(1.6 * RATE)
-    rec = start_recorder(bag, ns, '--flush-period', str(flush))
+    rec = start_recorder(child_env, bag, ns, '--flush-period', str(flush))
     pub = None
     try:
-        pub = start_publisher(ns, n_kill + int(0.2 * RATE), signal_at=n_kill, pgid=rec.p.pid,
+        pub = start_publisher(child_env, ns, n_kill + int(0.2 * RATE), signal_at=n_kill, pgid=rec.p.pid,
                               sig='SIGKILL')
         assert rec.wait_line('recorder: ready', 20) is not None, rec.all
         assert pub.wait_line('pub: signalled at', 30) == f'pub: signalled at {n_kill}', pub.all
@@ -504,7 +367,7 @@ def test_kill9_loses_at_most_the_last_flush_period(tmp_path):
 
 
 # -- tests: replay and offline re-run --------------------------------------------------------------
-def test_replay_republishes_every_message_with_recorded_timing(ctx, tmp_path):
+def test_replay_republishes_every_message_with_recorded_timing(ctx, tmp_path, child_env):
     from rclpy.executors import SingleThreadedExecutor
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import Imu
@@ -524,8 +387,8 @@ def test_replay_republishes_every_message_with_recorded_timing(ctx, tmp_path):
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     rate = 2.0
-    proc = Proc([PY, str(ROOT / 'scripts' / 'replay_bag.py'), str(bag), '--rate', str(rate),
-                 '--namespace', '/dst_ns', '--wait-subscribers', '1'])
+    proc = Proc([str(paths.executable('quad_ftc_experiment', 'replay')), str(bag), '--rate', str(rate),
+                 '--namespace', '/dst_ns', '--wait-subscribers', '1'], child_env)
     try:
         deadline = time.monotonic() + 30
         while (len(got['imu']) < n or len(got['clock']) < n) and time.monotonic() < deadline:
@@ -548,58 +411,3 @@ def test_replay_republishes_every_message_with_recorded_timing(ctx, tmp_path):
     assert span >= 0.4975 - 1e-3, span
     # and the order of reception is the recorded order
     assert all(a[1] < b[1] for a, b in zip(got['imu'], got['imu'][1:]))
-
-
-def _control_available():
-    try:
-        sys.path.insert(0, str(ROOT / 'ros2_ws' / 'src' / 'quad_ftc_control'))
-        import quad_ftc_control.controller  # noqa: F401
-        return True
-    except ImportError:
-        return False
-
-
-def test_rerun_controller_matches_recorded_commands_and_finds_a_change(tmp_path):
-    assert _control_available(), 'quad_ftc_control core not importable'
-    import importlib.util
-
-    from quad_ftc_control.controller import AttitudeController
-    spec = importlib.util.spec_from_file_location('replay_bag', ROOT / 'scripts' / 'replay_bag.py')
-    replay = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(replay)
-    from sensor_msgs.msg import Imu, JointState
-
-    params = replay.load_controller_params([replay.DEFAULT_PARAMS], 'iifc')
-    ctrl = AttitudeController(params)
-    msgs, dt = [], 0.002
-    rng = np.random.default_rng(1)
-    for i in range(300):
-        t = i * dt
-        x, y, z, w = quat_xyzw(i)
-        omega = rng.normal(0, 0.05, 3)
-        imu = Imu()
-        imu.header.stamp = stamp(t)
-        imu.orientation.x, imu.orientation.y, imu.orientation.z, imu.orientation.w = x, y, z, w
-        imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = omega
-        out = ctrl.update(t, [w, x, y, z], omega)
-        cmd = JointState()
-        cmd.header.stamp = stamp(t)
-        cmd.name = [f'rotor_{k}' for k in range(1, 5)]
-        cmd.effort = [float(f) for f in out.thrust]
-        if i == 123:
-            cmd.effort[2] += 0.25  # a "controller change" on one command
-        ns = round(t * 1e9)
-        msgs += [('imu', ns, imu), ('rotors/thrust_cmd', ns, cmd)]
-    bag = tmp_path / 'iifc' / 'bag'
-    bag_io.write_bag(bag, msgs)
-    res = replay.rerun_controller(bag, 'iifc')
-    assert res['n_matched'] == 300 and res['rejected'] == 0
-    assert_allclose(res['max_abs_diff'], 0.25, atol=1e-9)
-    assert res['rotor'] == 3 and abs(res['at_t'] - 123 * dt) < 1e-9
-    # the unchanged recording matches (float64 end to end; x + 0.25 - 0.25 is not exactly x)
-    msgs[2 * 123 + 1][2].effort[2] -= 0.25
-    bag2 = tmp_path / 'iifc2' / 'bag'
-    bag_io.write_bag(bag2, msgs)
-    assert replay.rerun_controller(bag2, 'iifc')['max_abs_diff'] < 1e-9
-    # the other controller on the same flight differs
-    assert replay.rerun_controller(bag2, 'smc')['max_abs_diff'] > 1e-6

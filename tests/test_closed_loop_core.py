@@ -7,29 +7,21 @@ proposed controller's offsets are hundredths of a degree, while the standard SMC
 boundary layer keeps a steady offset d / ((Gamma + rho0/phi) K_s) for the fault torque d. The paper's
 larger numbers (7-25 deg) come from a physical rig; docs/results.md discusses the difference.
 """
-import math
-
 import numpy as np
 import pytest
+from helpers import EQ63, fly_headless
 
-from hils import metrics
-from quad_ftc_control.controller import AttitudeController, ControllerParams
-from quad_ftc_fault.faults import FaultSchedule
-from quad_ftc_sim.closed_loop import run_closed_loop
-from quad_ftc_sim.plant import Plant, PlantParams
+from quad_ftc_control.controller import ControllerParams
+from quad_ftc_experiment import metrics
+from quad_ftc_sim.plant import PlantParams
 
-EQ63 = [{'rotor': 3, 'pattern': 'loe', 'start': 80.0, 'lambda': 0.9},
-        {'rotor': 2, 'pattern': 'loe', 'start': 125.0, 'lambda': 0.8}]
+pytestmark = pytest.mark.unit
 
 
 @pytest.fixture(scope='module')
 def flights():
-    out = {}
-    for name in ('iifc', 'smc'):
-        plant = Plant(PlantParams(), FaultSchedule.from_entries(EQ63))
-        ctrl = AttitudeController(ControllerParams.from_mapping({'controller': name}))
-        out[name] = run_closed_loop(plant, ctrl, 170.0, 500.0)
-    return out
+    return {name: fly_headless(PlantParams(), ControllerParams.from_mapping({'controller': name}), EQ63, 170.0)
+            for name in ('iifc', 'smc')}
 
 
 def table(flight):

@@ -6,6 +6,8 @@ from quad_ftc_sim.dynamics import (quat_derivative_wxyz, quat_multiply_wxyz, rot
                                    thrust_map)
 from quad_ftc_sim.plant import Plant, PlantParams
 
+pytestmark = pytest.mark.unit
+
 HOVER = 3.67875
 
 

@@ -4,22 +4,19 @@ the headless one within 1e-9 rad at every control step, and so do the thrust com
 plumbing drops, reorders and delays no step. The rig profile is used so that lag, delay, seeded noise
 and the actuator-model observer are all in play.
 """
-import dataclasses
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
+import pytest
 import yaml
+from helpers import run_experiment
 
-from hils.bag_io import load_run
-from quad_ftc_control.controller import AttitudeController, ControllerParams
-from quad_ftc_fault.faults import FaultSchedule
+from quad_ftc_control.controller import AttitudeController
+from quad_ftc_experiment.bag_io import load_run
+from quad_ftc_experiment.scenario import core_parameters
 from quad_ftc_sim.closed_loop import run_closed_loop
-from quad_ftc_sim.plant import Plant, PlantParams
+from quad_ftc_sim.plant import Plant
 
-ROOT = Path(__file__).resolve().parents[1]
-CONFIG = ROOT / 'ros2_ws' / 'install'
+pytestmark = pytest.mark.e2e
+
 SCENARIO = {
     'description': 'equivalence: rig profile, 5 deg initial error, rotor 3 LOE at 1 s',
     'duration': 3.0, 'seed': 3, 'controllers': ['iifc'], 'record': True,
@@ -29,34 +26,22 @@ SCENARIO = {
 }
 
 
-def node_params(cls, run_dir: Path, node: str, pkg: str, profiles):
-    """What the node was given: its profile files, then the launcher's params file (dataclass fields)."""
-    merged = {}
-    files = [CONFIG / pkg / 'share' / pkg / 'config' / p for p in profiles] + [run_dir / 'params' / f'{node}.yaml']
-    for f in files:
-        (params,) = [v['ros__parameters'] for v in yaml.safe_load(Path(f).read_text()).values()]
-        merged.update(params)
-    names = {f.name for f in dataclasses.fields(cls)}
-    return cls.from_mapping({k: v for k, v in merged.items() if k in names}), merged
-
-
-def test_ros_lockstep_and_headless_paths_fly_the_same_flight(tmp_path):
+def test_ros_lockstep_and_headless_paths_fly_the_same_flight(tmp_path, ros_domain):
     scenario = tmp_path / 'equivalence.yaml'
     scenario.write_text(yaml.safe_dump(SCENARIO))
     out = tmp_path / 'out'
-    res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'run_experiment.py'), str(scenario),
-                          '--out', str(out)], capture_output=True, text=True, timeout=240)
+    res = run_experiment([scenario, '--out', out], ros_domain)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
-    run_dir = out / 'iifc'
-    run = load_run(run_dir / 'bag')
-
-    plant_params, plant_all = node_params(PlantParams, run_dir, 'plant', 'quad_ftc_sim', ['plant_rig.yaml'])
-    ctrl_params, _ = node_params(ControllerParams, run_dir, 'controller', 'quad_ftc_control',
-                                 ['controller_rig.yaml'])
+    run = load_run(out / 'iifc' / 'bag')
+    # the headless flight from the configuration the bag carries (every node's effective parameters)
+    params = run.run_info['parameters']
+    assert yaml.safe_load((out / 'iifc' / 'params' / 'controller.yaml').read_text())['controller'][
+        'ros__parameters'] == params['controller']                   # what the node was given
+    plant_params, ctrl_params, schedule = core_parameters(params)
     assert plant_params.motor_time_constant > 0 and plant_params.gyro_noise_density > 0   # rig in play
     assert ctrl_params.observer_regressor == 'actuator_model' and ctrl_params.controller == 'iifc'
-    rate = float(plant_all.get('control_rate', 500.0))          # the node's default when not given
-    plant = Plant(plant_params, FaultSchedule.from_mapping(SCENARIO['fault_schedule']))
+    rate = float(params['plant']['control_rate'])
+    plant = Plant(plant_params, schedule)
     flight = run_closed_loop(plant, AttitudeController(ctrl_params), SCENARIO['duration'], rate)
 
     imu = run.imu

@@ -5,6 +5,8 @@ import pytest
 from quad_ftc_fault.faults import FaultApplier, FaultSchedule, FaultScheduleError
 from quad_ftc_sim.plant import Plant, PlantParams
 
+pytestmark = pytest.mark.unit
+
 PAPER = [{'rotor': 3, 'pattern': 'loe', 'start': 80.0, 'lambda': 0.9},
          {'rotor': 2, 'pattern': 'loe', 'start': 125.0, 'lambda': 0.8}]
 

@@ -1,58 +1,33 @@
 """End-to-end tests of scripts/run_experiment.py: real processes, as ``ros2 run`` starts them.
 
-Each test gives the launcher its own ROS domain (``QUAD_FTC_DOMAIN_ID``) and checks the process
-table afterwards: no process whose command line mentions the run's output directory (every
-node's params file and the bag live there) may survive the launcher.
+Each test gives the launcher its own ROS domain (the ``ros_domain`` fixture) and checks the process
+table afterwards: no process whose command line mentions the run's output directory (every node's
+params file and the bag live there) may survive the launcher. Results are read from the plant's
+status file and the bags, never from log lines.
 """
 from __future__ import annotations
 
 import json
 import os
-import re
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
+import numpy as np
+import pytest
 import yaml
+from helpers import ROOT, RUN_EXPERIMENT, error_deg, plant_status, processes_mentioning, ros_env, run_experiment
 
-ROOT = Path(__file__).resolve().parents[1]
-RUN_EXPERIMENT = ROOT / 'scripts' / 'run_experiment.py'
-RECORDING = (ROOT / 'scripts' / 'hils' / 'recorder.py').is_file()
-LAUNCHER_DOMAIN_ID = 100 + os.getpid() % 30   # away from conftest's 10..49 and the default 50..99
+pytestmark = pytest.mark.e2e
 
 
-def processes_mentioning(text: str) -> list[tuple[int, str]]:
-    """(pid, cmdline) of every live process whose command line contains ``text``."""
-    found = []
-    for entry in os.listdir('/proc'):
-        if not entry.isdigit() or int(entry) == os.getpid():
-            continue
-        try:
-            raw = Path('/proc', entry, 'cmdline').read_bytes()
-            state = Path('/proc', entry, 'stat').read_text().rsplit(')', 1)[1].split()[0]
-        except OSError:
-            continue
-        cmd = raw.replace(b'\0', b' ').decode(errors='replace')
-        if text in cmd and state != 'Z':
-            found.append((int(entry), cmd))
-    return found
-
-
-def launcher_env() -> dict:
-    env = dict(os.environ)
-    env['QUAD_FTC_DOMAIN_ID'] = str(LAUNCHER_DOMAIN_ID)
-    return env
-
-
-def test_smoke_scenario_runs_both_controllers_and_leaves_no_process(tmp_path):
+def test_smoke_scenario_runs_both_controllers_and_leaves_no_process(tmp_path, ros_domain):
     out = tmp_path / 'smoke'
-    env = launcher_env()
+    env = ros_env(ros_domain)
     for var in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE'):
         env.pop(var, None)          # no profile of the user's: the launcher applies the rig's
-    proc = subprocess.run([sys.executable, str(RUN_EXPERIMENT), 'smoke', '--out', str(out)],
-                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=150)
+    proc = run_experiment(['smoke', '--out', out], ros_domain, timeout=150, env=env)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert processes_mentioning(str(out)) == []
     summary = json.loads((out / 'summary.json').read_text())
@@ -65,26 +40,23 @@ def test_smoke_scenario_runs_both_controllers_and_leaves_no_process(tmp_path):
         assert params['controller']['ros__parameters']['controller'] == ctl
         plant = yaml.safe_load((out / ctl / 'params' / 'plant.yaml').read_text())
         assert plant['plant']['ros__parameters']['duration'] == 2.0
-        log = (out / ctl / 'logs' / 'plant.log').read_text()
-        assert 'done t=2.000 s steps=1000' in log
-        # the rig's Fast DDS profile reached the nodes: with its 50 ms heartbeat the controller
-        # acknowledges the last IMU samples within a few heartbeats (with Fast DDS's default 3 s
-        # heartbeat this took 1.2-2.9 s in 6 of 6 runs)
+        status = plant_status(out / ctl)
+        assert status['phase'] == 'done' and status['t'] == 2.0 and status['steps'] == 1000
+        # the rig's Fast DDS profile reached the nodes: with its 50 ms heartbeat the readers
+        # acknowledge the last IMU samples within a few heartbeats (Fast DDS's default is 3 s)
         assert '<nanosec>50000000</nanosec>' in (out / ctl / 'fastdds_profile.xml').read_text()
-        acked = re.search(r'readers acknowledged /imu ([0-9.]+) s', log)
-        assert acked and float(acked.group(1)) < 1.0, log[-600:]
-        if RECORDING:
-            assert (out / ctl / 'bag' / 'metadata.yaml').is_file()
-            assert 'table1' in r
+        assert status['acknowledged_s']['/imu'] < 1.0, status['acknowledged_s']
+        assert (out / ctl / 'bag' / 'metadata.yaml').is_file()
+        assert 'table1' in r
     assert f'output in {out}' in proc.stdout
     assert proc.stdout.count('final attitude error') == 2
 
 
-def test_killed_node_fails_the_run_naming_it_and_leaves_no_orphans(tmp_path):
+def test_killed_node_fails_the_run_naming_it_and_leaves_no_orphans(tmp_path, ros_domain):
     out = tmp_path / 'killed'
     proc = subprocess.Popen([sys.executable, str(RUN_EXPERIMENT), 'smoke', '--controller', 'smc',
                              '--duration', '120', '--out', str(out)],
-                            cwd=ROOT, env=launcher_env(), stdout=subprocess.PIPE,
+                            cwd=ROOT, env=ros_env(ros_domain), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         # wait until the lockstep is stepping (first progress line), then kill the controller
@@ -105,26 +77,21 @@ def test_killed_node_fails_the_run_naming_it_and_leaves_no_orphans(tmp_path):
     assert proc.returncode not in (0, None)
     assert "node 'controller' was killed by signal 9" in stderr
     assert processes_mentioning(str(out)) == []
-    if RECORDING:   # the recorder got SIGINT and closed its bag
-        assert (out / 'smc' / 'bag' / 'metadata.yaml').is_file()
+    assert (out / 'smc' / 'bag' / 'metadata.yaml').is_file()   # the recorder got SIGINT and closed its bag
 
 
-def test_unknown_scenario_and_bad_controller_are_one_line_errors(tmp_path):
-    env = launcher_env()
-    p1 = subprocess.run([sys.executable, str(RUN_EXPERIMENT), 'no_such_scenario'], cwd=ROOT, env=env,
-                        capture_output=True, text=True, timeout=60)
+def test_unknown_scenario_and_bad_controller_are_one_line_errors(tmp_path, ros_domain):
+    p1 = run_experiment(['no_such_scenario'], ros_domain, timeout=60)
     assert p1.returncode == 2 and "unknown scenario 'no_such_scenario'" in p1.stderr and 'paper' in p1.stderr
-    p2 = subprocess.run([sys.executable, str(RUN_EXPERIMENT), 'smoke', '--controller', 'pid',
-                         '--out', str(tmp_path / 'x')], cwd=ROOT, env=env, capture_output=True,
-                        text=True, timeout=60)
+    p2 = run_experiment(['smoke', '--controller', 'pid', '--out', tmp_path / 'x'], ros_domain, timeout=60)
     assert p2.returncode == 2 and "unknown controller(s) ['pid']" in p2.stderr
 
 
-def test_launcher_killed_by_sigkill_leaves_no_orphans(tmp_path):
+def test_launcher_killed_by_sigkill_leaves_no_orphans(tmp_path, ros_domain):
     out = tmp_path / 'launcher_killed'
     proc = subprocess.Popen([sys.executable, str(RUN_EXPERIMENT), 'smoke', '--controller', 'smc',
                              '--duration', '120', '--out', str(out)],
-                            cwd=ROOT, env=launcher_env(), stdout=subprocess.PIPE,
+                            cwd=ROOT, env=ros_env(ros_domain), stdout=subprocess.PIPE,
                             stderr=subprocess.DEVNULL, text=True, start_new_session=True)
     try:
         deadline = time.monotonic() + 60
@@ -145,3 +112,45 @@ def test_launcher_killed_by_sigkill_leaves_no_orphans(tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_realtime_launcher_run_is_stable_and_deterministic(tmp_path, ros_domain):
+    """Real time through the launcher (three node processes; plant and controller SCHED_FIFO when
+    permitted), 3 s of the smoke scenario (5 deg initial error, LOE 10 % on rotor 3 at 1.5 s),
+    both controllers. The plant latches the answer to sample k-1 at D_k and the launcher gives the
+    controller actuator_model with one more actuator_delay_steps. Asserted: no divergence, every
+    deadline accounted for, and the flight is exactly the headless one with the same deadlines missed
+    (the plant's status lists them; none missed is the lockstep flight with one more sample of
+    command delay). Nothing about speed or how many deadlines were met (that depends on the load)."""
+    from quad_ftc_control.controller import AttitudeController, ControllerParams
+    from quad_ftc_fault.faults import FaultSchedule
+    from quad_ftc_sim.closed_loop import run_closed_loop
+    from quad_ftc_sim.plant import Plant, PlantParams
+
+    q0 = [0.9990482215818578, 0.043619387365336, 0.0, 0.0]
+    faults = {'faults': [{'rotor': 3, 'pattern': 'loe', 'start': 1.5, 'lambda': 0.9}]}
+    scenario = tmp_path / 'rt.yaml'
+    scenario.write_text(yaml.safe_dump({
+        'description': 'real-time test', 'duration': 3.0, 'seed': 0, 'controllers': ['iifc', 'smc'],
+        'record': False, 'fault_schedule': faults,
+        'nodes': {'plant': {'initial_attitude_wxyz': q0}, 'controller': {'telemetry_every': 1000000}}}))
+    res = run_experiment([scenario, '--realtime', '--out', tmp_path / 'out'], ros_domain)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    for ctl in ('iifc', 'smc'):
+        status = plant_status(tmp_path / 'out' / ctl)
+        st, q = status['realtime'], status['q_wxyz']
+        print(f"{ctl}: missed {st['missed_deadlines']} of {st['steps']}, late ticks {st['late_ticks']}, "
+              f"latency p50/p99 {st['imu_to_command_latency_us']['p50']:.0f}/"
+              f"{st['imu_to_command_latency_us']['p99']:.0f} us, final error {error_deg(q):.4f} deg")
+        assert st['steps'] == 1500 and st['samples'] == 1501
+        assert st['commands_applied'] + st['missed_deadlines'] == 1500 == status['steps']
+        assert len(st['missed_steps']) == st['missed_deadlines']
+        assert error_deg(q) < 5.0                 # from 5 deg: converging, not diverging
+        ctl_params = yaml.safe_load((tmp_path / 'out' / ctl / 'params' / 'controller.yaml').read_text())
+        ctl_params = ctl_params['controller']['ros__parameters']
+        assert ctl_params['observer_regressor'] == 'actuator_model' and ctl_params['actuator_delay_steps'] == 1
+        ref = Plant(PlantParams(initial_attitude_wxyz=tuple(q0)), FaultSchedule.from_mapping(faults))
+        ctrl = AttitudeController(ControllerParams.from_mapping(
+            {'controller': ctl, 'observer_regressor': 'actuator_model', 'actuator_delay_steps': 1}))
+        run_closed_loop(ref, ctrl, 3.0, 500.0, record_every=100, missed=st['missed_steps'])
+        np.testing.assert_allclose(q, ref.q_wxyz, rtol=0, atol=1e-12)

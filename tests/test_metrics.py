@@ -1,15 +1,14 @@
 """Metric functions on synthetic signals with closed-form answers (no ROS, no bags)."""
 
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
+import pytest
 from numpy.testing import assert_allclose
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'scripts'))
+from quad_ftc_experiment import metrics as M
 
-from hils import metrics as M  # noqa: E402
+pytestmark = pytest.mark.unit
 
 
 def test_error_angle_of_known_rotations():

@@ -7,71 +7,21 @@ through rclpy and DDS (intra-process participant), with no extra processes.
 from __future__ import annotations
 
 import math
-import os
 import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import TEST_DOMAIN_ID, make_executor, spin_until
+from helpers import HOVER, P, Responder, error_deg, make_executor, plant_status, quat_about, spin_until
 
-ROOT = Path(__file__).resolve().parents[1]
-INSTALL = ROOT / 'ros2_ws' / 'install'
-HOVER = 1.5 * 9.81 / 4.0
+from quad_ftc_common import qos
 
-
-def P(name, value):
-    from rclpy.parameter import Parameter
-    return Parameter(name, value=value)
-
-
-def quat_about(axis, angle_deg):
-    axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
-    h = math.radians(angle_deg) / 2.0
-    return [math.cos(h), *(math.sin(h) * axis)]
-
-
-def error_deg(q_wxyz):
-    return math.degrees(2.0 * math.acos(min(1.0, abs(float(q_wxyz[0])))))
-
-
-class Responder:
-    """Stand-in controller: answers each imu with hover thrusts and the imu's stamp."""
-
-    def __init__(self, context, ignore_first: int = 0, answer: bool = True):
-        from rclpy.node import Node
-        from sensor_msgs.msg import Imu, JointState
-
-        from quad_ftc_sim.plant_node import LOCKSTEP_QOS
-
-        self.node = Node('responder', context=context)
-        self.imu = []
-        self.ignore = ignore_first
-        self.answer = answer
-        self._JointState = JointState
-        self.pub = self.node.create_publisher(JointState, 'rotors/thrust_cmd', LOCKSTEP_QOS)
-        self.node.create_subscription(Imu, 'imu', self._on_imu, LOCKSTEP_QOS)
-
-    def _on_imu(self, msg):
-        self.imu.append(msg)
-        if not self.answer:
-            return
-        if self.ignore > 0:
-            self.ignore -= 1
-            return
-        cmd = self._JointState()
-        cmd.header.stamp = msg.header.stamp
-        cmd.name = ['rotor_1', 'rotor_2', 'rotor_3', 'rotor_4']
-        cmd.effort = [HOVER] * 4
-        self.pub.publish(cmd)
+pytestmark = pytest.mark.node
 
 
 def test_plant_publishes_valid_imu(ros_context):
     from rclpy.node import Node
-    from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import JointState
 
-    from quad_ftc_sim.plant_node import LOCKSTEP_QOS, PlantNode
+    from quad_ftc_sim.plant_node import PlantNode
 
     q0 = quat_about([1, 0, 0], 10.0)
     plant = PlantNode(context=ros_context, parameter_overrides=[
@@ -80,8 +30,8 @@ def test_plant_publishes_valid_imu(ros_context):
     resp = Responder(ros_context)
     probe = Node('probe', context=ros_context)
     clocks, states = [], []
-    probe.create_subscription(Clock, '/clock', clocks.append, 100)
-    probe.create_subscription(JointState, 'rotors/state', states.append, LOCKSTEP_QOS)
+    qos.subscription(probe, '/clock', clocks.append)
+    qos.subscription(probe, 'rotors/state', states.append)
     ex = make_executor(ros_context, plant, resp.node, probe)
     try:
         plant.wait_for_peers(ex, timeout=10.0)
@@ -147,7 +97,8 @@ def test_plant_imu_covariance_from_noise_parameters(ros_context):
 
 
 def test_plant_resends_unanswered_imu_then_times_out(ros_context):
-    from quad_ftc_sim.plant_node import PlantNode, StartupError
+    from quad_ftc_common.node_main import StartupError
+    from quad_ftc_sim.plant_node import PlantNode
 
     plant = PlantNode(context=ros_context, parameter_overrides=[
         P('wait_for_fault_schedule', False), P('lockstep_resend_s', 0.1),
@@ -199,77 +150,26 @@ def test_plant_realtime_mode_follows_the_wall_clock(ros_context):
     # (no timing assertion: how many deadlines are met depends on the machine's load)
 
 
-def test_realtime_launcher_run_is_stable_and_deterministic(tmp_path):
-    """Real time through the launcher (three node processes; plant and controller SCHED_FIFO when
-    permitted), 3 s of the smoke scenario (5 deg initial error, LOE 10 % on rotor 3 at 1.5 s),
-    both controllers. The plant latches the answer to sample k-1 at D_k and the launcher gives the
-    controller actuator_model with one more actuator_delay_steps. Asserted: no divergence (before
-    the latch rule, iifc in real time ran lambda_hat to 5 / -1 and the attitude error to 74-180
-    deg), every deadline accounted for, and -- when no deadline was missed -- the flight is exactly
-    the headless one with one more sample of command delay. Nothing about speed or how many
-    deadlines were met (that depends on the machine's load)."""
-    import json
-    import re
-    import sys
-
-    import yaml
-
-    from quad_ftc_control.controller import AttitudeController, ControllerParams
-    from quad_ftc_fault.faults import FaultSchedule
-    from quad_ftc_sim.closed_loop import run_closed_loop
-    from quad_ftc_sim.plant import Plant, PlantParams
-
-    q0 = [0.9990482215818578, 0.043619387365336, 0.0, 0.0]
-    faults = {'faults': [{'rotor': 3, 'pattern': 'loe', 'start': 1.5, 'lambda': 0.9}]}
-    scenario = tmp_path / 'rt.yaml'
-    scenario.write_text(yaml.safe_dump({
-        'description': 'real-time test', 'duration': 3.0, 'seed': 0, 'controllers': ['iifc', 'smc'],
-        'record': False, 'fault_schedule': faults,
-        'nodes': {'plant': {'initial_attitude_wxyz': q0}, 'controller': {'telemetry_every': 1000000}}}))
-    res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'run_experiment.py'), str(scenario),
-                          '--realtime', '--out', str(tmp_path / 'out')],
-                         capture_output=True, text=True, timeout=240)
-    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
-    for ctl in ('iifc', 'smc'):
-        log = (tmp_path / 'out' / ctl / 'logs' / 'plant.log').read_text()
-        st = json.loads(re.search(r'realtime stats (\{.*\})', log).group(1))
-        q = [float(x) for x in re.search(r'done t=3.000 s .*q_wxyz=\[([^\]]*)\]', log).group(1).split(',')]
-        print(f"{ctl}: missed {st['missed_deadlines']} of {st['steps']}, late ticks {st['late_ticks']}, "
-              f"latency p50/p99 {st['imu_to_command_latency_us']['p50']:.0f}/"
-              f"{st['imu_to_command_latency_us']['p99']:.0f} us, final error {error_deg(q):.4f} deg")
-        assert st['steps'] == 1500 and st['samples'] == 1501
-        assert st['commands_applied'] + st['missed_deadlines'] == 1500
-        assert error_deg(q) < 5.0                 # from 5 deg: converging, not diverging
-        ctl_params = yaml.safe_load((tmp_path / 'out' / ctl / 'params' / 'controller.yaml').read_text())
-        ctl_params = ctl_params['controller']['ros__parameters']
-        assert ctl_params['observer_regressor'] == 'actuator_model' and ctl_params['actuator_delay_steps'] == 1
-        if st['missed_deadlines'] == 0:
-            ref = Plant(PlantParams(initial_attitude_wxyz=tuple(q0), command_delay_steps=1),
-                        FaultSchedule.from_mapping(faults))
-            ctrl = AttitudeController(ControllerParams.from_mapping(
-                {'controller': ctl, 'observer_regressor': 'actuator_model', 'actuator_delay_steps': 1}))
-            run_closed_loop(ref, ctrl, 3.0, 500.0, record_every=100)
-            np.testing.assert_allclose(q, ref.q_wxyz, atol=2e-9)     # the log prints 9 decimals
-
-
 def test_plant_rejects_unknown_and_bad_parameters(ros_context):
-    from quad_ftc_sim.plant_node import PlantNode, StartupError
+    from quad_ftc_common.node_main import StartupError
+    from quad_ftc_common.params import ParamError
+    from quad_ftc_sim.plant_node import PlantNode
 
-    with pytest.raises(StartupError, match=r"unknown parameter\(s\) \['inertai'\]"):
+    with pytest.raises(ParamError, match=r"unknown parameter\(s\) \['inertai'\]"):
         PlantNode(context=ros_context, parameter_overrides=[P('inertai', [1.0, 1.0, 1.0])])
-    with pytest.raises(StartupError, match='time_mode'):
+    with pytest.raises(ParamError, match='time_mode'):
         PlantNode(context=ros_context, parameter_overrides=[P('time_mode', 'fast')])
     with pytest.raises(StartupError, match='control_rate'):
         PlantNode(context=ros_context, parameter_overrides=[P('control_rate', 300.0)])
-    with pytest.raises(StartupError, match='thrust_min'):
+    with pytest.raises(ParamError, match='thrust_min'):
         PlantNode(context=ros_context, parameter_overrides=[P('thrust_min', 9.0)])
 
 
 def test_controller_and_injector_reject_unknown_and_bad_parameters(ros_context):
+    from quad_ftc_common.node_main import StartupError as InjError
+    from quad_ftc_common.params import ParamError as CtlError
     from quad_ftc_control.controller_node import ControllerNode
-    from quad_ftc_control.controller_node import StartupError as CtlError
     from quad_ftc_fault.injector_node import InjectorNode
-    from quad_ftc_fault.injector_node import StartupError as InjError
 
     with pytest.raises(CtlError, match=r"unknown parameter\(s\) \['ks'\]"):
         ControllerNode(context=ros_context, parameter_overrides=[P('ks', [1.0, 1.0, 1.0])])
@@ -277,9 +177,9 @@ def test_controller_and_injector_reject_unknown_and_bad_parameters(ros_context):
         ControllerNode(context=ros_context, parameter_overrides=[P('controller', 'pid')])
     with pytest.raises(CtlError, match='q_desired_wxyz'):
         ControllerNode(context=ros_context, parameter_overrides=[P('q_desired_wxyz', [1.0, 1.0, 0.0, 0.0])])
-    with pytest.raises(InjError, match=r"unknown parameter\(s\) \['rate'\]"):
+    with pytest.raises(CtlError, match=r"unknown parameter\(s\) \['rate'\]"):
         InjectorNode(context=ros_context, parameter_overrides=[P('rate', 5.0)])
-    with pytest.raises(InjError, match='publish_rate'):
+    with pytest.raises(CtlError, match='publish_rate'):
         InjectorNode(context=ros_context, parameter_overrides=[P('publish_rate', -1.0)])
     with pytest.raises(InjError, match=r'fault entry 2 \(loe\): start=1.0 is before'):
         InjectorNode(context=ros_context, parameter_overrides=[P('schedule_yaml', (
@@ -288,14 +188,11 @@ def test_controller_and_injector_reject_unknown_and_bad_parameters(ros_context):
 
 
 def test_injector_switches_lambda_at_scheduled_sim_time(ros_context):
-    from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import String
 
     from quad_ftc_fault.faults import FaultSchedule
-    from quad_ftc_fault.injector_node import LATCHED_QOS, InjectorNode
+    from quad_ftc_fault.injector_node import InjectorNode
 
     text = ('faults:\n  - {rotor: 3, pattern: loe, start: 1.0, lambda: 0.9}\n'
             '  - {rotor: 2, pattern: loe, start: 1.5, lambda: 0.8}\n')
@@ -303,9 +200,9 @@ def test_injector_switches_lambda_at_scheduled_sim_time(ros_context):
         P('use_sim_time', True), P('schedule_yaml', text), P('publish_rate', 50.0)])
     probe = Node('probe', context=ros_context)
     lams, states, schedules = [], [], []
-    probe.create_subscription(JointState, 'fault/lambda', lams.append, 100)
-    probe.create_subscription(DiagnosticArray, 'fault/state', states.append, 100)
-    clock_pub = probe.create_publisher(Clock, '/clock', 10)
+    qos.subscription(probe, 'fault/lambda', lams.append)
+    qos.subscription(probe, 'fault/state', states.append)
+    clock_pub = qos.publisher(probe, '/clock')
     ex = make_executor(ros_context, inj, probe)
     try:
         for k in range(0, 201):                 # 0 .. 2 s of sim time in 10 ms ticks
@@ -318,7 +215,7 @@ def test_injector_switches_lambda_at_scheduled_sim_time(ros_context):
                 ex.spin_once(timeout_sec=0.0)
         assert spin_until(ex, lambda: len(lams) >= 95, 2.0)
         late = Node('late', context=ros_context)  # transient_local: a late joiner gets the schedule
-        late.create_subscription(String, 'fault/schedule', schedules.append, LATCHED_QOS)
+        qos.subscription(late, 'fault/schedule', schedules.append)
         ex.add_node(late)
         assert spin_until(ex, lambda: len(schedules) == 1, 5.0)
     finally:
@@ -343,13 +240,15 @@ def test_injector_switches_lambda_at_scheduled_sim_time(ros_context):
     assert FaultSchedule.from_json(schedules[0].data).to_json() == FaultSchedule.from_yaml_text(text).to_json()
 
 
-def test_injector_invalid_schedule_is_one_line_error_exit_2(tmp_path):
+def test_injector_invalid_schedule_is_one_line_error_exit_2(tmp_path, ros_domain):
+    from helpers import ros_env
+
+    from quad_ftc_experiment import paths
     bad = tmp_path / 'bad.yaml'
     bad.write_text('faults:\n  - {rotor: 5, pattern: loe, start: 1.0, lambda: 0.9}\n')
-    exe = INSTALL / 'quad_ftc_fault' / 'lib' / 'quad_ftc_fault' / 'injector_node'
-    env = dict(os.environ, ROS_DOMAIN_ID=str(TEST_DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    exe = paths.executable('quad_ftc_fault', 'injector_node')
     proc = subprocess.run([str(exe), '--ros-args', '-p', f'schedule_file:={bad}'],
-                          capture_output=True, text=True, timeout=60, env=env)
+                          capture_output=True, text=True, timeout=60, env=ros_env(ros_domain))
     assert proc.returncode == 2
     lines = [ln for ln in proc.stderr.splitlines() if 'error' in ln]
     assert len(lines) == 1
@@ -357,19 +256,18 @@ def test_injector_invalid_schedule_is_one_line_error_exit_2(tmp_path):
 
 
 def test_controller_answers_synthetic_imu(ros_context):
-    from geometry_msgs.msg import Vector3Stamped
     from rclpy.node import Node
-    from sensor_msgs.msg import Imu, JointState
+    from sensor_msgs.msg import Imu
 
     from quad_ftc_control.controller import thrust_map
-    from quad_ftc_control.controller_node import LOCKSTEP_QOS, ControllerNode
+    from quad_ftc_control.controller_node import ControllerNode
 
     ctl = ControllerNode(context=ros_context, parameter_overrides=[P('controller', 'smc')])
     probe = Node('probe', context=ros_context)
     cmds, torques = [], []
-    probe.create_subscription(JointState, 'rotors/thrust_cmd', cmds.append, LOCKSTEP_QOS)
-    probe.create_subscription(Vector3Stamped, 'control/torque_cmd', torques.append, LOCKSTEP_QOS)
-    imu_pub = probe.create_publisher(Imu, 'imu', LOCKSTEP_QOS)
+    qos.subscription(probe, 'rotors/thrust_cmd', cmds.append)
+    qos.subscription(probe, 'control/torque_cmd', torques.append)
+    imu_pub = qos.publisher(probe, 'imu')
     ex = make_executor(ros_context, ctl, probe)
 
     def imu(sec, nanosec, q_wxyz, omega):

@@ -3,23 +3,14 @@ injector + controller in one executor, the eq. (63) faults (rotor 3 -> 0.9, then
 compressed schedule (2 s and 4 s), ideal plant. The faults are recovered, and the controller's
 torque-level fault estimate L diag(f) lambda_hat matches the true L diag(f) lambda.
 """
-import math
-
 import numpy as np
 import pytest
-from conftest import make_executor
+from helpers import P, error_deg, make_executor
+
+pytestmark = pytest.mark.node
 
 EQ63_COMPRESSED = ('faults: [{rotor: 3, pattern: loe, start: 2.0, lambda: 0.9}, '
                    '{rotor: 2, pattern: loe, start: 4.0, lambda: 0.8}]')
-
-
-def P(name, value):
-    from rclpy.parameter import Parameter
-    return Parameter(name, value=value)
-
-
-def error_deg(q_wxyz):
-    return math.degrees(2.0 * math.acos(min(1.0, abs(float(q_wxyz[0])))))
 
 
 def test_lockstep_nodes_iifc_recover_from_the_eq63_faults(ros_context):

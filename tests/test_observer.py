@@ -7,6 +7,8 @@ from quad_ftc_control.observer import IIObserver
 from quad_ftc_fault.faults import FaultSchedule
 from quad_ftc_sim.plant import Plant, PlantParams
 
+pytestmark = pytest.mark.unit
+
 H = 0.002                                  # control period [s]
 HOVER = 3.67875                            # N per rotor
 

@@ -4,44 +4,24 @@ and what happens without them (issue: rig realism). Core closed loop, no ROS.
 Fault times are compressed to keep the suite fast: eq. (63)'s faults (rotor 3 -> 0.9, then rotor 2 ->
 0.8) at 3 s and 13 s instead of 80 s and 125 s; the plant starts at rest in hover, like the paper's.
 """
-import dataclasses
-from pathlib import Path
-
 import numpy as np
 import pytest
-import yaml
+from helpers import PAPER_CTRL, RIG_CTRL, RIG_PLANT, fly_headless, load_params
 
-from hils import metrics
-from quad_ftc_control.controller import AttitudeController, ControllerParams
-from quad_ftc_fault.faults import FaultSchedule
-from quad_ftc_sim.closed_loop import run_closed_loop
-from quad_ftc_sim.plant import Plant, PlantParams
+from quad_ftc_control.controller import ControllerParams
+from quad_ftc_experiment import metrics
+from quad_ftc_sim.plant import PlantParams
 
-SRC = Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src'
+pytestmark = pytest.mark.unit
+
 FAULTS = [{'rotor': 3, 'pattern': 'loe', 'start': 3.0, 'lambda': 0.9},
           {'rotor': 2, 'pattern': 'loe', 'start': 13.0, 'lambda': 0.8}]
 
 
-def load(cls, *files):
-    """Parameters of ``cls`` from shipped ROS params files (later files override), node keys dropped."""
-    names = {f.name for f in dataclasses.fields(cls)}
-    merged = {}
-    for rel in files:
-        doc = yaml.safe_load((SRC / rel).read_text())
-        (params,) = [v['ros__parameters'] for v in doc.values()]
-        merged.update(params)
-    return cls.from_mapping({k: v for k, v in merged.items() if k in names})
-
-
-RIG_PLANT = ('quad_ftc_sim/config/plant.yaml', 'quad_ftc_sim/config/plant_rig.yaml')
-PAPER_CTRL = ('quad_ftc_control/config/controller.yaml',)
-RIG_CTRL = PAPER_CTRL + ('quad_ftc_control/config/controller_rig.yaml',)
-
-
 def fly(controller, ctrl_files, **overrides):
-    plant = Plant(load(PlantParams, *RIG_PLANT), FaultSchedule.from_entries(FAULTS))
-    params = dataclasses.replace(load(ControllerParams, *ctrl_files), controller=controller, **overrides)
-    return run_closed_loop(plant, AttitudeController(params), 23.0, 500.0)
+    return fly_headless(load_params(PlantParams, *RIG_PLANT),
+                        load_params(ControllerParams, *ctrl_files, controller=controller, **overrides),
+                        FAULTS, 23.0)
 
 
 def window(f, t0, t1):

@@ -1,7 +1,8 @@
-"""Issue 6, point 7: property-based tests (hypothesis) of the message conversions of the three packages.
+"""Property-based tests (hypothesis) of the message conversions every node and tool shares
+(``quad_ftc_common.conversions``).
 
-Every message built by a ``ros_conv`` goes through rclpy's CDR serialisation and back, so what
-is checked is what a subscriber receives. No rclpy.init needed.
+Every message built goes through rclpy's CDR serialisation and back, so what is checked is what a
+subscriber receives. No rclpy.init needed.
 """
 from __future__ import annotations
 
@@ -11,6 +12,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from quad_ftc_common import conversions as conv
+
+pytestmark = pytest.mark.unit
 
 NS = 1_000_000_000
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
@@ -46,27 +51,23 @@ def imu(q_wxyz, omega, ns=NS):
 @SETTINGS
 @given(q=st.lists(finite, min_size=4, max_size=4))
 def test_quaternion_wxyz_round_trip_is_exact_and_xyzw_on_the_wire(q):
-    from quad_ftc_control import ros_conv as ctl
-    from quad_ftc_sim import ros_conv as sim
-    for mod in (ctl, sim):
-        msg = wire(mod.quat_msg_from_wxyz(q))
-        assert [msg.x, msg.y, msg.z, msg.w] == [q[1], q[2], q[3], q[0]]
-        assert mod.quat_wxyz_from_msg(msg).tolist() == q
+    msg = wire(conv.quat_msg_from_wxyz(q))
+    assert [msg.x, msg.y, msg.z, msg.w] == [q[1], q[2], q[3], q[0]]
+    assert conv.quat_wxyz_from_msg(msg).tolist() == q
 
 
 @SETTINGS
 @given(ns=stamps_ns)
 def test_stamp_conversions_are_exact_integer_nanoseconds(ns):
-    from quad_ftc_control import ros_conv as ctl
-    from quad_ftc_fault import ros_conv as fault
-    from quad_ftc_sim import ros_conv as sim
-    stamp = wire(sim.stamp_from_ns(ns))
+    stamp = wire(conv.stamp_from_ns(ns))
     assert 0 <= stamp.nanosec < NS
-    for mod in (ctl, sim, fault):
-        assert mod.ns_from_stamp(stamp) == ns
-        assert mod.sec_from_stamp(stamp) == stamp.sec + stamp.nanosec * 1e-9
+    assert conv.ns_from_stamp(stamp) == ns
+    # one formula for seconds, in the node (from the message) and offline (from integer ns, scalar or array)
+    t = stamp.sec + stamp.nanosec * 1e-9
+    assert conv.sec_from_stamp(stamp) == t == conv.sec_from_ns(ns)
+    assert conv.sec_from_ns(np.array([ns, ns], dtype=np.int64)).tolist() == [t, t]
     # ns * 1e-9 and back: two float64 roundings (and 1e-9 is not exact), <= 3 ulp relative
-    assert abs(sim.ns_from_sec(ns * 1e-9) - ns) <= max(1, ns * 4e-16)
+    assert abs(conv.ns_from_sec(ns * 1e-9) - ns) <= max(1, ns * 4e-16)
 
 
 # ----- controller input: imu_checked ----------------------------------------------------------------
@@ -74,10 +75,11 @@ def test_stamp_conversions_are_exact_integer_nanoseconds(ns):
 @given(q=quat, scale=st.floats(1 - 9.99e-4, 1 + 9.99e-4), w=st.lists(st.floats(-1000, 1000), min_size=3, max_size=3),
        ns=stamps_ns)
 def test_imu_inside_the_norm_tolerance_is_normalised_and_kept(q, scale, w, ns):
-    from quad_ftc_control import ros_conv
     qs = [x * scale for x in unit(q)]
-    got_ns, t, q_out, w_out = ros_conv.imu_checked(wire(imu(qs, w, ns)), 1e-3, 1000.0)
-    assert got_ns == ns and t == ros_conv.sec_from_stamp(wire(imu(qs, w, ns)).header.stamp)
+    got_ns, t, q_out, w_out = conv.imu_checked(wire(imu(qs, w, ns)), 1e-3, 1000.0)
+    assert got_ns == ns and t == conv.sec_from_stamp(wire(imu(qs, w, ns)).header.stamp)
+    # the offline re-run's check of recorded values gives the node's result, bit for bit
+    assert conv.imu_values_checked(ns // NS, ns % NS, qs, w, 1e-3, 1000.0) == (got_ns, t, q_out, w_out)
     assert abs(math.sqrt(sum(x * x for x in q_out)) - 1.0) < 1e-15
     np.testing.assert_allclose(q_out, unit(q), rtol=0, atol=1e-15)   # same direction
     assert w_out == w
@@ -86,9 +88,8 @@ def test_imu_inside_the_norm_tolerance_is_normalised_and_kept(q, scale, w, ns):
 @SETTINGS
 @given(q=quat, scale=st.one_of(st.floats(0.0, 1 - 1.001e-3), st.floats(1 + 1.001e-3, 1e150)))
 def test_imu_outside_the_norm_tolerance_is_rejected(q, scale):
-    from quad_ftc_control import ros_conv
-    with pytest.raises(ros_conv.InputRejected) as exc:
-        ros_conv.imu_checked(imu([x * scale for x in unit(q)], [0.0, 0.0, 0.0]), 1e-3, 1000.0)
+    with pytest.raises(conv.InputRejected) as exc:
+        conv.imu_checked(imu([x * scale for x in unit(q)], [0.0, 0.0, 0.0]), 1e-3, 1000.0)
     assert exc.value.reason == 'quaternion_norm'
 
 
@@ -96,30 +97,28 @@ def test_imu_outside_the_norm_tolerance_is_rejected(q, scale):
 @given(values=st.lists(finite, min_size=7, max_size=7), where=st.integers(0, 6),
        bad=st.sampled_from([math.nan, math.inf, -math.inf]))
 def test_imu_with_any_non_finite_field_is_rejected_and_rates_are_bounded(values, where, bad):
-    from quad_ftc_control import ros_conv
     v = list(values)
     v[where] = bad
-    with pytest.raises(ros_conv.InputRejected) as exc:
-        ros_conv.imu_checked(imu(v[:4], v[4:]), 1e-3, 1000.0)
+    with pytest.raises(conv.InputRejected) as exc:
+        conv.imu_checked(imu(v[:4], v[4:]), 1e-3, 1000.0)
     assert exc.value.reason == 'non_finite'
     w = values[4:]
     try:
-        ros_conv.imu_checked(imu([1.0, 0.0, 0.0, 0.0], w), 1e-3, 1000.0)
+        conv.imu_checked(imu([1.0, 0.0, 0.0, 0.0], w), 1e-3, 1000.0)
         assert max(abs(x) for x in w) <= 1000.0
-    except ros_conv.InputRejected as e:
+    except conv.InputRejected as e:
         assert e.reason == 'rate_range' and max(abs(x) for x in w) > 1000.0
 
 
 @SETTINGS
 @given(sec=st.integers(-2**31, 2**31 - 1), nanosec=st.integers(0, 2**32 - 1))
 def test_imu_stamp_must_be_a_valid_time(sec, nanosec):
-    from quad_ftc_control import ros_conv
     m = imu([1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     m.header.stamp.sec, m.header.stamp.nanosec = sec, nanosec
     try:
-        ns, _, _, _ = ros_conv.imu_checked(m, 1e-3, 1000.0)
+        ns, _, _, _ = conv.imu_checked(m, 1e-3, 1000.0)
         assert sec >= 0 and nanosec < NS and ns == sec * NS + nanosec
-    except ros_conv.InputRejected as e:
+    except conv.InputRejected as e:
         assert e.reason == 'bad_stamp' and (sec < 0 or nanosec >= NS)
 
 
@@ -128,19 +127,17 @@ def test_imu_stamp_must_be_a_valid_time(sec, nanosec):
 @given(ns=stamps_ns, f=st.lists(bounded, min_size=4, max_size=4), v=st.lists(bounded, min_size=3, max_size=3),
        q=st.lists(bounded, min_size=4, max_size=4))
 def test_controller_output_messages_carry_values_and_stamp_exactly(ns, f, v, q):
-    from quad_ftc_control import ros_conv
-    from quad_ftc_sim import ros_conv as sim
-    stamp = sim.stamp_from_ns(ns)
-    cmd = wire(ros_conv.fill_effort(ros_conv.make_joint_state(), stamp, np.array(f)))
-    assert list(cmd.name) == ROTORS and list(cmd.effort) == f and ros_conv.ns_from_stamp(cmd.header.stamp) == ns
+    stamp = conv.stamp_from_ns(ns)
+    cmd = wire(conv.fill_effort(conv.make_joint_state(), stamp, np.array(f)))
+    assert list(cmd.name) == ROTORS and list(cmd.effort) == f and conv.ns_from_stamp(cmd.header.stamp) == ns
     # what the plant reads back from it is the same vector, in rotor order
-    assert sim.thrust_from_joint_state(cmd).tolist() == f
-    lam = wire(ros_conv.fill_position(ros_conv.make_joint_state(), stamp, f))
+    assert conv.thrust_from_joint_state(cmd).tolist() == f == conv.thrust_list_from_joint_state(cmd)
+    lam = wire(conv.fill_position(conv.make_joint_state(), stamp, f))
     assert list(lam.position) == f and list(lam.effort) == []
-    vec = wire(ros_conv.fill_vector3(ros_conv.make_vector3_stamped('base_link'), stamp, v))
+    vec = wire(conv.fill_vector3(conv.make_vector3_stamped('base_link'), stamp, v))
     assert [vec.vector.x, vec.vector.y, vec.vector.z] == v and vec.header.frame_id == 'base_link'
-    eq = wire(ros_conv.fill_quaternion_wxyz(ros_conv.make_quaternion_stamped('base_link'), stamp, q))
-    assert ros_conv.quat_wxyz_from_msg(eq.quaternion).tolist() == q
+    eq = wire(conv.fill_quaternion_wxyz(conv.make_quaternion_stamped('base_link'), stamp, q))
+    assert conv.quat_wxyz_from_msg(eq.quaternion).tolist() == q
 
 
 # ----- plant: thrust_cmd parsing, imu building --------------------------------------------------------
@@ -148,15 +145,13 @@ def test_controller_output_messages_carry_values_and_stamp_exactly(ns, f, v, q):
 @given(f=st.lists(bounded, min_size=4, max_size=4), perm=st.permutations(range(4)), named=st.booleans())
 def test_plant_reads_thrust_by_rotor_name_in_any_order(f, perm, named):
     from sensor_msgs.msg import JointState
-
-    from quad_ftc_sim import ros_conv
     m = JointState()
     if named:
         m.name = [ROTORS[i] for i in perm]
         m.effort = [f[i] for i in perm]
     else:
         m.effort = f
-    assert ros_conv.thrust_from_joint_state(wire(m)).tolist() == f
+    assert conv.thrust_from_joint_state(wire(m)).tolist() == f == conv.thrust_list_from_joint_state(wire(m))
 
 
 @SETTINGS
@@ -164,14 +159,12 @@ def test_plant_reads_thrust_by_rotor_name_in_any_order(f, perm, named):
        n_effort=st.integers(0, 6))
 def test_plant_rejects_malformed_thrust_commands(names, n_effort):
     from sensor_msgs.msg import JointState
-
-    from quad_ftc_sim import ros_conv
     m = JointState()
     m.name = names
     m.effort = [1.0] * n_effort
     valid = n_effort == 4 and (names == [] or sorted(names) == ROTORS)
     try:
-        out = ros_conv.thrust_from_joint_state(wire(m))
+        out = conv.thrust_from_joint_state(wire(m))
         assert valid and out.tolist() == [1.0] * 4
     except ValueError:
         assert not valid
@@ -181,30 +174,51 @@ def test_plant_rejects_malformed_thrust_commands(names, n_effort):
 @given(ns=stamps_ns, q=quat, w=st.lists(bounded, min_size=3, max_size=3),
        var=st.lists(st.floats(0.0, 1.0), min_size=2, max_size=2))
 def test_plant_imu_round_trips_through_the_controller_reader(ns, q, w, var):
-    from quad_ftc_control import ros_conv as ctl
-    from quad_ftc_sim import ros_conv as sim
     qu = unit(q)
-    msg = wire(sim.fill_imu(sim.make_imu('base_link', [var[0]] * 3, [var[1]] * 3), ns, qu, w))
+    template = conv.make_imu('base_link', [var[0]] * 3, [var[1]] * 3)
+    msg = wire(conv.fill_imu(template, ns, qu, w))
+    # the plant's CDR fast path packs the very bytes rclpy serialises (the padding aside)
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import Imu
+    cdr = conv.ImuCdr(template)
+    assert cdr.ok
+    packed = deserialize_message(cdr.pack(ns, qu, w), Imu)
+    assert (packed.header.stamp.sec, packed.header.stamp.nanosec) == (msg.header.stamp.sec, msg.header.stamp.nanosec)
+    assert conv.quat_wxyz_from_msg(packed.orientation).tolist() == conv.quat_wxyz_from_msg(msg.orientation).tolist()
+    assert list(packed.orientation_covariance) == list(msg.orientation_covariance)
     assert msg.linear_acceleration_covariance[0] == -1.0
     assert list(np.reshape(msg.orientation_covariance, (3, 3)).diagonal()) == [var[0]] * 3
-    got_ns, _, q_out, w_out = ctl.imu_checked(msg, 1e-3, 1e6)
+    got_ns, _, q_out, w_out = conv.imu_checked(msg, 1e-3, 1e6)
     assert got_ns == ns and w_out == w
     np.testing.assert_allclose(q_out, qu, rtol=0, atol=4.5e-16)   # a re-normalisation moves the last bits
+
+
+@SETTINGS
+@given(ns=stamps_ns, v=st.lists(bounded, min_size=4, max_size=4), e=st.lists(bounded, min_size=4, max_size=4))
+def test_rotor_state_cdr_fast_path_equals_the_message(ns, v, e):
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    cdr = conv.JointStateCdr(conv.make_joint_state())
+    assert cdr.ok
+    got = deserialize_message(cdr.pack(ns, v, e), JointState)
+    ref = wire(conv.fill_rotor_state(conv.make_joint_state(), ns, v, e))
+    assert (got.header.stamp.sec, got.header.stamp.nanosec) == (ref.header.stamp.sec, ref.header.stamp.nanosec)
+    assert list(got.name) == list(ref.name) == ROTORS
+    assert list(got.velocity) == list(ref.velocity) == v and list(got.effort) == list(ref.effort) == e
 
 
 # ----- fault package ----------------------------------------------------------------------------------
 @SETTINGS
 @given(ns=stamps_ns, lam=st.lists(st.floats(0.0, 1.0, exclude_min=True), min_size=4, max_size=4))
 def test_fault_lambda_and_state_messages(ns, lam):
-    from quad_ftc_fault import ros_conv
     from quad_ftc_fault.faults import FaultSchedule
-    from quad_ftc_sim import ros_conv as sim
-    stamp = sim.stamp_from_ns(ns)
-    m = wire(ros_conv.lambda_msg(stamp, lam))
-    assert list(m.name) == ROTORS and list(m.position) == lam and ros_conv.ns_from_stamp(m.header.stamp) == ns
+    from quad_ftc_fault.injector_node import fault_state_msg
+    stamp = conv.stamp_from_ns(ns)
+    m = wire(conv.fill_position(conv.make_joint_state(), stamp, lam))
+    assert list(m.name) == ROTORS and list(m.position) == lam and conv.ns_from_stamp(m.header.stamp) == ns
     entries = [{'rotor': i + 1, 'pattern': 'loe', 'start': float(i), 'lambda': lam[i]} for i in range(4)]
     sched = FaultSchedule.from_entries(entries)
-    state = wire(ros_conv.fault_state_msg(stamp, sched.describe(10.0)))
+    state = wire(fault_state_msg(stamp, sched.describe(10.0)))
     assert [s.name for s in state.status] == [f'fault/rotor_{i}' for i in range(1, 5)]
     for s, x in zip(state.status, lam):
         kv = {k.key: k.value for k in s.values}

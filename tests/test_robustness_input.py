@@ -10,23 +10,13 @@ import math
 
 import numpy as np
 import pytest
-from conftest import make_executor, spin_until
+from helpers import HOVER, P, make_executor, quat_about, spin_until
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-HOVER = 1.5 * 9.81 / 4.0
+pytestmark = pytest.mark.node
+
 NS = 1_000_000_000
-
-
-def P(name, value):
-    from rclpy.parameter import Parameter
-    return Parameter(name, value=value)
-
-
-def quat_about(axis, angle_deg):
-    axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
-    h = math.radians(angle_deg) / 2.0
-    return [math.cos(h), *(math.sin(h) * axis)]
 
 
 def imu_msg(ns, q_wxyz, omega, nanosec=None):
@@ -65,21 +55,17 @@ class Probe:
     """Publishes /clock and imu, records what the controller publishes."""
 
     def __init__(self, context):
-        from diagnostic_msgs.msg import DiagnosticArray
-        from geometry_msgs.msg import Vector3Stamped
         from rclpy.node import Node
-        from rosgraph_msgs.msg import Clock
-        from sensor_msgs.msg import Imu, JointState
 
-        from quad_ftc_control.controller_node import LOCKSTEP_QOS
+        from quad_ftc_common import qos
 
         self.node = Node('probe', context=context)
         self.cmds, self.torques, self.diags = [], [], []
-        self.node.create_subscription(JointState, 'rotors/thrust_cmd', self.cmds.append, LOCKSTEP_QOS)
-        self.node.create_subscription(Vector3Stamped, 'control/torque_cmd', self.torques.append, LOCKSTEP_QOS)
-        self.node.create_subscription(DiagnosticArray, 'diagnostics', self.diags.append, 10)
-        self.imu = self.node.create_publisher(Imu, 'imu', LOCKSTEP_QOS)
-        self.clock = self.node.create_publisher(Clock, '/clock', LOCKSTEP_QOS)
+        qos.subscription(self.node, 'rotors/thrust_cmd', self.cmds.append)
+        qos.subscription(self.node, 'control/torque_cmd', self.torques.append)
+        qos.subscription(self.node, 'diagnostics', self.diags.append)
+        self.imu = qos.publisher(self.node, 'imu')
+        self.clock = qos.publisher(self.node, '/clock')
 
 
 @pytest.fixture
@@ -108,7 +94,7 @@ def set_clock(ex, ctl, probe, ns):
 
 # ----- point 2: every kind of bad imu is rejected, counted, and never enters the state ------------
 def test_controller_rejects_each_kind_of_bad_imu_and_keeps_answering(controller_and_probe):
-    from quad_ftc_control import ros_conv
+    from quad_ftc_common import conversions as ros_conv
     from quad_ftc_control.controller import AttitudeController
 
     ctl, probe, ex = controller_and_probe
@@ -173,14 +159,16 @@ def test_controller_rejects_each_kind_of_bad_imu_and_keeps_answering(controller_
     assert diag_values(probe.diags[-1])['_level'] == 0
 
 
-def test_rejection_warnings_are_throttled_per_reason(ros_context, monkeypatch):
+def test_rejection_warnings_are_throttled_per_reason(ros_context):
+    """The node's wiring of the throttle (its rule: tests/test_supervision.py): the clock is the
+    throttle's own, injected; the log is captured through the node's logger."""
     from quad_ftc_control import controller_node
 
     ctl = controller_node.ControllerNode(context=ros_context)
     lines = []
-    monkeypatch.setattr(ctl, 'get_logger', lambda: type('L', (), {'warning': lambda self, m: lines.append(m)})())
+    ctl.get_logger = lambda: type('L', (), {'warning': lambda self, m: lines.append(m)})()
     now = [100.0]
-    monkeypatch.setattr(controller_node.time, 'monotonic', lambda: now[0])
+    ctl.throttle.clock = lambda: now[0]
     try:
         for _ in range(5):
             ctl._reject('non_finite', 'x')

@@ -1,4 +1,4 @@
-"""Issue 6, points 5 and 6 end to end: scripts/run_experiment.py with real node processes.
+"""Robustness end to end: scripts/run_experiment.py with real node processes.
 
 * a node that fails to start (bad parameter) stops the run: non-zero exit naming the node and
   showing its one-line error; no process left;
@@ -7,8 +7,8 @@
   sample up to the death (gap-free);
 * two runs at the same time (the launcher picks the domains) do not hear each other.
 
-Each launcher gets its own ROS domain (``QUAD_FTC_DOMAIN_ID``) except in the concurrency test,
-where the launchers choose; the process table is checked afterwards (no process whose command
+Each launcher gets the test's own ROS domain (``ros_domain``) except in the concurrency test, where
+the launchers choose their own; the process table is checked afterwards (no process whose command
 line mentions the run's output directory).
 """
 from __future__ import annotations
@@ -23,33 +23,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
+from helpers import ROOT, RUN_EXPERIMENT, plant_status, processes_mentioning, ros_env, smoke_scenario
 
-ROOT = Path(__file__).resolve().parents[1]
-RUN_EXPERIMENT = ROOT / 'scripts' / 'run_experiment.py'
-SMOKE = ROOT / 'scenarios' / 'smoke.yaml'
-DOMAIN_ID = 210 + os.getpid() % 20          # away from every other test's range (see conftest)
-
-sys.path.insert(0, str(ROOT / 'tests'))
-sys.path.insert(0, str(ROOT / 'scripts'))
-from test_launcher import processes_mentioning  # noqa: E402
+pytestmark = pytest.mark.e2e
 
 
-def scenario(tmp_path: Path, name: str, **nodes) -> Path:
-    """The smoke scenario with per-node overrides merged in, as a file."""
-    doc = yaml.safe_load(SMOKE.read_text())
-    for node, params in nodes.items():
-        doc.setdefault('nodes', {}).setdefault(node, {}).update(params)
-    path = tmp_path / f'{name}.yaml'
-    path.write_text(yaml.safe_dump(doc, sort_keys=False))
-    return path
-
-
-def env(domain: int | None = DOMAIN_ID) -> dict:
-    e = dict(os.environ)
-    e.pop('QUAD_FTC_DOMAIN_ID', None)
-    if domain is not None:
-        e['QUAD_FTC_DOMAIN_ID'] = str(domain)
+def env(domain: int | None) -> dict:
+    """The test's domain for the launcher, or (None) none: the launcher picks its own."""
+    e = ros_env(domain) if domain is not None else dict(os.environ)
+    if domain is None:
+        e.pop('QUAD_FTC_DOMAIN_ID', None)
     return e
 
 
@@ -67,11 +50,11 @@ def reap(proc: subprocess.Popen, out: Path) -> None:
     ('plant', {'inertia': [0.0134, 0.0, 0.0254]}, 'plant: inertia=(0.0134, 0.0, 0.0254) is invalid'),
     ('injector', {'publish_rate': -5.0}, 'injector: publish_rate=-5.0 is invalid; accepted: a number > 0'),
 ])
-def test_a_node_failing_to_start_stops_the_run_naming_it(tmp_path, node, params, error):
+def test_a_node_failing_to_start_stops_the_run_naming_it(tmp_path, ros_domain, node, params, error):
     out = tmp_path / 'out'
-    path = scenario(tmp_path, f'bad_{node}', **{node: params})
+    path = smoke_scenario(tmp_path, f'bad_{node}', **{node: params})
     proc = subprocess.Popen([sys.executable, str(RUN_EXPERIMENT), str(path), '--controller', 'smc',
-                             '--out', str(out)], cwd=ROOT, env=env(), stdout=subprocess.PIPE,
+                             '--out', str(out)], cwd=ROOT, env=env(ros_domain), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         stdout, stderr = proc.communicate(timeout=90)
@@ -123,10 +106,10 @@ def read_bag(bag: Path):
 
 @pytest.mark.parametrize('victim,sig', [('plant', signal.SIGKILL), ('controller', signal.SIGTERM)],
                          ids=['plant-SIGKILL', 'controller-SIGTERM'])
-def test_death_of_a_node_mid_run_fails_the_run_and_leaves_a_readable_bag(tmp_path, victim, sig):
+def test_death_of_a_node_mid_run_fails_the_run_and_leaves_a_readable_bag(tmp_path, ros_domain, victim, sig):
     out = tmp_path / 'out'
     proc = subprocess.Popen([sys.executable, str(RUN_EXPERIMENT), 'smoke', '--controller', 'smc',
-                             '--duration', '120', '--out', str(out)], cwd=ROOT, env=env(),
+                             '--duration', '120', '--out', str(out)], cwd=ROOT, env=env(ros_domain),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         line, deadline = '', time.monotonic() + 60
@@ -164,7 +147,7 @@ def test_two_runs_at_the_same_time_do_not_hear_each_other(tmp_path):
     procs, outs = {}, {}
     for name, deg in roll.items():
         h = np.radians(deg) / 2
-        path = scenario(tmp_path, name, plant={'initial_attitude_wxyz': [float(np.cos(h)), float(np.sin(h)), 0.0, 0.0]})
+        path = smoke_scenario(tmp_path, name, plant={'initial_attitude_wxyz': [float(np.cos(h)), float(np.sin(h)), 0.0, 0.0]})
         outs[name] = tmp_path / f'out_{name}'
         procs[name] = subprocess.Popen([sys.executable, str(RUN_EXPERIMENT), str(path), '--controller', 'smc',
                                         '--duration', '1.0', '--out', str(outs[name])], cwd=ROOT, env=env(None),
@@ -194,9 +177,9 @@ def test_two_runs_at_the_same_time_do_not_hear_each_other(tmp_path):
         n = min(len(cmd_ns), len(imu_ns))
         assert cmd_ns[:n] == imu_ns[:n] and len(cmd_ns) >= 499 and len(cmd_ns) <= len(imu_ns) + 1
         assert counts['/fault/schedule'] == 1
-        log = (outs[name] / 'smc' / 'logs' / 'plant.log').read_text()
-        assert 'done t=1.000 s steps=500' in log
-        from hils.bag_io import load_run
+        status = plant_status(outs[name] / 'smc')
+        assert status['t'] == 1.0 and status['steps'] == 500
+        from quad_ftc_experiment.bag_io import load_run
         run = load_run(outs[name] / 'smc' / 'bag')
         q0 = run.imu.q_wxyz[0]
         assert np.degrees(2 * np.arccos(min(1.0, abs(q0[0])))) == pytest.approx(deg, abs=1e-6)

@@ -1,4 +1,4 @@
-"""Issue 6, points 2 and 4 at the plant node (its code is the performance engineer's; tested here).
+"""Bad runtime input at the plant node.
 
 A probe answers every imu sample with a burst of bad ``rotors/thrust_cmd`` messages, then the good
 one; the plant must count each, never step with a bad one, and keep stepping. In-process: private
@@ -11,35 +11,29 @@ import math
 
 import numpy as np
 import pytest
-from conftest import make_executor, spin_until
+from helpers import HOVER, ROTORS, P, make_executor, spin_until
 
-HOVER = 1.5 * 9.81 / 4.0
+pytestmark = pytest.mark.node
+
 NS = 1_000_000_000
 PERIOD_NS = 2_000_000          # 500 Hz control rate
-ROTORS = ['rotor_1', 'rotor_2', 'rotor_3', 'rotor_4']
-
-
-def P(name, value):
-    from rclpy.parameter import Parameter
-    return Parameter(name, value=value)
 
 
 class BadThenGood:
     """On each imu: the bad commands of :meth:`bad`, then ``good(stamp_ns)`` (rotor names reversed)."""
 
     def __init__(self, context, good=None, bad=True, first=None):
-        from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.node import Node
-        from sensor_msgs.msg import Imu, JointState
+        from sensor_msgs.msg import JointState
 
-        from quad_ftc_sim.plant_node import LOCKSTEP_QOS
+        from quad_ftc_common import qos
 
         self.JointState = JointState
         self.node = Node('bad_peer', context=context)
-        self.pub = self.node.create_publisher(JointState, 'rotors/thrust_cmd', LOCKSTEP_QOS)
-        self.node.create_subscription(Imu, 'imu', self._on_imu, LOCKSTEP_QOS)
+        self.pub = qos.publisher(self.node, 'rotors/thrust_cmd')
+        qos.subscription(self.node, 'imu', self._on_imu)
         self.diags = []
-        self.node.create_subscription(DiagnosticArray, 'diagnostics', self.diags.append, 10)
+        qos.subscription(self.node, 'diagnostics', self.diags.append)
         self.imu_ns = []
         self.good = good or (lambda ns: [HOVER + 0.01, HOVER - 0.01, HOVER, HOVER])
         self.send_bad = bad
@@ -159,12 +153,13 @@ def test_plant_rejects_a_bad_fault_schedule_and_keeps_the_good_one(ros_context):
     from rclpy.node import Node
     from std_msgs.msg import String
 
+    from quad_ftc_common import qos
     from quad_ftc_fault.faults import FaultSchedule
-    from quad_ftc_sim.plant_node import LATCHED_QOS, PlantNode
+    from quad_ftc_sim.plant_node import PlantNode
 
     plant = PlantNode(context=ros_context, parameter_overrides=[P('progress_period', 0.0)])
     pub_node = Node('schedule_pub', context=ros_context)
-    pub = pub_node.create_publisher(String, 'fault/schedule', LATCHED_QOS)
+    pub = qos.publisher(pub_node, 'fault/schedule')
     ex = make_executor(ros_context, plant, pub_node)
     good = FaultSchedule.from_yaml_text('faults: [{rotor: 3, pattern: loe, start: 1.0, lambda: 0.9}]')
     try:

@@ -1,14 +1,13 @@
-"""Issue 6, point 1: start-up validation of the three nodes, run as ``ros2 run`` would.
+"""Start-up validation of the three nodes, run as ``ros2 run`` would.
 
-Each case runs the built executable ``ros2_ws/install/<pkg>/lib/<pkg>/<exe> --ros-args
---params-file F`` in a subprocess on its own ROS domain (localhost discovery) and asserts exit
-code 2 and exactly one line on stderr naming the parameter (or file), the bad value and what is
-accepted. The subprocesses run a few at a time (each is mostly interpreter start-up). The pure
-params-file checker is also tested directly, on both copies (control and fault packages).
+Each case runs the installed executable ``lib/<pkg>/<exe>`` (found through the ament index, as ros2
+run finds it) with ``--ros-args --params-file F`` in a subprocess on the test's own ROS domain
+(localhost discovery) and asserts exit code 2 and exactly one line on stderr naming the parameter (or
+file), the bad value and what is accepted. The subprocesses run a few at a time (each is mostly
+interpreter start-up). The pure params-file checker is tested in tests/test_params.py.
 """
 from __future__ import annotations
 
-import os
 import re
 import subprocess
 from concurrent.futures import ThreadPoolExecutor
@@ -16,10 +15,12 @@ from pathlib import Path
 
 import pytest
 import yaml
+from helpers import ros_env
 
-ROOT = Path(__file__).resolve().parents[1]
-INSTALL = ROOT / 'ros2_ws' / 'install'
-DOMAIN_ID = 130 + os.getpid() % 20     # away from conftest (10..49), launchers (50..129), test_bags (150..209)
+from quad_ftc_experiment import paths
+
+pytestmark = pytest.mark.node
+
 EXE = {
     'controller': ('quad_ftc_control', 'controller_node'),
     'injector': ('quad_ftc_fault', 'injector_node'),
@@ -70,7 +71,7 @@ CASES = [
     ('inj-rate', 'injector', params_text('injector', {'publish_rate': 0.0}),
      r'publish_rate=0\.0 is invalid; accepted: a number > 0 \[Hz\]'),
     ('inj-rate-type', 'injector', params_text('injector', {'publish_rate': 'fast'}),
-     r"publish_rate='fast' is invalid; accepted: a number > 0"),
+     r"publish_rate='fast' must be a finite number"),
     ('inj-unknown', 'injector', params_text('injector', {'rate': 5.0}),
      r"unknown parameter\(s\) \['rate'\]; accepted: \['publish_rate', 'schedule_file', 'schedule_yaml'\]"),
     ('inj-pattern', 'injector', params_text('injector', {
@@ -113,12 +114,11 @@ CASES = [
 ]
 
 
-def run_exe(node: str, params_file: Path, timeout: float = 60.0) -> subprocess.CompletedProcess:
+def run_exe(node: str, params_file: Path, domain: int, timeout: float = 60.0) -> subprocess.CompletedProcess:
     pkg, exe = EXE[node]
-    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    cmd = [str(INSTALL / pkg / 'lib' / pkg / exe), '--ros-args', '--params-file', str(params_file)]
+    cmd = [str(paths.executable(pkg, exe)), '--ros-args', '--params-file', str(params_file)]
     try:
-        return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env,
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=ros_env(domain),
                               start_new_session=True)
     except subprocess.TimeoutExpired as exc:   # the node started instead of failing: it was killed
         return subprocess.CompletedProcess(cmd, -9, exc.stdout or '', (exc.stderr or b'').decode()
@@ -128,6 +128,8 @@ def run_exe(node: str, params_file: Path, timeout: float = 60.0) -> subprocess.C
 @pytest.fixture(scope='module')
 def results(tmp_path_factory):
     """Run every case once, four at a time; {case id: CompletedProcess}."""
+    from quad_ftc_experiment import domains
+    domain = domains.allocate(*domains.TEST_RANGE)
     d = tmp_path_factory.mktemp('startup')
     bad_schedule = d / 'bad_schedule.yaml'
     bad_schedule.write_text('faults:\n  - {rotor: 3, pattern: loe, start: 1.0, lambda: 0.9\n')
@@ -138,9 +140,12 @@ def results(tmp_path_factory):
         f = d / f'{case_id}.yaml'
         f.write_text(text)
         jobs[case_id] = (node, f)
-    with ThreadPoolExecutor(max_workers=4) as pool:
-        futures = {cid: pool.submit(run_exe, node, f, 20.0) for cid, (node, f) in jobs.items()}
-        return {cid: fut.result() for cid, fut in futures.items()}
+    try:
+        with ThreadPoolExecutor(max_workers=4) as pool:
+            futures = {cid: pool.submit(run_exe, node, f, domain, 20.0) for cid, (node, f) in jobs.items()}
+            return {cid: fut.result() for cid, fut in futures.items()}
+    finally:
+        domains.release(domain)
 
 
 @pytest.mark.parametrize('case_id,node,pattern', [(c[0], c[1], c[3]) for c in CASES],
@@ -152,54 +157,3 @@ def test_bad_start_is_one_line_error_and_exit_2(results, case_id, node, pattern,
     assert len(lines) == 1, proc.stderr[-2000:]
     assert lines[0].startswith(f'{EXE[node][1]}: error: '), lines[0]
     assert re.search(pattern, lines[0]), lines[0]
-
-
-# ----- the params-file checker itself (pure) ---------------------------------------------------------
-def _checkers():
-    from quad_ftc_control import ros_conv as ctl_conv
-    from quad_ftc_fault import ros_conv as fault_conv
-    return [ctl_conv, fault_conv]
-
-
-@pytest.mark.parametrize('mod', _checkers(), ids=['control', 'fault'])
-def test_params_file_checker_accepts_the_installed_configs_and_rcl_layouts(mod, tmp_path):
-    for pkg, node in (('quad_ftc_control', 'controller'), ('quad_ftc_fault', 'injector'),
-                      ('quad_ftc_sim', 'plant')):
-        for f in sorted((INSTALL / pkg / 'share' / pkg / 'config').glob('*.yaml')):
-            if f.name.endswith('_schedule.yaml'):
-                continue
-            mod.check_params_file(str(f), node)
-    shared = tmp_path / 'all.yaml'        # one file for every node: each finds its own section
-    shared.write_text(params_text('plant', {'duration': 1.0}) + params_text('controller', {'rho0': 0.4}))
-    mod.check_params_file(str(shared), 'controller')
-    nested = tmp_path / 'nested.yaml'     # namespace as a nested key, nested parameter names
-    nested.write_text('/rig:\n  controller:\n    ros__parameters:\n      k_s: [1.0, 2.0, 3.0]\n'
-                      '      qos_overrides:\n        imu: {depth: 10}\n')
-    mod.check_params_file(str(nested), 'controller', '/rig')
-    wild = tmp_path / 'wild.yaml'
-    wild.write_text(params_text('/**', {'use_sim_time': True}))
-    mod.check_params_file(str(wild), 'controller')
-    with pytest.raises(mod.ParamsFileError, match="no section for node '/controller'"):
-        mod.check_params_file(str(nested), 'controller')        # /rig/controller is not /controller
-
-
-@pytest.mark.parametrize('mod', _checkers(), ids=['control', 'fault'])
-def test_command_line_parsing_follows_rcl(mod, tmp_path):
-    f = tmp_path / 'p.yaml'
-    f.write_text(params_text('ctl2', {'rho0': 0.4}))
-    args = ['exe', '--params-file', 'not-a-ros-arg', '--ros-args', '-r', '__node:=ctl2', '-p', 'x:=1',
-            '--params-file', str(f), '--', '--params-file', 'user-arg-again']
-    assert mod.ros_args_files_and_name(args) == ([str(f)], 'ctl2', None)
-    mod.check_command_line(args, 'controller')                   # the remapped name matches
-    with pytest.raises(mod.ParamsFileError, match='no section'):
-        mod.check_command_line(['exe', '--ros-args', '--params-file', str(f)], 'controller')
-    with pytest.raises(mod.ParamsFileError, match='cannot read it'):
-        mod.check_command_line(['exe', '--ros-args', '--params-file', str(tmp_path / 'missing.yaml')], 'x')
-    for body in ('k: []', 'k: [1.0, "a"]', 'k: [true, 1]', 'k: [[1.0], [2.0]]'):
-        f.write_text(f'x:\n  ros__parameters:\n    {body}\n')
-        with pytest.raises(mod.ParamsFileError, match='accepted: a non-empty list of one type'):
-            mod.check_params_file(str(f), 'x')
-    for text in ('', '[1, 2]', 'x: 5'):
-        f.write_text(text)
-        with pytest.raises(mod.ParamsFileError):
-            mod.check_params_file(str(f), 'x')

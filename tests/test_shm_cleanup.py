@@ -1,18 +1,18 @@
-"""hils/shm_cleanup.py: only Fast DDS files that no live process uses, and not brand-new ones, go.
+"""quad_ftc_experiment.shm_cleanup: only Fast DDS files that no live process uses, and not brand-new ones, go.
 
 Checked in a directory of the test's own (the same /proc scan as for /dev/shm), with one file
 mapped, one held open, one unused and old, one unused and just created, and one of another name.
 """
 import mmap
 import os
-import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / 'scripts'))
+import pytest
 
-from hils import shm_cleanup  # noqa: E402
+from quad_ftc_experiment import shm_cleanup
+
+pytestmark = pytest.mark.unit
 
 
 def _make(path: Path, age_s: float) -> Path:

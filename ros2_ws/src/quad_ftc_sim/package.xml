@@ -2,12 +2,13 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>quad_ftc_sim</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>Quadrotor attitude rig plant (rotational dynamics, rotors, faults) and its ROS 2 node.</description>
   <maintainer email="dev@quad-ftc-hils.org">quad-ftc-hils developers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>quad_ftc_common</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>

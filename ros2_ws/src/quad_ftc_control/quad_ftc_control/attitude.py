@@ -48,8 +48,3 @@ def rotation_error(e_wxyz: Vec) -> Vec:
 def omega_error(omega: Vec, r_tilde: Vec, omega_desired: Vec) -> Vec:
     """omega~ = omega - R~ omega_d (eq. 15 in its consistent reading; see the module docstring)."""
     return omega - r_tilde @ omega_desired
-
-
-def error_angle(e_wxyz: Vec) -> float:
-    """Rotation angle of the error quaternion, 2 acos(|e0|) [rad]."""
-    return 2.0 * float(np.arccos(min(1.0, abs(e_wxyz[0]))))

@@ -7,7 +7,6 @@ output without stepping any state (lockstep re-sends); an older time raises Valu
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any, Mapping, NamedTuple
@@ -15,6 +14,7 @@ from typing import Any, Mapping, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from quad_ftc_common.params import ParamError, fill_dataclass
 from quad_ftc_control.allocation import Allocator
 from quad_ftc_control.observer import IIObserver, ObserverGains, as_floats
 from quad_ftc_control.smc import sliding_mode_law
@@ -24,10 +24,6 @@ CONTROLLERS = ('iifc', 'smc')
 REGRESSORS = ('commanded', 'actuator_model')
 SIGN_MODES = ('boundary_layer', 'sign')
 QUATERNION_NORM_TOLERANCE = 1e-3   # |1 - ||q||| above this is rejected; within it q is normalised
-
-
-class ControllerParamError(ValueError):
-    """A controller parameter is invalid; the message names it, the value and what is accepted."""
 
 
 def thrust_map(arm_length: float, yaw_coefficient: float) -> Vec:
@@ -50,8 +46,8 @@ class ControllerParams:
     sign_mode: str = 'boundary_layer'               # 'sign' (discontinuous) or 'boundary_layer'
     boundary_layer_width: float = 0.05              # phi in sat(s/phi) [rad/s]
     collective_thrust: float = 1.5 * 9.81           # T: hover of a 1.5 kg vehicle [N]
-    thrust_min: float = 0.0                         # rotor limits used by the allocation [N]
-    thrust_max: float = 8.0
+    thrust_min: float = 0.0                         # lower rotor limit used by the allocation [N]
+    thrust_max: float = 8.0                         # upper rotor limit used by the allocation [N]
     q_desired_wxyz: tuple = (1.0, 0.0, 0.0, 0.0)    # q_d (Section 4: [1 0 0 0])
     omega_desired: tuple = (0.0, 0.0, 0.0)          # omega_d in {B_d} [rad/s] (constant)
     observer_gamma: float = 1.0                     # gamma (Section 4)
@@ -66,25 +62,21 @@ class ControllerParams:
     actuator_time_constant: float = 0.0             # model rotor lag (spin-up) for 'actuator_model' [s]
     actuator_time_constant_down: float = -1.0       # model spin-down lag [s]; < 0 = same as spin-up
     actuator_delay_steps: int = 0                   # model transport delay, control periods
-    lambda_hat_min: float = 0.05                    # projection box of the observer's lambda_hat
-    lambda_hat_max: float = 2.0                     #   (it holds every admissible lambda in (0, 1]);
-                                                    #   also guards the allocation's division
+    lambda_hat_min: float = 0.05                    # lower bound of the observer's projection box for
+                                                    #   lambda_hat (holding every admissible lambda in
+                                                    #   (0, 1]); also guards the allocation's division
+    lambda_hat_max: float = 2.0                     # upper bound of that box
 
     @classmethod
     def from_mapping(cls, mapping: Mapping[str, Any]) -> 'ControllerParams':
-        fields = {f.name: f.default for f in dataclasses.fields(cls)}
-        unknown = sorted(set(mapping) - set(fields))
-        if unknown:
-            raise ControllerParamError(f'controller: unknown parameter(s) {unknown}; accepted: {sorted(fields)}')
-        values = {k: _coerce(k, v, fields[k]) for k, v in mapping.items()}
-        p = cls(**values)
+        p = fill_dataclass(cls, mapping, 'controller')
         p.validate()
         return p
 
     def validate(self) -> None:
         def need(ok: bool, name: str, accepted: str) -> None:
             if not ok:
-                raise ControllerParamError(f'controller: {name}={getattr(self, name)!r} is invalid; '
+                raise ParamError(f'controller: {name}={getattr(self, name)!r} is invalid; '
                                            f'accepted: {accepted}')
         need(self.controller in CONTROLLERS, 'controller', ' | '.join(CONTROLLERS))
         need(self.sign_mode in SIGN_MODES, 'sign_mode', ' | '.join(SIGN_MODES))
@@ -115,24 +107,6 @@ class ControllerParams:
              'actuator_delay_steps', 'an integer in [0, 100]')
         need(0 < self.lambda_hat_min <= 1 <= self.lambda_hat_max, 'lambda_hat_min',
              '0 < lambda_hat_min <= 1 <= lambda_hat_max')
-
-
-def _coerce(name: str, value: Any, default: Any) -> Any:
-    def bad(expected: str) -> ControllerParamError:
-        return ControllerParamError(f'controller: {name}={value!r} must be {expected}')
-    if isinstance(default, tuple):
-        if isinstance(value, (str, bytes)) or not hasattr(value, '__len__') or len(value) != len(default):
-            raise bad(f'a list of {len(default)} numbers')
-        return tuple(_coerce(f'{name}[{i}]', v, 0.0) for i, v in enumerate(value))
-    if isinstance(default, float):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise bad('a finite number')
-        return float(value)
-    if isinstance(default, str) and not isinstance(value, str):
-        raise bad('a string')
-    if isinstance(default, int) and (isinstance(value, bool) or not isinstance(value, int)):
-        raise bad('an integer')
-    return value
 
 
 class ControlOutput(NamedTuple):

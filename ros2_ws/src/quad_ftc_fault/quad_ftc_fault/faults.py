@@ -26,6 +26,8 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from quad_ftc_common.params import require
+
 N_ROTORS = 4
 PATTERNS = ('none', 'loe', 'loe_ramp', 'intermittent', 'stuck', 'float', 'hard_over')
 
@@ -47,6 +49,18 @@ _REQUIRED_KEYS = {
     'float': {'rotor', 'pattern', 'start'},
     'hard_over': {'rotor', 'pattern', 'start'},
 }
+
+
+@dataclass(frozen=True)
+class InjectorSettings:
+    """Parameters of the injector node."""
+
+    schedule_file: str = ''     # path of a schedule YAML; '' = the installed eq. (63) default
+    schedule_yaml: str = ''     # inline schedule YAML text; wins when non-empty
+    publish_rate: float = 50.0  # fault/lambda and fault/state rate [Hz] on the node clock
+
+    def validate(self) -> None:
+        require(self.publish_rate > 0, 'injector', 'publish_rate', self.publish_rate, 'a number > 0 [Hz]')
 
 
 class FaultScheduleError(ValueError):

@@ -1,29 +1,46 @@
-"""Headless closed loop: the same plant and controller cores as the ROS lockstep path, with no ROS.
+"""Headless closed loop: the same plant and controller cores as the ROS path, with no ROS.
 
-Step k (t_k = k / control_rate): the plant is sampled (IMU), the controller answers, the plant holds
-that command for one control period. This is exactly the lockstep protocol of the nodes, so both
-paths compute the same flight. The controller is duck-typed (``update(t, q_wxyz, omega)`` returning an
-object with ``thrust``): the simulator never imports the controller package.
+Lockstep (the default): at step k (t_k = k / control_rate) the plant is sampled (IMU), the controller
+answers, the plant holds that command for one control period -- the nodes' lockstep protocol, so both
+paths compute the same flight (tests/test_equivalence.py).
+
+Real time (``missed`` given): the plant node's latch rule (quad_ftc_sim.protocol.RealtimeLatch). The
+command answering sample k-1 acts over [t_k, t_k+1) unless deadline k was missed, in which case the
+command acting so far is held; over [t_0, t_1) every rotor holds ``initial_rotor_thrust``. With the
+missed deadlines a real-time run recorded (its status ``missed_steps``), this is that run's flight.
+
+The controller is duck-typed (``update(t, q_wxyz, omega)`` returning an object with ``thrust``): the
+simulator never imports the controller package.
 """
 from __future__ import annotations
 
 import numpy as np
 
 
-def run_closed_loop(plant, controller, duration: float, control_rate: float, record_every: int = 1) -> dict:
+def run_closed_loop(plant, controller, duration: float, control_rate: float, record_every: int = 1,
+                    missed=None) -> dict:
     """Run for ``duration`` [s]; returns arrays sampled every ``record_every`` control steps:
-    t, q_wxyz (true), omega (true), imu_q_wxyz, imu_omega, thrust_cmd, rotor_thrust, and from the controller
-    output every field that is an array or float (prefixed ``ctrl_``)."""
+    t, q_wxyz (true), omega (true), imu_q_wxyz, imu_omega, thrust_cmd (the controller's answer),
+    rotor_thrust, and from the controller output every field that is an array or float (prefixed
+    ``ctrl_``). ``missed``: None for lockstep, else the set of missed deadlines of a real-time run
+    (empty: none missed)."""
     period = 1.0 / control_rate
     n_steps = int(round(duration * control_rate))
     rows: dict[str, list] = {}
+    realtime = missed is not None
+    missed = frozenset(missed or ())
+    applied = [plant.params.initial_rotor_thrust] * 4
+    answer = None
 
     def rec(key, value):
         rows.setdefault(key, []).append(value)
 
     for k in range(n_steps + 1):
         sample = plant.measure(period)
+        if realtime and k >= 1 and k not in missed:
+            applied = answer                 # D_k: the answer to sample k-1
         out = controller.update(sample.t, sample.q_wxyz, sample.omega)
+        answer = out.thrust
         if k % record_every == 0:
             rec('t', sample.t)
             rec('q_wxyz', plant.q_wxyz)
@@ -36,5 +53,5 @@ def run_closed_loop(plant, controller, duration: float, control_rate: float, rec
                 if name not in ('t', 'thrust'):
                     rec('ctrl_' + name, value)
         if k < n_steps:
-            plant.step(out.thrust, period)
+            plant.step(applied if realtime else out.thrust, period)
     return {k: np.asarray(v) for k, v in rows.items()}

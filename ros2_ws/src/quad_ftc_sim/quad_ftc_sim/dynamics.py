@@ -37,11 +37,6 @@ def quat_derivative_wxyz(q: Vec, omega: Vec) -> Vec:
     return dq
 
 
-def omega_derivative(inertia_diag: Vec, omega: Vec, torque: Vec) -> Vec:
-    """Eq. (1)/(5): J w' = -S(w) J w + tau, with J diagonal [kg m^2]."""
-    return (torque - np.cross(omega, inertia_diag * omega)) / inertia_diag
-
-
 def rotation_body_to_inertial_wxyz(q: Vec) -> Vec:
     """R(q) with v_I = R v_B (the transpose of the paper's eq. (8) matrix, which maps {I} into {B})."""
     q0, qv = q[0], q[1:]
@@ -89,14 +84,3 @@ def quat_times_rotvec_wxyz(q, r0: float, r1: float, r2: float) -> Vec:
                     (q0 * p3 + p0 * q3) + (q1 * p2 - q2 * p1)])
     out /= math.sqrt(out.dot(out))
     return out
-
-
-def quat_from_euler_zyx_wxyz(roll: float, pitch: float, yaw: float) -> Vec:
-    """q = Rz(yaw) Ry(pitch) Rx(roll), angles [rad]."""
-    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
-    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
-    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
-    return np.array([cr * cp * cy + sr * sp * sy,
-                     sr * cp * cy - cr * sp * sy,
-                     cr * sp * cy + sr * cp * sy,
-                     cr * cp * sy - sr * sp * cy])

@@ -18,8 +18,8 @@ from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 
+from quad_ftc_common.params import ParamError, fill_dataclass, require
 from quad_ftc_fault.faults import FaultApplier, FaultSchedule
-from quad_ftc_fault.paramcheck import ParamError, fill_dataclass, require
 from quad_ftc_sim.dynamics import quat_times_rotvec_wxyz, thrust_map
 
 __all__ = ['PlantParams', 'Plant', 'ImuSample', 'ParamError']

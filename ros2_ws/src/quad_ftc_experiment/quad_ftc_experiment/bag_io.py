@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hils.topics import BY_NAME, TOPIC_TYPES, relative
+from quad_ftc_common.stamps import sec_from_ns
+from quad_ftc_common.topics import BY_NAME, TOPIC_TYPES, relative
 
-NS = 1e-9
 
 
 # -- decoding ------------------------------------------------------------------------------------
@@ -328,6 +328,20 @@ class Run:
         return sorted({float(e['start']) for e in self.fault_entries})
 
     @property
+    def run_info(self) -> dict | None:
+        """The run's configuration the launcher stored in the bag (scenario, every node's effective
+        parameters, seed, code version), or None for a bag without it."""
+        custom = (self.metadata or {}).get('custom_data') or {}
+        text = custom.get('quad_ftc.run_info')
+        if not text:
+            return None
+        if custom.get('quad_ftc.run_info_encoding') == 'json+zlib+base64':
+            import base64
+            import zlib
+            text = zlib.decompress(base64.b64decode(text)).decode()
+        return json.loads(text)
+
+    @property
     def t_end(self) -> float:
         ends = [s.t[-1] for s in self.series.values() if len(s.t)]
         return float(max(ends)) if ends else 0.0
@@ -399,9 +413,10 @@ class _Accumulator:
             if not raws:
                 continue
             gen = decode_topic(self.types[name], raws, fast=self.fast)
-            t = gen['stamp'] * NS
-            log_t = np.asarray(self.log_ns[name], dtype=np.int64) * NS
+            t = sec_from_ns(gen['stamp'])
+            log_t = sec_from_ns(np.asarray(self.log_ns[name], dtype=np.int64))
             fields = _named(gen, name)
+            fields['ns'] = gen['stamp']            # the stamps as integer nanoseconds
             order = np.argsort(t, kind='stable')
             if np.any(order != np.arange(len(t))):
                 t, log_t = t[order], log_t[order]
@@ -479,14 +494,14 @@ def load_run(bag_path, namespace: str | None = None, fast: bool = True) -> Run:
     """Load a recorded run into numpy arrays by topic (see :class:`Run`).
 
     ``bag_path``: a rosbag2 directory, or an ``.mcap`` file. ``namespace``: the run's namespace
-    (default: from metadata custom_data ``hils.namespace``, else inferred from the ``imu`` topic).
+    (default: from metadata custom_data ``quad_ftc.namespace``, else inferred from the ``imu`` topic).
     ``fast=False`` decodes every message with rosbags (the reference for the numpy fast path).
     """
     bag_dir, mcap_path = _bag_dir_and_mcap(Path(bag_path))
     meta = _read_metadata(bag_dir)
     custom = meta.get('custom_data') or {}
     if namespace is None:
-        namespace = custom.get('hils.namespace')
+        namespace = custom.get('quad_ftc.namespace')
     complete = bool(meta) and mcap_path is not None and mcap_is_complete(mcap_path)
     if namespace is None:
         namespace = _infer_namespace(meta, mcap_path)
@@ -497,7 +512,7 @@ def load_run(bag_path, namespace: str | None = None, fast: bool = True) -> Run:
         _load_mcap(mcap_path, acc)
     else:
         raise FileNotFoundError(f'{bag_path}: no .mcap file found')
-    controller = custom.get('hils.controller') or _controller_from_path(bag_dir)
+    controller = custom.get('quad_ftc.controller') or _controller_from_path(bag_dir)
     return Run(path=bag_dir, controller=controller or None, series=acc.series(),
                counts=acc.counts, types=acc.types, fault_schedule=acc.schedule,
                diagnostics=list(acc.diag_last.values()), metadata=meta, complete=complete)
@@ -533,7 +548,7 @@ def repair_bag(src, dst) -> dict[str, int]:
     conns = {}
     writer = Writer(Path(dst), version=9, storage_plugin=StoragePlugin.MCAP)
     writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-    writer.set_custom_data('hils.repaired_from', str(mcap_path))
+    writer.set_custom_data('quad_ftc.repaired_from', str(mcap_path))
     writer.open()
     try:
         for topic, msgtype, log_ns, _msg, raw in iter_mcap_tolerant(mcap_path, decode=False):
@@ -557,13 +572,13 @@ def write_bag(path, messages, namespace: str = '', compress: bool = True,
     from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
-    from hils.topics import resolve
+    from quad_ftc_common.topics import resolve
 
     typestore = get_typestore(Stores.ROS2_JAZZY)
     writer = Writer(Path(path), version=9, storage_plugin=StoragePlugin.MCAP)
     if compress:
         writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-    writer.set_custom_data('hils.namespace', '/' + namespace.strip('/') if namespace else '/')
+    writer.set_custom_data('quad_ftc.namespace', '/' + namespace.strip('/') if namespace else '/')
     for k, v in (custom_data or {}).items():
         writer.set_custom_data(k, str(v))
     writer.open()

@@ -33,7 +33,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[1]
 VENV = ROOT / '.venv'
 WS = ROOT / 'ros2_ws'
 REQUIREMENTS = ROOT / 'requirements.txt'

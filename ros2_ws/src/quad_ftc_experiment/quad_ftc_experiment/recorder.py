@@ -1,14 +1,13 @@
-#!/usr/bin/env python3
-"""Recorder node: writes every topic of the design table to a rosbag2 MCAP bag.
+"""Recorder node: writes every topic of the rig's topic table to a rosbag2 MCAP bag.
 
 Usage::
 
-    python scripts/hils/recorder.py --output BAG_DIR [--namespace NS] [--controller iifc|smc]
-        [--mode lockstep|realtime] [--wait-timeout 10] [--ros-args -p use_sim_time:=true ...]
+    ros2 run quad_ftc_experiment recorder --output BAG_DIR [--namespace NS] [--controller iifc|smc]
+        [--mode lockstep|realtime] [--run-info FILE] [--wait-timeout 10] [--ros-args -p use_sim_time:=true ...]
 
 What it does, like ``ros2 bag record`` but with rosbags (rosbag2_py is not on PyPI):
 
-* subscribes with ``raw=True`` (no deserialisation) to each topic of :mod:`hils.topics`, reliable
+* subscribes with ``raw=True`` (no deserialisation) to each topic of :mod:`quad_ftc_common.topics`, reliable
   and deep enough that nothing is dropped; the QoS is adapted to the discovered publishers the way
   rosbag2 does it (best effort if any publisher is best effort; transient_local if all are, which
   is how ``fault/schedule`` is latched);
@@ -35,7 +34,7 @@ the IIFC-only ones when ``--controller`` is given and is not ``iifc``, minus ``/
 Crash safety: the open MCAP chunk is closed and the file flushed every ``--flush-period`` s (wall,
 default 0.5) and whenever the chunk reaches 1 MiB, so ``kill -9`` loses at most the messages
 received in the last flush period (plus any still queued in DDS); the file then has no summary or
-footer, which mcap's linear reader and :func:`hils.bag_io.repair_bag` handle. On SIGINT/SIGTERM it
+footer, which mcap's linear reader and :func:`quad_ftc_experiment.bag_io.repair_bag` handle. On SIGINT/SIGTERM it
 drains what DDS has already delivered, closes the bag (summary, footer, ``metadata.yaml``), prints
 per-topic counts and ``recorder: wrote N messages ...``, and exits 0.
 """
@@ -43,6 +42,7 @@ per-topic counts and ``recorder: wrote N messages ...``, and exits 0.
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import struct
 import sys
@@ -50,34 +50,26 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-if __package__ in (None, ''):  # run as a file: make `hils` importable
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-if __name__ == '__main__':  # started directly (not by the launcher): get into .venv first
-    from hils import env as _env
+import rclpy
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
 
-    _env.bootstrap(__file__)
+from quad_ftc_common.topics import READINESS_TOPIC, TOPICS, TopicSpec, message_class, resolve
 
-from hils.topics import READINESS_TOPIC, TOPICS, TopicSpec, message_class, resolve  # noqa: E402
+RUN_INFO_KEY = 'quad_ftc.run_info'   # metadata.yaml custom_data: the run's configuration
+# JSON, zlib-compressed and base64-encoded: the metadata writer (ruamel) folds long double-quoted
+# strings and can break a line inside an escape sequence, which changes the text read back
+RUN_INFO_ENCODING = 'json+zlib+base64'
 
-import rclpy  # noqa: E402
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.qos import (  # noqa: E402
-    DurabilityPolicy,
-    HistoryPolicy,
-    QoSProfile,
-    ReliabilityPolicy,
-)
-from rosbags.interfaces import (  # noqa: E402
-    Qos,
-    QosDurability,
-    QosHistory,
-    QosLiveliness,
-    QosReliability,
-    QosTime,
-)
-from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer  # noqa: E402
-from rosbags.typesys import Stores, get_typestore  # noqa: E402
+
+def encode_run_info(info: dict) -> str:
+    import base64
+    import zlib
+    return base64.b64encode(zlib.compress(json.dumps(info, sort_keys=True).encode(), 9)).decode('ascii')
 
 # Subscriber history depth: at 1 kHz this buffers 10 s per topic before DDS would drop.
 DEFAULT_DEPTH = 10000
@@ -220,10 +212,10 @@ class Recorder(Node):
             self.compressed = True
         for key, value in (custom_data or {}).items():
             self.writer.set_custom_data(str(key), str(value))
-        self.writer.set_custom_data('hils.namespace', self.get_namespace())
+        self.writer.set_custom_data('quad_ftc.namespace', self.get_namespace())
         self.use_sim_time = bool(self.get_parameter('use_sim_time').value)
         self.sim_now_ns = 0  # latest /clock received (the node's ROS time under use_sim_time)
-        self.writer.set_custom_data('hils.log_time', 'sim' if self.use_sim_time else 'wall')
+        self.writer.set_custom_data('quad_ftc.log_time', 'sim' if self.use_sim_time else 'wall')
         self.writer.open()
         self.stats: dict[str, TopicStats] = {}
         self._subs: dict[str, object] = {}
@@ -420,11 +412,11 @@ class Recorder(Node):
             return
         self._closed = True
         drops = {n: s.gaps for n, s in self.stats.items() if not s.seq_ambiguous}
-        self.writer.set_custom_data('hils.sequence_gaps', repr(drops))
-        self.writer.set_custom_data('hils.subscription_qos', repr(
+        self.writer.set_custom_data('quad_ftc.sequence_gaps', repr(drops))
+        self.writer.set_custom_data('quad_ftc.subscription_qos', repr(
             {n: s.qos_note for n, s in self.stats.items()}))
         firsts = {n: s.first_seq for n, s in self.stats.items() if s.first_seq is not None}
-        self.writer.set_custom_data('hils.first_sequence_numbers', repr(firsts))
+        self.writer.set_custom_data('quad_ftc.first_sequence_numbers', repr(firsts))
         self.writer.close()
 
     def abort(self) -> None:
@@ -467,6 +459,9 @@ def parse_args(argv):
     ap.add_argument('--depth', type=int, default=DEFAULT_DEPTH)
     ap.add_argument('--flush-period', type=float, default=DEFAULT_FLUSH_PERIOD)
     ap.add_argument('--no-compression', action='store_true', help='uncompressed MCAP chunks')
+    ap.add_argument('--run-info', default=None, metavar='FILE',
+                    help=f'JSON of the run (scenario, parameters, seed, code version) stored in the bag\'s '
+                         f'metadata custom_data as {RUN_INFO_KEY}')
     return ap.parse_args(argv)
 
 
@@ -494,7 +489,17 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     # Our own handlers, so the context stays alive while we drain (rclpy's would shut it down).
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    custom = {'hils.controller': args.controller or '', 'hils.mode': args.mode or ''}
+    custom = {'quad_ftc.controller': args.controller or '', 'quad_ftc.mode': args.mode or ''}
+    if args.run_info:
+        try:
+            info = json.loads(Path(args.run_info).read_text())
+        except (OSError, ValueError) as exc:
+            print(f'recorder: error: --run-info {args.run_info}: {exc}', file=sys.stderr)
+            return 2
+        custom[RUN_INFO_KEY] = encode_run_info(info)
+        custom['quad_ftc.run_info_encoding'] = RUN_INFO_ENCODING
+        for key in ('scenario', 'variant', 'seed', 'code_version'):   # readable at a glance
+            custom[f'quad_ftc.{key}'] = str(info.get(key))
     recorder = None
     try:
         recorder = Recorder(args.output, depth=args.depth, compress=not args.no_compression,

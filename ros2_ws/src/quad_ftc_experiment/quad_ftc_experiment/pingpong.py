@@ -1,6 +1,6 @@
 """Floor of this machine's ROS transport: one-way latency of an Imu ping-pong between two processes.
 
-``python pingpong.py pong [MODE]`` echoes ``bench/ping`` to ``bench/pong``; ``python pingpong.py
+``python -m quad_ftc_experiment.pingpong pong [MODE]`` echoes ``bench/ping`` to ``bench/pong``; ``python -m quad_ftc_experiment.pingpong
 ping N [MODE]`` sends N pings, one at a time, and prints a JSON line with the one-way latencies
 (RTT / 2) in us. Reliable QoS, depth 10, like the lockstep pair. Run both under the same
 ROS_DOMAIN_ID. MODE:
@@ -9,7 +9,7 @@ ROS_DOMAIN_ID. MODE:
     both sides spin a ``SingleThreadedExecutor`` (what a plain rclpy node does);
 ``waitset``
     both sides wait on the one subscription through rclpy's wait-set binding and take the message
-    directly, as the lockstep nodes do (``SubscriptionWaiter`` in plant_node / controller_node):
+    directly, as the lockstep nodes do (``quad_ftc_common.waitset.SubscriptionWaiter``):
     the floor a lockstep step pays twice (IMU out, command back).
 """
 from __future__ import annotations
@@ -25,7 +25,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
 # the wait-set path of the lockstep nodes themselves (plant_node and controller_node take messages so)
-from quad_ftc_sim.plant_node import SubscriptionWaiter
+from quad_ftc_common.waitset import SubscriptionWaiter
 
 
 def pong(mode: str) -> None:

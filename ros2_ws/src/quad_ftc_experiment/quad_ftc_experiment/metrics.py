@@ -31,6 +31,10 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+# Rotation angle 2 acos(|e0|) [deg] of (error) quaternions, shape (..., 4) -> (...), each normalised
+# first (q and -q give the same angle): the one implementation, shared with the nodes.
+from quad_ftc_common.quaternion import error_angle_deg_array as quat_error_angle_deg  # noqa: E402
+
 # -- the paper's Table 1 ---------------------------------------------------------------------------
 PAPER_FAULT_TIMES = (80.0, 125.0)  # s, eq. (63)
 RMS_OFFSETS = (5.0, 35.0)  # s after each fault: 80 -> 85..115, 125 -> 130..160
@@ -70,15 +74,6 @@ def _as_quat(q) -> np.ndarray:
     n = np.linalg.norm(q, axis=-1, keepdims=True)
     with np.errstate(invalid='ignore', divide='ignore'):
         return q / n
-
-
-def quat_error_angle_deg(q_wxyz) -> np.ndarray:
-    """Rotation angle 2 acos(|e0|) [deg] of (error) quaternions, shape (..., 4) -> (...).
-
-    The quaternion is normalised first; q and -q give the same angle.
-    """
-    q = _as_quat(q_wxyz)
-    return np.degrees(2.0 * np.arccos(np.clip(np.abs(q[..., 0]), 0.0, 1.0)))
 
 
 def euler_zyx_deg(q_wxyz) -> np.ndarray:

@@ -1,57 +1,64 @@
-"""Message <-> numpy conversion for the plant node (the only place that knows ROS layouts).
+"""Message <-> plain-number conversions of the rig's topics: the only place that knows ROS layouts.
 
-Quaternion order: the cores use scalar-first ``wxyz`` (paper's q = [q0, qv]); ROS messages store
-``x, y, z, w``. The function names say which order they take and return.
-Time: stamps are handled as integer nanoseconds so that the lockstep comparison of an IMU stamp
-with the stamp of the command answering it is exact.
+Quaternion order: the cores use scalar-first ``wxyz`` (the paper's q = [q0, qv]); ROS messages store
+``x, y, z, w``. Every function name says which order it takes and returns.
+
+Time: stamps are integer nanoseconds wherever two times are compared (the lockstep match of an IMU
+stamp with the stamp of the command answering it is exact). Where a time in seconds is needed,
+:func:`sec_from_stamp` / :func:`sec_from_ns` compute it the one way every node and the offline tools
+use, ``sec + nanosec * 1e-9``, so an offline re-run sees the very floats the node saw.
+
+The hot paths (the plant's IMU publish, the controller's IMU read and command publish) work on plain
+floats; :class:`ImuCdr` and :class:`JointStateCdr` pack a message's bytes into a template serialised
+once, which skips rclpy's Python -> C message conversion, and check their layout by a round trip.
 """
 from __future__ import annotations
 
+import math
 import struct
 from collections.abc import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Quaternion
+from geometry_msgs.msg import Quaternion, QuaternionStamped, Vector3Stamped
 from sensor_msgs.msg import Imu, JointState
 
-ROTOR_NAMES = ('rotor_1', 'rotor_2', 'rotor_3', 'rotor_4')
-_NS = 1_000_000_000
+from quad_ftc_common.stamps import NS_PER_S, ns_from_sec, sec_from_ns  # noqa: F401  (re-exported)
+from quad_ftc_common.topics import ROTOR_NAMES
 
 
+# ----- time -------------------------------------------------------------------------------------
 def stamp_from_ns(ns: int, msg: Time | None = None) -> Time:
     """builtin_interfaces/Time from integer nanoseconds (``msg`` is filled in place if given)."""
     msg = Time() if msg is None else msg
-    msg.sec, msg.nanosec = divmod(int(ns), _NS)
+    msg.sec, msg.nanosec = divmod(int(ns), NS_PER_S)
     return msg
 
 
 def ns_from_stamp(stamp: Time) -> int:
     """Integer nanoseconds of a builtin_interfaces/Time."""
-    return stamp.sec * _NS + stamp.nanosec
+    return stamp.sec * NS_PER_S + stamp.nanosec
 
 
 def sec_from_stamp(stamp: Time) -> float:
+    """Seconds of a stamp, ``sec + nanosec * 1e-9`` (the rig's one formula, see the module notes)."""
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-def ns_from_sec(t: float) -> int:
-    """Nearest integer nanoseconds of a time in seconds."""
-    return int(round(float(t) * _NS))
-
-
+# ----- quaternions ------------------------------------------------------------------------------
 def quat_wxyz_from_msg(msg: Quaternion) -> np.ndarray:
     """ROS ``x, y, z, w`` quaternion message -> numpy ``[w, x, y, z]``."""
     return np.array([msg.w, msg.x, msg.y, msg.z], dtype=float)
 
 
 def quat_msg_from_wxyz(q_wxyz: Sequence[float], msg: Quaternion | None = None) -> Quaternion:
-    """numpy ``[w, x, y, z]`` -> ROS quaternion message (``x, y, z, w``)."""
+    """``[w, x, y, z]`` -> ROS quaternion message (``x, y, z, w``)."""
     msg = Quaternion() if msg is None else msg
     msg.w, msg.x, msg.y, msg.z = (float(v) for v in q_wxyz)
     return msg
 
 
+# ----- imu ------------------------------------------------------------------------------------------
 def make_imu(frame_id: str, orientation_var: Sequence[float], gyro_var: Sequence[float]) -> Imu:
     """An Imu message to be re-filled every sample, covariances set per the message convention.
 
@@ -70,7 +77,7 @@ def make_imu(frame_id: str, orientation_var: Sequence[float], gyro_var: Sequence
 
 
 def fill_imu(msg: Imu, t_ns: int, q_wxyz: Sequence[float], omega: Sequence[float]) -> Imu:
-    """Write a sample into ``msg``: stamp, orientation (base_link -> world), body rate [rad/s]."""
+    """Write a sample into ``msg``: stamp, orientation (base_link -> world, wxyz in), body rate [rad/s]."""
     stamp_from_ns(t_ns, msg.header.stamp)
     quat_msg_from_wxyz(q_wxyz, msg.orientation)
     av = msg.angular_velocity
@@ -78,9 +85,60 @@ def fill_imu(msg: Imu, t_ns: int, q_wxyz: Sequence[float], omega: Sequence[float
     return msg
 
 
+class InputRejected(ValueError):
+    """A subscribed message that must not enter a core; ``reason`` is the counter key."""
+
+    def __init__(self, reason: str, text: str):
+        super().__init__(text)
+        self.reason = reason
+
+
+# Reasons an IMU sample is rejected (the keys of the controller's per-reason counters).
+REJECT_REASONS = ('non_finite', 'quaternion_norm', 'rate_range', 'bad_stamp', 'old_stamp',
+                  'future_stamp', 'invalid')
+
+
+def imu_checked(msg: Imu, norm_tolerance: float,
+                max_rate: float) -> tuple[int, float, list[float], list[float]]:
+    """sensor_msgs/Imu -> (stamp [ns], t [s], unit q_wxyz (4 floats), omega (3 floats) [rad/s]),
+    checked by :func:`imu_values_checked`."""
+    st = msg.header.stamp
+    o = msg.orientation
+    av = msg.angular_velocity
+    return imu_values_checked(st.sec, st.nanosec, [o.w, o.x, o.y, o.z], [av.x, av.y, av.z],
+                              norm_tolerance, max_rate)
+
+
+def imu_values_checked(sec: int, nanosec: int, q: list, w: list, norm_tolerance: float,
+                       max_rate: float) -> tuple[int, float, list[float], list[float]]:
+    """Checks what an IMU sample itself can tell (the stamp order and the clock are the node's
+    business) and raises :class:`InputRejected` with the reason: ``bad_stamp`` (nanosec >= 1e9 or a
+    negative time), ``non_finite`` (NaN/Inf in orientation or angular_velocity), ``quaternion_norm``
+    (|1 - ||q||| > ``norm_tolerance``; within it q is normalised), ``rate_range`` (a component of the
+    body rate beyond +/- ``max_rate``: no gyro measures that, and the control law's arithmetic must stay
+    far from overflow). Plain floats: this runs once per control step. The offline re-run calls it on
+    recorded values, so it sees what the node saw.
+    """
+    if nanosec >= NS_PER_S or sec < 0:
+        raise InputRejected('bad_stamp', f'stamp sec={sec} nanosec={nanosec} is not a valid time')
+    isfinite = math.isfinite
+    if not (isfinite(q[0]) and isfinite(q[1]) and isfinite(q[2]) and isfinite(q[3])
+            and isfinite(w[0]) and isfinite(w[1]) and isfinite(w[2])):
+        raise InputRejected('non_finite', f'non-finite value in orientation {q} (wxyz) or angular_velocity {w}')
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if not abs(n - 1.0) <= norm_tolerance:
+        raise InputRejected('quaternion_norm', f'orientation norm {n:.6g} is outside 1 +/- {norm_tolerance:g}')
+    if not (abs(w[0]) <= max_rate and abs(w[1]) <= max_rate and abs(w[2]) <= max_rate):
+        raise InputRejected('rate_range', f'angular_velocity {w} exceeds +/- {max_rate:g} rad/s')
+    if n != 1.0:
+        q = [q[0] / n, q[1] / n, q[2] / n, q[3] / n]
+    return sec * NS_PER_S + nanosec, sec + nanosec * 1e-9, q, w
+
+
 _STAMP = struct.Struct('<iI')
 _QUAT_XYZW = struct.Struct('<4d')
 _VEC3 = struct.Struct('<3d')
+_VEC4 = struct.Struct('<4d')
 
 
 class ImuCdr:
@@ -88,9 +146,9 @@ class ImuCdr:
 
     The constant parts (encapsulation, frame_id, the covariances, the absent linear acceleration)
     are serialised once from ``template`` (a message made by :func:`make_imu`); per sample only the
-    stamp, the orientation and the body rate are packed. That skips rclpy's Python -> C message
-    conversion (about 10 us a publish here). The layout is checked at construction by a round
-    trip through rclpy's deserialiser; ``ok`` is False if it does not hold (then publish messages).
+    stamp, the orientation and the body rate are packed. The layout is checked at construction by a
+    round trip through rclpy's deserialiser; ``ok`` is False if it does not hold (then publish
+    messages).
     """
 
     def __init__(self, template: Imu):
@@ -117,19 +175,46 @@ class ImuCdr:
 
     def pack(self, t_ns: int, q_wxyz: Sequence[float], omega: Sequence[float]) -> bytes:
         """CDR of the template with stamp ``t_ns``, orientation ``q_wxyz`` (stored xyzw) and rate."""
-        sec, nsec = divmod(int(t_ns), _NS)
+        sec, nsec = divmod(int(t_ns), NS_PER_S)
         w, x, y, z = q_wxyz
         return b''.join((self._head, _STAMP.pack(sec, nsec), self._frame, _QUAT_XYZW.pack(x, y, z, w),
                          self._cov_o, _VEC3.pack(*omega), self._rest))
 
 
-_VEC4 = struct.Struct('<4d')
+# ----- per-rotor vectors: sensor_msgs/JointState -------------------------------------------------
+def make_joint_state(names: Sequence[str] = ROTOR_NAMES) -> JointState:
+    """A JointState with the rotor names (or ``names``), to be re-filled every sample."""
+    msg = JointState()
+    msg.name = list(names)
+    return msg
 
 
-class RotorStateCdr:
-    """rotors/state (JointState: the rotor names, velocity and effort of 4) as CDR bytes, packed per
-    sample into a template serialised once (see :class:`ImuCdr`); ``ok`` False if the layout check
-    fails."""
+def fill_effort(msg: JointState, stamp: Time, values: Sequence[float]) -> JointState:
+    """Per-rotor vector in ``effort`` (thrust [N]); the stamp is copied, not re-derived."""
+    msg.header.stamp = stamp
+    msg.effort = [float(v) for v in values]
+    return msg
+
+
+def fill_position(msg: JointState, stamp: Time, values: Sequence[float]) -> JointState:
+    """Per-rotor (or scalar, name ``r``) vector in ``position`` (lambda, lambda-hat, r: unitless)."""
+    msg.header.stamp = stamp
+    msg.position = [float(v) for v in values]
+    return msg
+
+
+def fill_rotor_state(msg: JointState, t_ns: int, speed: Sequence[float],
+                     thrust: Sequence[float]) -> JointState:
+    """rotors/state: velocity = rotor speed [rad/s], effort = actual thrust [N]."""
+    stamp_from_ns(t_ns, msg.header.stamp)
+    msg.velocity = [float(v) for v in speed]
+    msg.effort = [float(v) for v in thrust]
+    return msg
+
+
+class JointStateCdr:
+    """A JointState with the rotor names, 4 velocities and 4 efforts as CDR bytes, packed per sample
+    into a template serialised once (see :class:`ImuCdr`); ``ok`` False if the layout check fails."""
 
     _V = (1.0e-300, 2.0e-300, 3.0e-300, 4.0e-300)     # sentinels that locate the arrays
     _E = (5.0e-300, 6.0e-300, 7.0e-300, 8.0e-300)
@@ -156,24 +241,9 @@ class RotorStateCdr:
                 self.ok = False
 
     def pack(self, t_ns: int, velocity: Sequence[float], effort: Sequence[float]) -> bytes:
-        sec, nsec = divmod(int(t_ns), _NS)
+        sec, nsec = divmod(int(t_ns), NS_PER_S)
         return b''.join((self._head, _STAMP.pack(sec, nsec), self._mid, _VEC4.pack(*velocity), self._tail,
                          _VEC4.pack(*effort), self._end))
-
-
-def make_rotor_state() -> JointState:
-    msg = JointState()
-    msg.name = list(ROTOR_NAMES)
-    return msg
-
-
-def fill_rotor_state(msg: JointState, t_ns: int, speed: Sequence[float],
-                     thrust: Sequence[float]) -> JointState:
-    """rotors/state: velocity = rotor speed [rad/s], effort = actual thrust [N]."""
-    stamp_from_ns(t_ns, msg.header.stamp)
-    msg.velocity = [float(v) for v in speed]
-    msg.effort = [float(v) for v in thrust]
-    return msg
 
 
 _ROTOR_NAME_LIST = list(ROTOR_NAMES)
@@ -210,3 +280,31 @@ def thrust_from_joint_state(msg: JointState) -> np.ndarray:
     if names == list(ROTOR_NAMES):
         return effort
     return np.array([effort[names.index(n)] for n in ROTOR_NAMES])
+
+
+# ----- geometry_msgs --------------------------------------------------------------------------
+def make_vector3_stamped(frame_id: str) -> Vector3Stamped:
+    msg = Vector3Stamped()
+    msg.header.frame_id = frame_id
+    return msg
+
+
+def fill_vector3(msg: Vector3Stamped, stamp: Time, v: Sequence[float]) -> Vector3Stamped:
+    msg.header.stamp = stamp
+    vec = msg.vector
+    vec.x, vec.y, vec.z = (float(x) for x in v)
+    return msg
+
+
+def make_quaternion_stamped(frame_id: str) -> QuaternionStamped:
+    msg = QuaternionStamped()
+    msg.header.frame_id = frame_id
+    return msg
+
+
+def fill_quaternion_wxyz(msg: QuaternionStamped, stamp: Time,
+                         q_wxyz: Sequence[float]) -> QuaternionStamped:
+    """A ``wxyz`` quaternion into a QuaternionStamped (stored ``xyzw``)."""
+    msg.header.stamp = stamp
+    quat_msg_from_wxyz(q_wxyz, msg.quaternion)
+    return msg

@@ -1,0 +1,69 @@
+"""The one ``main()`` of every node: parameters checked first, one-line errors, clean shutdown.
+
+Jazzy's form (``rclpy.init(args=...)`` then spin in ``try``, destroy in ``finally``, Ctrl-C and an
+external shutdown are a normal end, ``rclpy.try_shutdown()`` last), plus what the rig needs: the
+``--params-file`` files are checked before rcl reads them (:func:`quad_ftc_common.params.check_command_line`),
+and every start-up problem (bad file, bad or unknown parameter, failed handshake) is one line
+``<exe>: error: ...`` on stderr and exit code 2.
+"""
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+
+from quad_ftc_common.params import ParamError, ParamsFileError, check_command_line
+
+EXIT_STARTUP_ERROR = 2
+
+
+class StartupError(RuntimeError):
+    """A parameter or the start-up handshake failed; the message is one line for the user."""
+
+
+def _error(exe: str, exc: BaseException) -> None:
+    text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    print(f'{exe}: error: {text}', file=sys.stderr, flush=True)
+
+
+def run_node(exe: str, node_name: str, make_node: Callable[[], object],
+             spin: Callable[[object, object], int | None], args=None) -> int:
+    """Run one node: ``make_node()`` builds it (after ``rclpy.init``), ``spin(node, executor)`` drives
+    it (a SingleThreadedExecutor holding the node) and may return an exit code. Returns the exit code.
+    """
+    import rclpy
+    from rclpy.exceptions import ParameterException
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    argv = sys.argv if args is None else args
+    try:
+        check_command_line(argv, node_name)
+        rclpy.init(args=args)
+    except (ParamsFileError, RuntimeError) as exc:   # RCLError is a RuntimeError
+        _error(exe, exc)
+        return EXIT_STARTUP_ERROR
+    node = None
+    code = 0
+    try:
+        node = make_node()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        code = spin(node, executor) or 0
+    except (StartupError, ParamError, ParameterException) as exc:
+        _error(exe, exc)
+        code = EXIT_STARTUP_ERROR
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def freeze_startup_objects() -> None:
+    """Move what start-up allocated (rclpy, numpy, messages: a few 100 k objects) to the permanent GC
+    generation before a node's loop: a full collection would otherwise scan all of it inside the loop
+    (a stall on the IMU -> command path); the loop's few short-lived objects are still collected."""
+    import gc
+    gc.collect()
+    gc.freeze()

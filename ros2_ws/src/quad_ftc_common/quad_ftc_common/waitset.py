@@ -1,0 +1,48 @@
+"""The lockstep fast path: wait on one subscription and take its messages without an executor.
+
+``executor.spin_once`` costs about ten times more Python per call than a message needs, even when
+idle: it rebuilds a wait set over every entity of every node and wraps each callback in a Task. The
+hot loop of a lockstep node waits for one subscription only, so :class:`SubscriptionWaiter` uses
+rclpy's own wait-set binding (the calls the executor makes: ``_rclpy.WaitSet``, ``take_message``).
+The callback is the subscription's own, so a message taken here or by the executor is handled the
+same way. The plant, the controller and the bench's transport floor all go through this class.
+"""
+from __future__ import annotations
+
+
+class SubscriptionWaiter:
+    """Wait for messages of one subscription and run its callback on each. ``available`` is False
+    when the binding is not there (the caller then spins its executor instead)."""
+
+    def __init__(self, context, subscription):
+        self.sub = subscription
+        try:
+            from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+            with context.handle:
+                self._ws = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, context.handle)
+            self.available = True
+        except Exception:  # noqa: BLE001 - any binding mismatch means: fall back to the executor
+            self._ws = None
+            self.available = False
+
+    def wait_and_take(self, timeout_ns: int) -> bool:
+        """Wait up to ``timeout_ns`` for a message; run the callback on it. True if one came."""
+        sub = self.sub
+        ws = self._ws
+        with sub.handle:
+            ws.clear_entities()
+            ws.add_subscription(sub.handle)
+            ws.wait(timeout_ns)
+            if not ws.get_ready_entities('subscription'):
+                return False
+            taken = sub.handle.take_message(sub.msg_type, sub.raw)
+        if taken is None:
+            return False
+        sub.callback(taken[0])
+        return True
+
+
+def waiter_for(node, subscription) -> SubscriptionWaiter | None:
+    """A waiter on ``subscription`` of ``node``, or None when the binding is unavailable."""
+    waiter = SubscriptionWaiter(node.context, subscription)
+    return waiter if waiter.available else None

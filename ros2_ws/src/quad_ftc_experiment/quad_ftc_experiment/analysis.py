@@ -1,0 +1,516 @@
+"""Analyse recorded runs: the paper's Table 1 and Figs. 3-14 from rosbag2 bags.
+
+Usage::
+
+    scripts/analyze_bag.py BAG [BAG ...] [--out DIR] [--band 1.0] [--horizon 10]
+
+``BAG`` is a bag directory (``<run>/<controller>/bag``), a ``.mcap`` file, or a run directory
+holding ``<controller>/bag`` sub-directories. Writes into ``DIR`` (default: the common run
+directory of the bags, else ``./analysis``):
+
+* ``report.md``: Table 1 for each controller beside the paper's numbers, with the fault times read
+  from the bag's ``fault/schedule`` and the metric definitions; recording statistics;
+* ``metrics.json``: the same numbers, machine-readable;
+* ``fig_<controller>_<what>.png`` for Figs. 3-10 (and 11-14 for SMC) and
+  ``fig_overlay_<what>.png`` SMC-vs-IIFC overlays.
+
+The attitude error is the controller's ``control/attitude_error`` (e_q of eq. 12); without it, the
+IMU attitude against q_d = [1, 0, 0, 0] (the paper's Section 4 reference).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from quad_ftc_experiment import metrics as M
+from quad_ftc_experiment.bag_io import Run, load_run
+
+CONTROLLER_LABEL = {'iifc': 'IIFC, proposed', 'smc': 'standard SMC'}
+COLORS = {'iifc': 'tab:blue', 'smc': 'tab:red', 'iifc-rig': 'tab:cyan', 'smc-rig': 'tab:orange',
+          'iifc-rig_commanded': 'tab:purple'}
+
+
+def _base(key: str) -> str:
+    """Controller of a run key: ``iifc`` for ``iifc`` and for ``iifc-rig`` (a scenario variant)."""
+    return key.split('-', 1)[0]
+
+
+def _label(key: str) -> str:
+    base, _, variant = key.partition('-')
+    label = CONTROLLER_LABEL.get(base, base)
+    return f'{label} [{variant}]' if variant else label
+
+
+def _color(key: str, default=None):
+    return COLORS.get(key, COLORS.get(_base(key), default))
+
+
+# -- finding bags ----------------------------------------------------------------------------------
+def find_bags(paths) -> list[Path]:
+    """Expand run directories into their ``<controller>/bag`` bags; keep bag dirs and files."""
+    out = []
+    for p in map(Path, paths):
+        if p.is_file() or (p / 'metadata.yaml').exists() or any(p.glob('*.mcap')):
+            out.append(p)
+            continue
+        subs = sorted(q.parent for q in p.glob('*/bag/*.mcap')) or \
+            sorted(q.parent for q in p.glob('*/*/bag/*.mcap')) or \
+            sorted(q.parent for q in p.glob('*/*.mcap'))
+        if not subs:
+            raise FileNotFoundError(f'{p}: not a bag and no <controller>/bag inside')
+        out.extend(subs)
+    return out
+
+
+def _variant_of(bag: Path) -> str | None:
+    """``rig`` for ``<run>/rig/<controller>/bag`` (a scenario with variants), else None."""
+    b = bag if bag.is_dir() else bag.parent
+    if b.name == 'bag' and b.parent.name in CONTROLLER_LABEL and (b.parent.parent.parent / 'summary.json').exists():
+        return b.parent.parent.name
+    return None
+
+
+def default_out(bags: list[Path]) -> Path:
+    runs = set()
+    for b in bags:
+        b = b if b.is_dir() else b.parent
+        runs.add(b.parent.parent if b.name == 'bag' else b.parent)
+    return runs.pop() if len(runs) == 1 else Path('analysis')
+
+
+# -- per-run analysis ------------------------------------------------------------------------------
+def attitude_error(run: Run):
+    """(t, e_q_wxyz, source) of the attitude error."""
+    ae = run.attitude_error
+    if len(ae):
+        return ae.t, ae.e_q_wxyz, 'control/attitude_error (e_q, eq. 12)'
+    imu = run.imu
+    if len(imu):
+        return imu.t, imu.q_wxyz, 'imu attitude vs q_d = [1, 0, 0, 0]'
+    return np.zeros(0), np.zeros((0, 4)), 'none'
+
+
+def previous_value(t_src, v_src, t_query):
+    """Sample-and-hold lookup of v_src(t_src) at t_query (nan before the first sample)."""
+    t_src = np.asarray(t_src)
+    v_src = np.asarray(v_src, dtype=float)
+    if len(t_src) == 0:
+        return np.full((len(t_query),) + v_src.shape[1:], np.nan)
+    idx = np.searchsorted(t_src, t_query, side='right') - 1
+    out = v_src[np.clip(idx, 0, None)].copy()
+    out[idx < 0] = np.nan
+    return out
+
+
+def true_lambda(run: Run, t):
+    """True lambda (N, 4) at t: the recorded fault/lambda, else from the schedule."""
+    fl = run.fault_lambda
+    if len(fl):
+        return previous_value(fl.t, fl.lam, t)
+    out = np.ones((len(t), 4))
+    for e in run.fault_entries:  # LOE step entries only (others leave lambda at 1)
+        if e.get('pattern') == 'loe':
+            out[np.asarray(t) >= float(e['start']), int(e['rotor']) - 1] = float(e['lambda'])
+    return out
+
+
+def analyze_run(run: Run, band: float, horizon: float) -> dict:
+    t, eq, source = attitude_error(run)
+    euler = M.euler_zyx_deg(eq) if len(t) else np.zeros((0, 3))
+    angle = M.quat_error_angle_deg(eq) if len(t) else np.zeros(0)
+    faults = run.fault_times
+    rows = M.table1(t, euler, angle, faults, band=band, horizon=horizon) if len(t) and faults \
+        else []
+    meta = run.metadata or {}
+    custom = meta.get('custom_data') or {}
+    res = {
+        'bag': str(run.path),
+        'controller': run.controller,
+        'complete_bag': run.complete,
+        'attitude_error_source': source,
+        'fault_schedule': json.loads(run.fault_schedule) if run.fault_schedule else None,
+        'fault_times': faults,
+        'duration_s': float(t[-1] - t[0]) if len(t) > 1 else 0.0,
+        't_start_s': float(t[0]) if len(t) else None,
+        't_end_s': float(t[-1]) if len(t) else None,
+        'message_counts': dict(sorted(run.counts.items())),
+        'recorder_sequence_gaps': custom.get('quad_ftc.sequence_gaps'),
+        'table1': [r.to_dict() for r in rows],
+        'max_error_angle_deg': float(np.nanmax(angle)) if len(angle) else None,
+        'diagnostics_last': run.diagnostics,
+    }
+    res['coverage'], res['warnings'] = coverage(run)
+    res['_arrays'] = {'t': t, 'eq': eq, 'euler': euler, 'angle': angle, 'rows': rows}
+    return res
+
+
+# Topics published once per control step in lockstep: a complete recording has them all over the
+# same span of stamps (the controller's answer carries the IMU stamp).
+PER_STEP = ('imu', 'rotors/thrust_cmd', 'control/attitude_error')
+
+
+def coverage(run: Run) -> tuple[dict, list[str]]:
+    """Per decoded topic: count and first/last stamp; warnings when the per-step topics disagree
+    (a tail or head the recorder did not receive, e.g. a node that exited before its reliable
+    writer delivered)."""
+    cov = {name: {'count': len(s), 'first_s': float(s.t[0]), 'last_s': float(s.t[-1])}
+           for name, s in sorted(run.series.items()) if len(s)}
+    warns = []
+    present = [n for n in PER_STEP if n in cov]
+    if len(present) > 1:
+        last = {n: cov[n]['last_s'] for n in present}
+        first = {n: cov[n]['first_s'] for n in present}
+        if max(last.values()) - min(last.values()) > 1e-9:
+            warns.append('per-step topics end at different stamps (incomplete tail): ' +
+                         ', '.join(f'{n} {v:.4f} s' for n, v in last.items()))
+        if max(first.values()) - min(first.values()) > 1e-9:
+            warns.append('per-step topics start at different stamps (incomplete head): ' +
+                         ', '.join(f'{n} {v:.4f} s' for n, v in first.items()))
+        counts = {n: cov[n]['count'] for n in present}
+        if len(set(counts.values())) > 1:
+            warns.append('per-step topics have different counts: ' +
+                         ', '.join(f'{n} {v}' for n, v in counts.items()))
+    gaps = ((run.metadata or {}).get('custom_data') or {}).get('quad_ftc.sequence_gaps')
+    if gaps:
+        try:
+            import ast
+            bad = {k: v for k, v in ast.literal_eval(gaps).items() if v}
+        except (ValueError, SyntaxError):
+            bad = {}
+        if bad:
+            warns.append(f'recorder saw publisher sequence gaps (dropped messages): {bad}')
+    if not run.complete:
+        warns.append('bag has no summary/metadata (recorder killed): read up to its last '
+                     'complete chunk')
+    return cov, warns
+
+
+# -- figures ---------------------------------------------------------------------------------------
+def _plt():
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _mark_faults(ax, faults, label=True):
+    for k, tf in enumerate(faults):
+        ax.axvline(tf, color='0.4', ls='--', lw=0.9,
+                   label='fault' if (label and k == 0) else None)
+
+
+def _panels(plt, n, title, height=1.7):
+    fig, axes = plt.subplots(n, 1, sharex=True, figsize=(8.0, 0.9 + height * n), squeeze=False)
+    axes = axes[:, 0]
+    fig.suptitle(title, fontsize=11)
+    return fig, axes
+
+
+def _save(fig, path: Path, plt) -> str:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path.name
+
+
+def figures_for_run(run: Run, res: dict, out: Path) -> dict[str, str]:
+    plt = _plt()
+    c = run.controller or 'run'
+    label = _label(c)
+    faults = res['fault_times']
+    a = res['_arrays']
+    figs: dict[str, str] = {}
+    smc = _base(c) == 'smc'
+
+    def multi(key, fignum, title, t, data, names, ylabels, extra=None):
+        if len(t) == 0:
+            return
+        fig, axes = _panels(plt, len(names), f'Fig. {fignum} ({label}): {title}')
+        for i, ax in enumerate(axes):
+            ax.plot(t, data[:, i], lw=0.8, color=_color(c, 'k'), label=names[i])
+            if extra is not None:
+                extra(ax, i)
+            _mark_faults(ax, faults)
+            ax.set_ylabel(ylabels[i])
+            ax.grid(True, alpha=0.3)
+            ax.legend(loc='upper right', fontsize=7)
+        axes[-1].set_xlabel('t [s]')
+        figs[key] = _save(fig, out / f'fig_{c}_{key}.png', plt)
+
+    multi('attitude_euler', '11' if smc else '3', 'attitude error in Euler angles (ZYX)',
+          a['t'], a['euler'], ['roll φ', 'pitch θ', 'yaw ψ'], ['φ [deg]', 'θ [deg]', 'ψ [deg]'])
+    multi('attitude_quaternion', '12' if smc else '4', 'attitude error quaternion e_q',
+          a['t'], a['eq'], ['e0', 'ev1', 'ev2', 'ev3'], ['e0 [-]', 'ev1 [-]', 'ev2 [-]', 'ev3 [-]'])
+    ot = run.omega_tilde
+    if len(ot):
+        multi('omega_tilde', '5', 'angular velocity error ω̃ (eq. 15)', ot.t, ot.omega_tilde,
+              ['ω̃1', 'ω̃2', 'ω̃3'], ['ω̃1 [rad/s]', 'ω̃2 [rad/s]', 'ω̃3 [rad/s]'])
+    rs, cmd = run.rotors, run.thrust_cmd
+    if len(rs) or len(cmd):
+        src = rs if len(rs) else cmd
+        data = rs.thrust if len(rs) else cmd.thrust
+
+        def with_cmd(ax, i):
+            if len(cmd) and len(rs):
+                ax.plot(cmd.t, cmd.thrust[:, i], lw=0.6, color='0.55', alpha=0.8,
+                        label=f'f{i + 1} commanded')
+        multi('rotor_thrusts', '13' if smc else '6',
+              'rotor thrusts (actual after lag, limits and fault; grey: commanded)',
+              src.t, data, [f'f{i} actual' if len(rs) else f'f{i} commanded' for i in range(1, 5)],
+              [f'f{i} [N]' for i in range(1, 5)], extra=with_cmd)
+    if len(rs):
+        multi('rotor_speeds', '14' if smc else '7', 'rotor speeds', rs.t, rs.speed,
+              [f'n{i}' for i in range(1, 5)], [f'n{i} [rad/s]' for i in range(1, 5)])
+    eo = run.e_omega
+    if len(eo) and not smc:
+        multi('e_omega', '8', 'observer estimation error e_ω = ω̂ - ω', eo.t, eo.e_omega,
+              ['e_ω1', 'e_ω2', 'e_ω3'], ['e_ω1 [rad/s]', 'e_ω2 [rad/s]', 'e_ω3 [rad/s]'])
+    lh = run.lambda_hat
+    if len(lh) and not smc:
+        lam = true_lambda(run, lh.t)
+
+        def with_truth(ax, i):
+            ax.plot(lh.t, lam[:, i], lw=1.0, color='k', ls=':', label=f'λ{i + 1} true')
+        multi('lambda_hat', '9', 'fault estimate λ̂ against the true λ', lh.t, lh.lambda_hat,
+              [f'λ̂{i}' for i in range(1, 5)], [f'λ{i} [-]' for i in range(1, 5)],
+              extra=with_truth)
+        sc = run.scaling
+        if len(sc):
+            r = previous_value(sc.t, sc.r, lh.t)
+            z = (lh.lambda_hat - lam) / r[:, None]
+            multi('z', '10', 'off-the-manifold variables z = (λ̂ - λ) / r', lh.t, z,
+                  [f'z{i}' for i in range(1, 5)], [f'z{i} [-]' for i in range(1, 5)])
+    return figs
+
+
+def overlay_figures(results: dict, runs: dict, out: Path) -> dict[str, str]:
+    plt = _plt()
+    figs = {}
+    ctrls = [c for c in ('iifc', 'smc') if c in results] or list(results)
+    if len(ctrls) < 2:
+        return figs
+    faults = sorted({tf for c in ctrls for tf in results[c]['fault_times']})
+
+    def overlay(key, title, getter, names, ylabels):
+        fig, axes = _panels(plt, len(names), f'SMC vs IIFC: {title}')
+        any_data = False
+        for c in ctrls:
+            got = getter(c)
+            if got is None:
+                continue
+            t, data = got
+            if len(t) == 0:
+                continue
+            any_data = True
+            for i, ax in enumerate(axes):
+                ax.plot(t, data[:, i] if data.ndim > 1 else data, lw=0.8,
+                        color=_color(c), label=_label(c))
+        if not any_data:
+            plt.close(fig)
+            return
+        for i, ax in enumerate(axes):
+            _mark_faults(ax, faults)
+            ax.set_ylabel(ylabels[i])
+            ax.grid(True, alpha=0.3)
+            ax.legend(loc='upper right', fontsize=7)
+        axes[-1].set_xlabel('t [s]')
+        figs[key] = _save(fig, out / f'fig_overlay_{key}.png', plt)
+
+    def arr(c):
+        return results[c]['_arrays']
+    overlay('attitude_euler', 'attitude error in Euler angles',
+            lambda c: (arr(c)['t'], arr(c)['euler']), ['roll', 'pitch', 'yaw'],
+            ['φ [deg]', 'θ [deg]', 'ψ [deg]'])
+    overlay('error_angle', 'attitude error angle 2 acos|e0|',
+            lambda c: (arr(c)['t'], arr(c)['angle']), ['angle'], ['angle [deg]'])
+    overlay('omega_tilde', 'angular velocity error ω̃',
+            lambda c: (runs[c].omega_tilde.t, runs[c].omega_tilde.omega_tilde)
+            if len(runs[c].omega_tilde) else None, ['ω̃1', 'ω̃2', 'ω̃3'],
+            ['ω̃1 [rad/s]', 'ω̃2 [rad/s]', 'ω̃3 [rad/s]'])
+    overlay('rotor_thrusts', 'actual rotor thrusts',
+            lambda c: (runs[c].rotors.t, runs[c].rotors.thrust) if len(runs[c].rotors) else None,
+            ['f1', 'f2', 'f3', 'f4'], [f'f{i} [N]' for i in range(1, 5)])
+    overlay('rotor_speeds', 'rotor speeds',
+            lambda c: (runs[c].rotors.t, runs[c].rotors.speed) if len(runs[c].rotors) else None,
+            ['n1', 'n2', 'n3', 'n4'], [f'n{i} [rad/s]' for i in range(1, 5)])
+    return figs
+
+
+# -- report ----------------------------------------------------------------------------------------
+def _f(x, spec: str) -> str:
+    """Format a number of metrics.json ('inf', None for nan) for the report."""
+    if isinstance(x, (int, float)) and not (isinstance(x, float) and math.isnan(x)):
+        return format(x, spec) + '°'
+    return 'n/a' if x is None else str(x)
+
+
+def _paper_text(c, row_name):
+    p = M.PAPER_TABLE1.get(_base(c), {})
+    return p[row_name][2] if row_name in p else '–'
+
+
+def write_report(results: dict, figs: dict, out: Path, band: float, horizon: float) -> Path:
+    ctrls = list(results)
+    lines = ['# Table 1 reproduction: attitude control under actuator faults', '']
+    for c in ctrls:
+        r = results[c]
+        lines.append(f"- **{_label(c)}**: `{r['bag']}`; "
+                     f"faults at {', '.join(f'{x:g} s' for x in r['fault_times']) or 'none'} "
+                     f"(from `fault/schedule`); data {r['t_start_s']}–{r['t_end_s']} s; "
+                     f"error from {r['attitude_error_source']}"
+                     + ('' if r['complete_bag'] else '; **bag incomplete (recorder killed)**'))
+    lines += ['', '## Table 1', '']
+    header = ['Row']
+    for c in ctrls:
+        header += [f'{_label(c)}: this run', f'{_label(c)}: paper']
+    lines.append('| ' + ' | '.join(header) + ' |')
+    lines.append('|' + '---|' * len(header))
+    names = []
+    for c in ctrls:
+        for row in results[c]['table1']:
+            if row['name'] not in names:
+                names.append(row['name'])
+    for name in names:
+        cells = [name]
+        for c in ctrls:
+            row = next((x for x in results[c]['table1'] if x['name'] == name), None)
+            cells += [row['text'] if row else '–', _paper_text(c, name)]
+        lines.append('| ' + ' | '.join(cells) + ' |')
+    lines += ['', '### Details per fault', '']
+    for c in ctrls:
+        lines.append(f'**{_label(c)}**')
+        lines.append('')
+        for row in results[c]['table1']:
+            d = row['detail']
+            w = row['window']
+            if 'MAX' in row['name']:
+                lines.append(f"- {row['name']} in [{w[0]:g}, {w[1]:g}) s: "
+                             f"roll {_f(d['roll'], '.2f')}, pitch {_f(d['pitch'], '.2f')}, "
+                             f"yaw {_f(d['yaw'], '.2f')}, error angle {_f(d['angle'], '.2f')}")
+            elif 'Regulating' in row['name']:
+                until = d['until_next_fault']
+                until = (f'{until:.2f} s' if isinstance(until, (int, float))
+                         else 'not settled' if until == 'inf' else str(until))
+                lines.append(f"- {row['name']}: {row['text']} (band {band:g}° on the error angle, "
+                             f"horizon {horizon:g} s); without the horizon, until the next fault "
+                             f"or end of data: {until}")
+            else:
+                lines.append(f"- {row['name']} over [{w[0]:g}, {w[1]:g}] s: "
+                             f"roll {_f(d['roll'], '.4f')}, pitch {_f(d['pitch'], '.4f')}, "
+                             f"yaw {_f(d['yaw'], '.4f')}, error angle {_f(d['angle'], '.4f')}")
+        lines.append('')
+    lines += ['### Definitions', '',
+              '- Error angle = 2 acos(|e0|) of the attitude error quaternion; Euler angles = '
+              'roll/pitch/yaw (ZYX) of the same rotation.',
+              '- MAX offset = max over the window [fault, next fault or end of data) of the largest '
+              'of |roll|, |pitch|, |yaw| (the error angle is in the details).',
+              f'- Regulating time = time after the fault from which the error angle stays within '
+              f'{band:g}° (interpolated), searched within {horizon:g} s (the paper reports '
+              f'">10 s"); ">{horizon:g} s" if not settled by then.',
+              '- RMS = the largest of the roll, pitch and yaw root-mean-square errors over '
+              '[fault + 5 s, fault + 35 s] (cut at the next fault / end of data): the paper\'s '
+              '85–115 s and 130–160 s for its faults at 80 s and 125 s, derived the same way for '
+              'any scenario. The RMS of the error angle is in the details.',
+              '- The paper gives no formulas for these rows; these are ours, applied identically '
+              'to both controllers.', '']
+    lines += ['## Recording', '']
+    for c in ctrls:
+        r = results[c]
+        counts = ', '.join(f'{k} {v}' for k, v in r['message_counts'].items())
+        lines.append(f"- {_label(c)}: {sum(r['message_counts'].values())} "
+                     f"messages ({counts}); recorder sequence gaps: "
+                     f"{r['recorder_sequence_gaps'] or 'not recorded'}")
+        for wmsg in r['warnings']:
+            lines.append(f'  - **warning**: {wmsg}')
+    lines += ['', '## Figures', '']
+    for key, names in figs.items():
+        for what, fname in names.items():
+            lines.append(f'### {key}: {what}')
+            lines.append('')
+            lines.append(f'![{key} {what}]({fname})')
+            lines.append('')
+    path = out / 'report.md'
+    path.write_text('\n'.join(lines) + '\n')
+    return path
+
+
+def analyze(bag_paths, out: Path | None = None, band: float = M.DEFAULT_BAND,
+            horizon: float = M.DEFAULT_HORIZON, figures: bool = True) -> dict:
+    """Analyse bags; write report.md, metrics.json and figures into ``out``. Returns the results
+    (JSON-able dict, keyed by controller)."""
+    bags = find_bags(bag_paths)
+    out = Path(out) if out is not None else default_out(bags)
+    out.mkdir(parents=True, exist_ok=True)
+    runs, results = {}, {}
+    for b in bags:
+        run = load_run(b)
+        key = run.controller or Path(b).parent.name or 'run'
+        variant = _variant_of(Path(b))
+        if variant:
+            key = f'{key}-{variant}'
+        base, k = key, 2
+        while key in results:
+            key, k = f'{base}_{k}', k + 1
+        run.controller = key if variant else (run.controller or key)
+        runs[key] = run
+        results[key] = analyze_run(run, band, horizon)
+    figs = {}
+    if figures:
+        for key, run in runs.items():
+            figs[key] = figures_for_run(run, results[key], out)
+        ov = overlay_figures(results, runs, out)
+        if ov:
+            figs['overlay'] = ov
+    report = write_report(results, figs, out, band, horizon)
+    clean = {k: {kk: vv for kk, vv in v.items() if kk != '_arrays'} for k, v in results.items()}
+    doc = {'runs': clean, 'figures': figs,
+           'paper_table1': {c: {n: {'value': M._json_number(v[0]), 'unit': v[1], 'text': v[2]}
+                                for n, v in rows.items()} for c, rows in M.PAPER_TABLE1.items()},
+           'definitions': {'band_deg': band, 'horizon_s': horizon,
+                           'rms_offsets_s': list(M.RMS_OFFSETS)}}
+    (out / 'metrics.json').write_text(json.dumps(doc, indent=2, default=_json_default) + '\n')
+    return {'out': str(out), 'report': str(report), 'runs': clean, 'figures': figs}
+
+
+def _json_default(x):
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, float) and (math.isinf(x) or math.isnan(x)):
+        return str(x)
+    return str(x)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog='analyze_bag.py', description=__doc__.split('\n\n')[0])
+    ap.add_argument('bags', nargs='+', help='bag dirs, .mcap files or run dirs')
+    ap.add_argument('--out', type=Path, default=None, help='output directory')
+    ap.add_argument('--band', type=float, default=M.DEFAULT_BAND, help='regulating band [deg]')
+    ap.add_argument('--horizon', type=float, default=M.DEFAULT_HORIZON,
+                    help='regulating-time horizon [s]')
+    ap.add_argument('--no-figures', action='store_true')
+    args = ap.parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        res = analyze(args.bags, args.out, args.band, args.horizon, figures=not args.no_figures)
+    except FileNotFoundError as exc:
+        print(f'analyze_bag: error: {exc}', file=sys.stderr)
+        return 2
+    for c, r in res['runs'].items():
+        print(f"analyze_bag: {c}: " + '; '.join(f"{row['name']} {row['text']}"
+                                               for row in r['table1']))
+        for wmsg in r['warnings']:
+            print(f'analyze_bag: {c}: warning: {wmsg}')
+    print(f"analyze_bag: wrote {res['report']}, metrics.json and "
+          f"{sum(len(v) for v in res['figures'].values())} figures to {res['out']}")
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,359 @@
+"""Benchmarks of the rig: ``scripts/bench.py [--quick] [--out bench.json]``.
+
+(a) paper scenario (170 s, eq. (63), 1 kHz plant, 500 Hz control, the ideal profile) in lockstep,
+    the three nodes as separate processes started by the launcher: wall time and real-time factor
+    (RTF), per controller. (a1) is the plumbing alone (``--no-record``: plant, controller,
+    injector); (a2) the same with the recorder writing every topic, as ``run_experiment.py``
+    does by default (a shorter run: the cost per step is stationary, so its RTF is that of the
+    full run); (a3) as (a1) with plant and controller SCHED_FIFO (``--rt-priority 10``: other
+    processes on the machine no longer preempt the round trip; 40 s);
+(b) real-time mode at 500 Hz control, 60 s per controller (with the recorder, as run_experiment
+    runs it; plant and controller SCHED_FIFO when permitted): achieved plant, IMU and control
+    rates, control-period jitter (command inter-arrival at the plant minus 2 ms, and the plant's
+    wake-up lateness), IMU-to-command latency (IMU stamp -> the command's reception by the
+    plant), missed control deadlines, final attitude error;
+(c) headless run of the same scenario through the same cores (no ROS): RTF;
+(d) controller step compute time per call (smc, iifc);
+(e) floor: one-way latency of an rclpy ping-pong between two processes (through the executor,
+    and through a wait set as the lockstep nodes take their messages);
+(f) the platform's own scheduling floor: a compiled SCHED_FIFO 1 kHz loop (bench/cyclictest.c of this package,
+    built with the machine's cc; skipped, and said so, without one), wake-up lateness over 60 s: what
+    it shows late, no node can be on time for (the real-time target's floor).
+Prints the machine (CPU, cores, load, hypervisor steal time per part), a markdown table, writes
+bench.json. Speed is measured here, never in a test.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from quad_ftc_common.quaternion import error_angle_deg
+from quad_ftc_common.status import read_status
+from quad_ftc_experiment import paths
+
+EQ63 = [{'rotor': 3, 'pattern': 'loe', 'start': 80.0, 'lambda': 0.9},
+        {'rotor': 2, 'pattern': 'loe', 'start': 125.0, 'lambda': 0.8}]
+
+
+def cpu_ticks() -> tuple[int, int]:
+    """(steal, total) jiffies of /proc/stat, to report the hypervisor's steal time of a part."""
+    try:
+        with open('/proc/stat') as f:
+            v = [int(x) for x in f.readline().split()[1:9]]
+        return v[7], sum(v)
+    except (OSError, ValueError, IndexError):
+        return 0, 0
+
+
+def machine() -> dict:
+    model = 'unknown'
+    try:
+        for line in open('/proc/cpuinfo'):
+            if line.startswith('model name'):
+                model = line.split(':', 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {'cpu': model, 'cores': os.cpu_count(), 'python': platform.python_version(),
+            'kernel': platform.release(), 'load_at_start': list(os.getloadavg())}
+
+
+def pct(values, q) -> float:
+    return float(np.percentile(np.asarray(values), q))
+
+
+def bench_headless(duration: float) -> dict:
+    from quad_ftc_control.controller import AttitudeController, ControllerParams
+    from quad_ftc_fault.faults import FaultSchedule
+    from quad_ftc_sim.closed_loop import run_closed_loop
+    from quad_ftc_sim.plant import Plant, PlantParams
+    out = {}
+    for name in ('iifc', 'smc'):
+        plant = Plant(PlantParams(), FaultSchedule.from_entries(EQ63))
+        ctrl = AttitudeController(ControllerParams.from_mapping({'controller': name}))
+        t0 = time.perf_counter()
+        run_closed_loop(plant, ctrl, duration, 500.0, record_every=10)
+        wall = time.perf_counter() - t0
+        out[name] = {'sim_s': duration, 'wall_s': wall, 'rtf': duration / wall}
+    return out
+
+
+def bench_controller_step(n: int) -> dict:
+    from quad_ftc_control.controller import AttitudeController, ControllerParams
+    rng = np.random.default_rng(0)
+    out = {}
+    for name in ('smc', 'iifc'):
+        ctrl = AttitudeController(ControllerParams.from_mapping({'controller': name}))
+        times = []
+        for k in range(n):
+            q = np.array([1.0, *(0.01 * rng.standard_normal(3))])
+            q /= np.linalg.norm(q)
+            w = 0.05 * rng.standard_normal(3)
+            t0 = time.perf_counter()
+            ctrl.update(k * 0.002, q, w)
+            times.append((time.perf_counter() - t0) * 1e6)
+        times = times[100:]
+        out[name] = {'calls': len(times), 'p50_us': pct(times, 50), 'p99_us': pct(times, 99)}
+    return out
+
+
+def bench_pingpong(n: int, mode: str = 'executor') -> dict:
+    from quad_ftc_experiment import domains
+    domain = domains.allocate(*domains.SWEEP_RANGE)
+    script = [sys.executable, '-m', 'quad_ftc_experiment.pingpong']
+    child_env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    pong = subprocess.Popen([*script, 'pong', mode], env=child_env, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        res = subprocess.run([*script, 'ping', str(n), mode], env=child_env, capture_output=True,
+                             text=True, timeout=120, start_new_session=True)
+        lat = json.loads(res.stdout.strip().splitlines()[-1])['one_way_us']
+    finally:
+        _kill_group(pong)
+        domains.release(domain)
+    return {'mode': mode, 'samples': len(lat), 'p50_us': pct(lat, 50), 'p99_us': pct(lat, 99),
+            'max_us': max(lat)}
+
+
+def bench_cyclictest(seconds: float, tmp: Path) -> dict:
+    """Part (f): build and run the package's bench/cyclictest.c (1 ms period); its JSON line."""
+    src = paths.share('quad_ftc_experiment') / 'bench' / 'cyclictest.c'
+    exe = tmp / 'cyclictest'
+    cc = os.environ.get('CC', 'cc')
+    try:
+        subprocess.run([cc, '-O2', '-o', str(exe), str(src)], check=True, capture_output=True, timeout=60)
+    except (OSError, subprocess.CalledProcessError, subprocess.TimeoutExpired) as exc:
+        return {'skipped': f'no C compiler ({cc}): {exc}'}
+    res = subprocess.run([str(exe), f'{seconds:g}', '1000000'], capture_output=True, text=True,
+                         timeout=seconds + 30)
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    for sig, wait in ((2, 5.0), (15, 3.0), (9, 3.0)):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            break
+        try:
+            proc.wait(timeout=wait)
+            break
+        except subprocess.TimeoutExpired:
+            continue
+
+
+# ----- (a), (b): the launcher --------------------------------------------------------------
+def paper_scenario(tmp: Path) -> Path:
+    """The paper scenario (scenarios/paper.yaml) on its own profile, the ideal one: the file
+    without its profile ``variants`` (those run the rig profile too)."""
+    import yaml
+    doc = yaml.safe_load((paths.scenarios_dir() / 'paper.yaml').read_text())
+    doc.pop('variants', None)
+    path = tmp / 'paper_bench.yaml'
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def run_launcher(scenario: Path, out: Path, duration: float, extra: list) -> dict:
+    """``run_experiment SCENARIO --duration D --out OUT --no-report EXTRA``; per-controller numbers
+    from each plant's status file (the plant's own wall time and RTF of the stepping loop)."""
+    cmd = [str(paths.executable('quad_ftc_experiment', 'run_experiment')), str(scenario), '--duration',
+           f'{duration:g}', '--out', str(out), '--no-report', *extra]
+    s0 = cpu_ticks()
+    t0 = time.monotonic()
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=1200)
+    wall_total = time.monotonic() - t0
+    s1 = cpu_ticks()
+    if res.returncode != 0:
+        raise RuntimeError(f'{" ".join(cmd)} exited {res.returncode}:\n{res.stdout[-1500:]}\n{res.stderr[-1500:]}')
+    runs = {}
+    for path in sorted(out.glob('*/status/plant.json')):
+        ctl = path.parent.parent.name
+        st = read_status(path)
+        if st is None or st.get('phase') != 'done':
+            raise RuntimeError(f'{path}: the plant did not finish ({st})')
+        r = {'sim_s': st['t'], 'steps': st['steps'], 'wall_s': st['wall_s'],
+             'steps_per_s': round(st['steps_per_s']), 'rtf': st['rtf'],
+             'final_attitude_error_deg': error_angle_deg(st['q_wxyz'])}
+        us = st.get('lockstep_us_per_step')
+        if us:
+            r['wait_us_per_step'], r['plant_us_per_step'] = round(us['waiting']), round(us['in_plant'])
+        if 'realtime' in st:
+            r['realtime'] = st['realtime']
+        rec = out / ctl / 'logs' / 'recorder.log'
+        if rec.is_file():
+            lines = [ln for ln in rec.read_text().splitlines() if 'recorder: wrote' in ln]
+            r['recorder'] = lines[-1].strip() if lines else None
+        runs[ctl] = r
+    steal = 100.0 * (s1[0] - s0[0]) / max(1, s1[1] - s0[1])
+    return {'runs': runs, 'launcher_wall_s': wall_total, 'steal_pct': steal, 'load_after': list(os.getloadavg()),
+            'fifo': 'SCHED_FIFO priority' in res.stdout}
+
+
+def bench_lockstep(scenario: Path, tmp: Path, duration: float, record: bool, rt_priority: int = 0) -> dict:
+    extra = ['--controller', 'iifc,smc', '--rt-priority', str(rt_priority)] + ([] if record else ['--no-record'])
+    name = ('a2_recorded' if record else 'a1_plumbing') + (f'_fifo{rt_priority}' if rt_priority else '')
+    out = run_launcher(scenario, tmp / name, duration, extra)
+    out['recording'] = record
+    out['rt_priority'] = rt_priority
+    return out
+
+
+def bench_realtime(scenario: Path, tmp: Path, duration: float, record: bool) -> dict:
+    extra = ['--controller', 'iifc,smc', '--realtime'] + ([] if record else ['--no-record'])
+    out = run_launcher(scenario, tmp / 'b_realtime', duration, extra)
+    out['recording'] = record
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog='bench', description=__doc__.splitlines()[0])
+    ap.add_argument('--quick', action='store_true', help='shorter runs (for a smoke check)')
+    ap.add_argument('--out', default=str(paths.project_root() / 'bench.json'))
+    args = ap.parse_args(sys.argv[1:] if argv is None else argv)
+    duration = 20.0 if args.quick else 170.0
+    t_start = time.monotonic()
+    results = {'machine': machine(), 'quick': args.quick,
+               'command': 'scripts/bench.py' + (' --quick' if args.quick else '')}
+    m = results['machine']
+    print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, kernel {m['kernel']}, "
+          f"load average at start {m['load_at_start'][0]:.2f}", flush=True)
+
+    def part(key, label, fn, *a):
+        t0 = time.monotonic()
+        results[key] = fn(*a)
+        print(f'{label} done ({time.monotonic() - t0:.0f} s, {time.monotonic() - t_start:.0f} s in all)', flush=True)
+        Path(args.out).write_text(json.dumps(results, indent=2))
+
+    part('e_pingpong', '(e) executor ping-pong', bench_pingpong, 500 if args.quick else 3000, 'executor')
+    part('e_pingpong_waitset', '(e) wait-set ping-pong', bench_pingpong, 500 if args.quick else 3000, 'waitset')
+    part('d_controller_step', '(d)', bench_controller_step, 2000 if args.quick else 20000)
+    part('c_headless', '(c)', bench_headless, duration)
+    with tempfile.TemporaryDirectory(prefix='quad_ftc_bench-') as tmp:
+        tmp = Path(tmp)
+        scenario = paper_scenario(tmp)
+        part('a1_lockstep', '(a1) lockstep, no recorder', bench_lockstep, scenario, tmp, duration, False)
+        part('a2_lockstep_recorded', '(a2) lockstep with recorder', bench_lockstep, scenario, tmp,
+             10.0 if args.quick else 40.0, True)
+        part('a3_lockstep_fifo', '(a3) lockstep, no recorder, SCHED_FIFO', bench_lockstep, scenario, tmp,
+             10.0 if args.quick else 40.0, False, 10)
+        part('b_realtime', '(b) real time', bench_realtime, scenario, tmp, 5.0 if args.quick else 60.0, True)
+        part('f_cyclictest', '(f) platform floor, compiled FIFO loop', bench_cyclictest,
+             5.0 if args.quick else 60.0, tmp)
+    results['bench_wall_s'] = time.monotonic() - t_start
+    Path(args.out).write_text(json.dumps(results, indent=2))
+    print_table(results)
+    return 0
+
+
+def _pcts(d, unit='us', scale=1.0) -> str:
+    if not d:
+        return 'n/a'
+    return f"{d['p50'] * scale:.0f} / {d['p99'] * scale:.0f} / {d['max'] * scale:.0f} {unit}"
+
+
+def _missed_at(times) -> str:
+    """Where the missed deadlines were (plant time of the first few): one burst or spread out."""
+    if not times:
+        return ''
+    shown = ', '.join(f'{t:g}' for t in times[:6])
+    return f"; missed at t = {shown}{', ...' if len(times) > 6 else ''} s"
+
+
+def print_table(r: dict) -> None:
+    m = r['machine']
+    print(f"\nmachine: {m['cpu']}, {m['cores']} cores, load average at start {m['load_at_start'][0]:.2f}; "
+          f"bench {r.get('bench_wall_s', 0):.0f} s")
+    print('\n| part | measurement | value |\n|---|---|---|')
+    for key, label in (('a1_lockstep', '(a1) lockstep, 3 node processes'),
+                       ('a2_lockstep_recorded', '(a2) lockstep + recorder'),
+                       ('a3_lockstep_fifo', '(a3) lockstep, plant + controller SCHED_FIFO')):
+        a = r.get(key)
+        if not a:
+            continue
+        for ctl, x in a['runs'].items():
+            split = (f"; per step {x['wait_us_per_step']} us waiting + {x['plant_us_per_step']} us in the plant"
+                     if 'wait_us_per_step' in x else '')
+            print(f"| {label} | `{ctl}` {x['sim_s']:.0f} s sim | RTF {x['rtf']:.2f} ({x['wall_s']:.1f} s wall, "
+                  f"{x['steps_per_s']} steps/s{split}) |")
+        print(f"| {label} | steal time, launcher wall (incl. start/stop) | {a['steal_pct']:.1f} %, "
+              f"{a['launcher_wall_s']:.0f} s |")
+    b = r.get('b_realtime')
+    if b:
+        for ctl, x in b['runs'].items():
+            s = x.get('realtime') or {}
+            hz = f"{s.get('plant_rate_hz', 0):.1f} / {s.get('imu_rate_hz', 0):.1f} / {s.get('control_rate_hz') or 0:.1f} Hz"
+            print(f"| (b) real time `{ctl}` {x['sim_s']:.0f} s | plant / IMU / control rate | {hz} |")
+            print(f"| (b) real time `{ctl}` | control-period jitter p50 / p99 / max (command inter-arrival - 2 ms) | "
+                  f"{_pcts(s.get('command_period_jitter_us'))} |")
+            print(f"| (b) real time `{ctl}` | plant wake-up lateness p50 / p99 / max | {_pcts(s.get('tick_lateness_us'))} |")
+            at = s.get('max_latency_at_s')
+            print(f"| (b) real time `{ctl}` | IMU-to-command latency p50 / p99 / max | "
+                  f"{_pcts(s.get('imu_to_command_latency_us'))}" + (f" (max at t = {at:.3f} s)" if at is not None else '')
+                  + " |")
+            print(f"| (b) real time `{ctl}` | missed control deadlines / late ticks / final error | "
+                  f"{s.get('missed_deadlines')} of {s.get('steps')} / {s.get('late_ticks')} / "
+                  f"{x['final_attitude_error_deg']:.4f} deg" + _missed_at(s.get('missed_at_s')) + " |")
+        print(f"| (b) real time | SCHED_FIFO, recorder, steal time | {'yes' if b['fifo'] else 'no'}, "
+              f"{'yes' if b['recording'] else 'no'}, {b['steal_pct']:.1f} % |")
+    for name, c in r['c_headless'].items():
+        print(f"| (c) headless | `{name}` {c['sim_s']:.0f} s scenario | RTF {c['rtf']:.1f} ({c['wall_s']:.1f} s wall) |")
+    for name, d in r['d_controller_step'].items():
+        print(f"| (d) controller step | `{name}` p50 / p99 | {d['p50_us']:.1f} / {d['p99_us']:.1f} us |")
+    for key in ('e_pingpong', 'e_pingpong_waitset'):
+        e = r.get(key)
+        if e:
+            print(f"| (e) rclpy ping-pong, 2 processes ({e['mode']}) | one-way latency p50 / p99 / max | "
+                  f"{e['p50_us']:.0f} / {e['p99_us']:.0f} / {e['max_us']:.0f} us |")
+    f = r.get('f_cyclictest')
+    if f and 'skipped' in f:
+        print(f"| (f) platform floor | compiled FIFO loop | skipped: {f['skipped']} |")
+    elif f:
+        print(f"| (f) platform floor, compiled 1 kHz loop {f['seconds']:g} s (FIFO {'yes' if f['fifo'] else 'no'}) | "
+              f"wake-up lateness p50 / p99 / max | {f['p50_us']:.0f} / {f['p99_us']:.0f} / {f['max_us']:.0f} us |")
+        print(f"| (f) platform floor | wake-ups later than 0.5 / 1 / 2 ms | {f['over_500us']} / {f['over_1ms']} / "
+              f"{f['over_2ms']} of {f['wakeups']} |")
+    for row in floor_ratios(r):
+        print(row)
+
+
+def floor_ratios(r: dict) -> list[str]:
+    """Table rows that read (a) and (b) against the floor (e): a lockstep step is two hops (IMU out,
+    command back) plus the Python on the path, so 2 ms / (2 x one-way p50) is the RTF this transport
+    allows with no computation at all; a real-time command is one hop after the IMU one."""
+    e = r.get('e_pingpong_waitset')
+    if not e or not e.get('p50_us'):
+        return []
+    hop = e['p50_us']
+    period_us = 2000.0
+    rows = [f"| floor (e) | RTF bound of two wait-set hops per 2 ms step, no computation | "
+            f"{period_us / (2 * hop):.2f} |"]
+    a = r.get('a1_lockstep')
+    for ctl, x in ((a or {}).get('runs') or {}).items():
+        step_us = period_us / x['rtf'] if x.get('rtf') else float('nan')
+        rows.append(f"| floor (e) | (a1) `{ctl}` step time / two hops | {step_us:.0f} us / {2 * hop:.0f} us = "
+                    f"{step_us / (2 * hop):.2f} |")
+    b = r.get('b_realtime')
+    for ctl, x in ((b or {}).get('runs') or {}).items():
+        lat = (x.get('realtime') or {}).get('imu_to_command_latency_us')
+        if lat:
+            rows.append(f"| floor (e) | (b) `{ctl}` IMU-to-command latency p50 / p99 over a two-hop round trip | "
+                        f"{lat['p50'] / (2 * hop):.2f} / {lat['p99'] / (2 * hop):.2f} |")
+    c = r.get('c_headless') or {}
+    for ctl, x in ((a or {}).get('runs') or {}).items():
+        if ctl in c and x.get('rtf'):
+            rows.append(f"| ratio | (c) headless RTF / (a1) lockstep RTF, `{ctl}` | {c[ctl]['rtf'] / x['rtf']:.1f} |")
+    return rows
+
+
+if __name__ == '__main__':
+    sys.exit(main())

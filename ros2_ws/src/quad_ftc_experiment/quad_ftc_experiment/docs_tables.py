@@ -1,0 +1,105 @@
+"""The reference tables of docs/interfaces.md, generated from the code (the one source):
+``python -m quad_ftc_experiment.docs_tables [--write docs/interfaces.md]`` prints them (or rewrites the
+marked blocks of the file); tests/test_packaging.py checks the docs.
+
+* the topic table: :func:`quad_ftc_common.topics.markdown_table`;
+* one parameter table per node: every field of the node's parameter dataclasses, its default, and the
+  comment of its line in the source (units and meaning are written there, once).
+"""
+from __future__ import annotations
+
+import inspect
+import re
+
+from quad_ftc_common.params import defaults
+from quad_ftc_common.topics import markdown_table
+from quad_ftc_experiment.scenario import NODE_NAMES, parameter_classes
+
+_FIELD = re.compile(r'^\s+(\w+)\s*:[^=]*=.*?#\s?(.*)$')
+_MORE = re.compile(r'^\s+#\s?(.*)$')
+
+
+def field_comments(cls) -> dict[str, str]:
+    """``{field: its source comment}`` (a comment-only line right after a field continues it)."""
+    out: dict[str, str] = {}
+    last = None
+    for line in inspect.getsource(cls).splitlines():
+        m = _FIELD.match(line)
+        if m:
+            last = m.group(1)
+            out[last] = m.group(2).strip()
+            continue
+        m = _MORE.match(line)
+        if m and last is not None and out.get(last) is not None and not line.strip().startswith('# ---'):
+            out[last] += ' ' + m.group(1).strip()
+            continue
+        last = None
+    return out
+
+
+def _default_text(value) -> str:
+    if isinstance(value, str):
+        return f"`'{value}'`"
+    if isinstance(value, tuple):
+        return '`[' + ', '.join(repr(v) for v in value) + ']`'
+    return f'`{value!r}`'
+
+
+def parameter_table(node: str) -> str:
+    lines = ['| parameter | default | meaning |', '|---|---|---|']
+    for cls in parameter_classes(node):
+        comments = field_comments(cls)
+        for name, value in defaults(cls).items():
+            text = comments.get(name, '').replace('|', '\\|')
+            lines.append(f'| `{name}` | {_default_text(value)} | {text} ({cls.__name__}) |')
+    return '\n'.join(lines) + '\n'
+
+
+def blocks() -> dict[str, str]:
+    """``{marker name: table}`` of every generated block of docs/interfaces.md."""
+    out = {'topic table': markdown_table()}
+    for node in NODE_NAMES:
+        out[f'{node} parameters'] = parameter_table(node)
+    return out
+
+
+def markers(name: str) -> tuple[str, str]:
+    return f'<!-- {name}: begin -->\n', f'<!-- {name}: end -->'
+
+
+def stale_blocks(text: str) -> list[str]:
+    """Names of the generated blocks of ``text`` that differ from the code (or are missing)."""
+    out = []
+    for name, table in blocks().items():
+        begin, end = markers(name)
+        if begin not in text or end not in text or text.split(begin, 1)[1].split(end, 1)[0] != table:
+            out.append(name)
+    return out
+
+
+def rewrite(text: str) -> str:
+    for name, table in blocks().items():
+        begin, end = markers(name)
+        i, j = text.index(begin) + len(begin), text.index(end)
+        text = text[:i] + table + text[j:]
+    return text
+
+
+def main(argv=None) -> int:
+    import argparse
+    import sys
+    from pathlib import Path
+    ap = argparse.ArgumentParser(prog='docs_tables', description=__doc__.splitlines()[0])
+    ap.add_argument('--write', type=Path, help='rewrite the marked blocks of this file')
+    args = ap.parse_args(sys.argv[1:] if argv is None else argv)
+    if args.write:
+        args.write.write_text(rewrite(args.write.read_text()))
+        return 0
+    for name, table in blocks().items():
+        begin, end = markers(name)
+        print(f'{begin}{table}{end}\n')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,495 @@
+"""Experiment launcher: ``scripts/run_experiment.py SCENARIO [options]`` (``ros2 run quad_ftc_experiment
+run_experiment``); this module does the work.
+
+For each controller (and variant) of the scenario it starts, as separate processes exactly as
+``ros2 run`` would (the executables ``lib/<pkg>/<exe>`` found through the ament index):
+
+* the recorder (``quad_ftc_experiment recorder``), which writes ``<run>/bag`` and stores the run's
+  configuration (scenario, every node's effective parameters, seed, code version) in the bag;
+* ``injector_node``, ``controller_node`` with ``use_sim_time:=true``, and ``plant_node``, which owns
+  ``/clock``; each with one params file holding every parameter it declares
+  (:func:`quad_ftc_experiment.scenario.effective_parameters`, also in ``<run>/params/``);
+
+each in its own process group, on a ROS domain of its own (:mod:`quad_ftc_experiment.domains`) with
+localhost-only discovery. It follows the plant's status file (``<run>/status/plant.json``,
+:mod:`quad_ftc_common.status`) for progress and the end of the run, shows progress on one line, and
+stops everything when the plant is done: the recorder first (the others' reliable writers still
+deliver to it), SIGINT to each process group, SIGTERM then SIGKILL after a grace period, every child
+reaped. If a node dies first, the run stops, the node is named with its last output lines and the
+exit code is 1. A Table 1 summary (from the bag) follows each run, the report is written at the end.
+Scenario files: :mod:`quad_ftc_experiment.scenario`.
+"""
+from __future__ import annotations
+
+import argparse
+import collections
+import datetime as _dt
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from quad_ftc_common.quaternion import angle_between_deg
+from quad_ftc_common.status import read_status
+from quad_ftc_experiment import domains, fastdds_profile, paths
+from quad_ftc_experiment.scenario import (CONTROLLERS, NODES, ScenarioError, effective_parameters,
+                                          load_scenario, scenario_variants, variant_controllers,
+                                          write_params_file)
+
+GRACE_INT = 10.0    # s after SIGINT (the recorder closes its bag) before SIGTERM
+GRACE_TERM = 3.0    # s after SIGTERM before SIGKILL
+STATUS_POLL_S = 0.1
+
+
+try:  # loaded before any fork: the child only makes one foreign call (see _die_with_parent)
+    import ctypes
+    _LIBC = ctypes.CDLL(None, use_errno=True)
+except OSError:  # pragma: no cover - not Linux/glibc
+    _LIBC = None
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: get SIGTERM if the launcher dies, even by SIGKILL (Linux).
+
+    Every node and the recorder shut down cleanly on SIGTERM, so a killed launcher leaves no
+    orphan behind either (the process groups are otherwise detached from it).
+    """
+    if _LIBC is not None:
+        _LIBC.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+
+
+class LaunchError(RuntimeError):
+    """The run failed; the message names what and is printed as is."""
+
+
+# ----- processes ------------------------------------------------------------------------------
+@dataclass
+class Child:
+    name: str
+    cmd: list
+    log_path: Path
+    proc: subprocess.Popen | None = None
+    tail: collections.deque = field(default_factory=lambda: collections.deque(maxlen=30))
+    reader: threading.Thread | None = None
+    rt_priority: int = 0     # > 0: SCHED_FIFO at this priority (real-time runs, plant and controller)
+
+    def start(self, env: dict, cwd: Path) -> None:
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        prio = self.rt_priority
+
+        def preexec():
+            _die_with_parent()
+            if prio > 0:
+                try:   # inherited by every thread the node starts (DDS threads included)
+                    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+                except (OSError, AttributeError):
+                    pass   # not permitted: normal scheduling; the launcher reports it
+        self.proc = subprocess.Popen(self.cmd, env=env, cwd=cwd, stdin=subprocess.DEVNULL,
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                     bufsize=1, start_new_session=True, errors='replace',
+                                     preexec_fn=preexec)
+        self.reader = threading.Thread(target=self._read, daemon=True)
+        self.reader.start()
+
+    def _read(self) -> None:
+        """The child's output into its log file; the last lines kept to name a failure."""
+        with open(self.log_path, 'w') as log:
+            for line in self.proc.stdout:
+                log.write(line)
+                log.flush()
+                self.tail.append(line.rstrip('\n'))
+
+    def signal_group(self, sig: int) -> None:
+        if self.proc is None:
+            return
+        try:
+            os.killpg(self.proc.pid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+    def group_alive(self) -> bool:
+        if self.proc is None:
+            return False
+        try:
+            os.killpg(self.proc.pid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            return True
+        # the leader may be a zombie until reaped; reap it and look again
+        if self.proc.poll() is not None:
+            try:
+                os.killpg(self.proc.pid, 0)
+            except ProcessLookupError:
+                return False
+        return True
+
+
+def stop_all(children: list[Child], grace_int: float = GRACE_INT,
+             grace_term: float = GRACE_TERM) -> dict[str, str]:
+    """SIGINT every process group, then SIGTERM, then SIGKILL; reap every child.
+
+    Returns ``{name: how it ended}``, e.g. ``'exit 0, 0.4 s after SIGINT'`` or ``'SIGKILL'``.
+    """
+    live = [c for c in children if c.proc is not None]
+    t0 = time.monotonic()
+    sent = {c.name: None for c in live}
+    ended: dict[str, str] = {}
+    for c in live:
+        if c.proc.poll() is None or c.group_alive():
+            c.signal_group(signal.SIGINT)
+            sent[c.name] = 'SIGINT'
+        else:
+            ended[c.name] = f'exit {c.proc.returncode} (before stop)'
+
+    def note_exits():
+        for c in live:
+            if c.name not in ended and c.proc.poll() is not None and not c.group_alive():
+                ended[c.name] = f'exit {c.proc.returncode}, {time.monotonic() - t0:.1f} s after {sent[c.name]}'
+
+    for sig, grace in ((signal.SIGTERM, grace_int), (signal.SIGKILL, grace_term)):
+        deadline = time.monotonic() + grace
+        while time.monotonic() < deadline and any(c.group_alive() for c in live):
+            note_exits()
+            time.sleep(0.05)
+        note_exits()
+        for c in live:
+            if c.group_alive():
+                c.signal_group(sig)
+                sent[c.name] = signal.Signals(sig).name
+    deadline = time.monotonic() + 5.0
+    for c in live:
+        try:
+            c.proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            c.signal_group(signal.SIGKILL)
+            c.proc.wait()
+        if c.reader is not None:
+            c.reader.join(timeout=2.0)
+    note_exits()
+    for c in live:
+        ended.setdefault(c.name, f'exit {c.proc.returncode} after {sent[c.name]}')
+    return ended
+
+
+# ----- one run --------------------------------------------------------------------------------
+@dataclass
+class RunResult:
+    controller: str
+    variant: str | None
+    out: Path
+    wall: float
+    status: dict             # the plant's final status (phase 'done')
+    bag: Path | None
+    recorder_lines: list
+
+    @property
+    def sim_time(self) -> float:
+        return float(self.status['t'])
+
+    @property
+    def rtf(self) -> float:
+        return float(self.status.get('rtf') or math.nan)
+
+    @property
+    def final_q_wxyz(self) -> list:
+        return list(self.status['q_wxyz'])
+
+
+class Progress:
+    """One status line: sim time, real-time factor, ETA (a line every few s when not a tty)."""
+
+    def __init__(self, label: str, duration: float, stream=sys.stdout):
+        self.label = label
+        self.duration = duration
+        self.stream = stream
+        self.tty = stream.isatty()
+        self.last_print = 0.0
+
+    def update(self, status: dict, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now - self.last_print < (0.2 if self.tty else 5.0):
+            return
+        self.last_print = now
+        t, wall = float(status.get('t', 0.0)), float(status.get('wall_s', 0.0))
+        rtf = t / wall if wall > 0 else 0.0
+        eta = (self.duration - t) / rtf if rtf > 0 and self.duration > 0 else math.nan
+        text = (f'[{self.label}] sim t = {t:7.2f} / {self.duration:g} s   RTF {rtf:5.2f}   '
+                f'ETA {eta:5.0f} s' if not math.isnan(eta) else f'[{self.label}] sim t = {t:7.2f} s')
+        self.stream.write(('\r' + text + '   ') if self.tty else text + '\n')
+        self.stream.flush()
+
+    def finish(self) -> None:
+        if self.tty:
+            self.stream.write('\n')
+            self.stream.flush()
+
+
+def run_info(scenario: dict, controller: str, params: dict, realtime: bool) -> dict:
+    """What a bag carries about its run: enough to reproduce it (docs/interfaces.md, "Bags")."""
+    return {'scenario': scenario['name'], 'scenario_file': scenario['path'], 'scenario_yaml': scenario['text'],
+            'variant': scenario.get('variant'), 'controller': controller,
+            'mode': 'realtime' if realtime else 'lockstep', 'seed': int(scenario['seed']),
+            'duration_s': float(scenario['duration']), 'parameters': params,
+            'code_version': paths.code_version()}
+
+
+def build_children(run_dir: Path, params: dict, realtime: bool, recording: bool,
+                   controller: str) -> list[Child]:
+    children = []
+    if recording:
+        rec = [str(paths.executable('quad_ftc_experiment', 'recorder')), '--output', str(run_dir / 'bag'),
+               '--controller', controller, '--mode', 'realtime' if realtime else 'lockstep',
+               '--run-info', str(run_dir / 'run_info.json'), '--ros-args', '-p', 'use_sim_time:=true']
+        children.append(Child('recorder', rec, run_dir / 'logs' / 'recorder.log'))
+    for name, pkg, exe in NODES:
+        pfile = write_params_file(run_dir / 'params' / f'{name}.yaml', name, params[name])
+        cmd = [str(paths.executable(pkg, exe)), '--ros-args', '--params-file', str(pfile)]
+        if name != 'plant':
+            cmd += ['-p', 'use_sim_time:=true']   # the plant owns /clock (in both time modes)
+        children.append(Child(name, cmd, run_dir / 'logs' / f'{name}.log'))
+    return children
+
+
+def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, record: bool,
+            domain_id: int, stream=sys.stdout, rt_priority: int = 0) -> RunResult:
+    recording = bool(record)
+    status_path = run_dir / 'status' / 'plant.json'
+    params = effective_parameters(scenario, controller, realtime, recording,
+                                  extra={'plant': {'status_file': str(status_path)}})
+    run_dir.mkdir(parents=True, exist_ok=True)
+    status_path.unlink(missing_ok=True)
+    (run_dir / 'run_info.json').write_text(json.dumps(run_info(scenario, controller, params, realtime), indent=1))
+    children = build_children(run_dir, params, realtime, recording, controller)
+    if rt_priority > 0:
+        for c in children:
+            if c.name in RT_NODES:
+                c.rt_priority = rt_priority
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['PYTHONUNBUFFERED'] = '1'
+    env.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
+    # The rig's Fast DDS writer profile (quick repair of a lost sample) for every child, unless the
+    # user configured a profile of their own (see fastdds_profile).
+    fastdds_profile.apply(env, path=run_dir / 'fastdds_profile.xml')
+    progress = Progress(controller if scenario.get('variant') is None else f'{scenario["variant"]}/{controller}',
+                        float(scenario['duration']), stream)
+    wall0 = time.monotonic()
+    done = None
+    plant = next(c for c in children if c.name == 'plant')
+    try:
+        for c in children:
+            c.start(env, paths.project_root())
+        rt = [c.name for c in children if c.rt_priority > 0]
+        if rt:
+            got = [c.name for c in children if c.rt_priority > 0 and _is_fifo(c.proc.pid)]
+            stream.write(f'run_experiment: SCHED_FIFO priority {rt_priority} for {", ".join(got) or "none"}'
+                         + ('' if got == rt else ' (not permitted: normal scheduling, expect jitter)') + '\n')
+        while done is None:
+            time.sleep(STATUS_POLL_S)
+            status = read_status(status_path)
+            if status is not None and status['phase'] == 'running' and status.get('t', 0.0) > 0.0:
+                progress.update(status)        # (t = 0: peers ready, not stepping yet)
+            elif status is not None and status['phase'] == 'done':
+                done = status
+                break
+            for c in children:
+                code = c.proc.poll()
+                if code is None:
+                    continue
+                status = read_status(status_path)
+                if c is plant and code == 0 and status is not None and status['phase'] == 'done':
+                    done = status          # exited right after writing it
+                    break
+                raise LaunchError(_death_message(c, code))
+        progress.update(done, force=True)
+        progress.finish()
+        try:                                   # let the plant exit by itself (it is done)
+            code = plant.proc.wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            code = None
+        if code not in (0, None):
+            raise LaunchError(_death_message(plant, code, f'exited with code {code} after done'))
+    finally:
+        failed = done is None
+        t_stop = time.monotonic()
+        ended = {}
+        rec = next((c for c in children if c.name == 'recorder'), None)
+        if rec is not None:
+            # the recorder first, while the other nodes still run, so their reliable writers deliver
+            # (and repair) what a lagging recorder has not received yet; then the rest. On a normal
+            # end the plant waited for its readers' acknowledgements before it was done; when a node
+            # died, the survivors' last messages still reach the bag
+            ended = stop_all([rec])
+        ended.update(stop_all([c for c in children if c.name not in ended]))
+        if failed:
+            progress.finish()
+        forced = {n: how for n, how in ended.items() if 'SIGTERM' in how or 'SIGKILL' in how}
+        if forced:
+            stream.write(f'run_experiment: warning: had to escalate to stop: {forced}\n')
+        (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
+        (run_dir / 'logs' / 'stop.json').write_text(json.dumps(
+            {'stop_wall_s': round(time.monotonic() - t_stop, 2), 'children': ended}, indent=2))
+    rec = next((c for c in children if c.name == 'recorder'), None)
+    if rec is not None and rec.proc.returncode not in (0, None):
+        raise LaunchError(_death_message(rec, rec.proc.returncode, 'failed while closing the bag'))
+    return RunResult(controller, scenario.get('variant'), run_dir, time.monotonic() - wall0, done,
+                     run_dir / 'bag' if recording else None, list(rec.tail) if rec is not None else [])
+
+
+RT_NODES = ('plant', 'controller')   # the real-time loop: SCHED_FIFO with --rt-priority
+RT_PRIORITY = 10                     # default in real-time runs (0 = off)
+
+
+def _is_fifo(pid: int) -> bool:
+    try:
+        return os.sched_getscheduler(pid) == os.SCHED_FIFO
+    except (OSError, AttributeError):
+        return False
+
+
+def _death_message(child: Child, code: int, what: str | None = None) -> str:
+    if child.reader is not None:
+        child.reader.join(timeout=1.0)
+    how = f'was killed by signal {-code}' if code < 0 else f'exited with code {code}'
+    lines = '\n'.join('    ' + ln for ln in list(child.tail)[-15:]) or '    (no output)'
+    return (f'node {child.name!r} {what or how} (pid {child.proc.pid}); last output lines '
+            f'({child.log_path}):\n{lines}')
+
+
+# ----- summary --------------------------------------------------------------------------------
+def summarize(result: RunResult, scenario: dict, stream=sys.stdout) -> dict:
+    q_d = (scenario['nodes'].get('controller') or {}).get('q_desired_wxyz', [1.0, 0.0, 0.0, 0.0])
+    out = {'controller': result.controller, 'variant': result.variant, 'sim_time_s': result.sim_time,
+           'wall_s': round(result.wall, 2), 'rtf': result.rtf,
+           'final_attitude_error_deg': angle_between_deg(result.final_q_wxyz, q_d)}
+    w = stream.write
+    w(f'--- {result.controller}: {result.sim_time:g} s of sim time in {result.wall:.1f} s wall '
+      f'(stepping RTF {result.rtf:.2f}); final attitude error {out["final_attitude_error_deg"]:.4f} deg\n')
+    if result.bag is None:
+        w('    (no bag recorded: metrics from the plant only)\n')
+        return out
+    counts = [ln.strip() for ln in result.recorder_lines if 'recorder:' in ln and 'wrote' in ln]
+    if counts:
+        w(f'    {counts[-1]}\n')
+    try:
+        from quad_ftc_experiment import metrics
+        from quad_ftc_experiment.bag_io import load_run
+        run = load_run(result.bag)
+        err = run.attitude_error
+        if len(err) == 0:
+            w('    (bag has no control/attitude_error)\n')
+            return out
+        rows = metrics.table1_from_quat(err.t, err.e_q_wxyz, run.fault_times)
+    except Exception as exc:  # noqa: BLE001 - the summary must not hide a finished run
+        w(f'    (metrics failed: {type(exc).__name__}: {exc})\n')
+        return out
+    out['table1'] = [r.to_dict() for r in rows]
+    for r in rows:
+        w(f'    {r.name:<22s} {r.text}\n')
+    return out
+
+
+# ----- entry point ----------------------------------------------------------------------------
+def parse_args(argv):
+    ap = argparse.ArgumentParser(prog='run_experiment.py', description=__doc__.split('\n\n')[0])
+    ap.add_argument('scenario', help='scenario name in scenarios/ (e.g. paper, smoke) or a YAML path')
+    ap.add_argument('--controller', help='comma-separated controllers (default: the scenario\'s)')
+    ap.add_argument('--out', help='output directory (default runs/<scenario>-<YYYYmmdd-HHMMSS>)')
+    ap.add_argument('--realtime', action='store_true', help='wall-clock mode instead of lockstep')
+    ap.add_argument('--rt-priority', type=int, default=None, metavar='N',
+                    help=f'run plant and controller SCHED_FIFO at priority N, as a real-time executive '
+                         f'would (default: {RT_PRIORITY} with --realtime, 0 = normal scheduling in '
+                         f'lockstep; needs root or CAP_SYS_NICE, else a warning). In lockstep it only '
+                         f'makes the run faster on a loaded machine; the flight is the same.')
+    ap.add_argument('--seed', type=int, help='plant noise seed (overrides the scenario)')
+    ap.add_argument('--duration', type=float, help='sim time [s] (overrides the scenario)')
+    ap.add_argument('--no-record', action='store_true', help='do not start the recorder')
+    ap.add_argument('--no-report', action='store_true', help='do not write the report at the end')
+    return ap.parse_args(argv)
+
+
+class _Terminated(Exception):
+    pass
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
+
+
+def write_report(out: Path) -> int:
+    """Table 1 beside the paper, metrics.json and the figures in ``OUT/report``
+    (:mod:`quad_ftc_experiment.analysis`). A failed analysis fails the run (the bags stay)."""
+    from quad_ftc_experiment import analysis
+    print(f'run_experiment: analysing the bags -> {out / "report"}', flush=True)
+    code = analysis.main([str(out), '--out', str(out / 'report')])
+    if code != 0:
+        print(f'run_experiment: error: the analysis exited {code}', file=sys.stderr, flush=True)
+        return 1
+    return 0
+
+
+def main(argv=None) -> int:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        scenario = load_scenario(args.scenario)
+    except ScenarioError as exc:
+        print(f'run_experiment: error: {exc}', file=sys.stderr)
+        return 2
+    if args.seed is not None:
+        scenario['seed'] = args.seed
+    if args.duration is not None:
+        scenario['duration'] = args.duration
+    controllers = args.controller.split(',') if args.controller else list(scenario['controllers'])
+    bad = [c for c in controllers if c not in CONTROLLERS]
+    if bad:
+        print(f'run_experiment: error: unknown controller(s) {bad}; accepted: {", ".join(CONTROLLERS)}',
+              file=sys.stderr)
+        return 2
+    stamp = _dt.datetime.now().strftime('%Y%m%d-%H%M%S')
+    out = Path(args.out) if args.out else paths.runs_dir() / f'{scenario["name"]}-{stamp}'
+    out.mkdir(parents=True, exist_ok=True)
+    record = scenario['record'] and not args.no_record
+    try:
+        domain = domains.launcher_domain()
+    except domains.DomainError as exc:
+        print(f'run_experiment: error: {exc}', file=sys.stderr)
+        return 2
+    mode = 'realtime' if args.realtime else 'lockstep'
+    print(f'run_experiment: scenario {scenario["name"]} ({scenario["duration"]:g} s, {mode}, seed '
+          f'{scenario["seed"]}), controllers {", ".join(controllers)}, ROS_DOMAIN_ID={domain}', flush=True)
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    rt_priority = args.rt_priority if args.rt_priority is not None else (RT_PRIORITY if args.realtime else 0)
+    summaries = []
+    code = 0
+    try:
+        for variant, sc in scenario_variants(scenario):
+            if args.seed is not None:
+                sc['seed'] = args.seed
+            for ctl in variant_controllers(sc, controllers, from_command_line=bool(args.controller)):
+                if variant is not None:
+                    print(f'run_experiment: variant {variant}: {ctl}', flush=True)
+                result = run_one(sc, ctl, out / variant / ctl if variant else out / ctl, args.realtime,
+                                 record, domain, rt_priority=rt_priority)
+                summaries.append(summarize(result, sc))
+                sys.stdout.flush()
+    except (LaunchError, ScenarioError) as exc:
+        print(f'\nrun_experiment: error: {exc}', file=sys.stderr, flush=True)
+        code = 1
+    except (KeyboardInterrupt, _Terminated):
+        print('\nrun_experiment: interrupted; all nodes stopped', file=sys.stderr, flush=True)
+        code = 130
+    (out / 'summary.json').write_text(json.dumps({'scenario': scenario['name'], 'mode': mode,
+                                                  'runs': summaries}, indent=2, default=str))
+    if code == 0 and record and not args.no_report:
+        code = write_report(out)
+    print(f'run_experiment: output in {out}', flush=True)
+    return code

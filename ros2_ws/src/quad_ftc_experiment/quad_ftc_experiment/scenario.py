@@ -1,0 +1,303 @@
+"""Scenario files and the complete, effective parameters of every node of a run.
+
+A scenario (``scenarios/<name>.yaml``) describes an experiment by files, not code::
+
+    description: text
+    duration: 170.0            # sim time [s]
+    seed: 0                    # plant noise seed
+    controllers: [iifc, smc]   # one run per controller
+    record: true               # run the recorder
+    fault_schedule:            # quad_ftc_fault schedule (faults.py format), or
+      faults: [...]
+    # fault_schedule_file: path relative to the scenario file
+    params_files:              # profiles per node, applied in order: a name in the package's
+      plant: [plant_rig.yaml]  #   installed config/ or a path relative to the scenario
+      controller: [controller_rig.yaml]
+    nodes:                     # per-node parameter overrides (ros__parameters), applied last
+      plant: {...}
+      controller: {...}
+      injector: {...}
+    variants:                  # optional: named variants (e.g. plant profiles) of the scenario,
+      rig: {seed: 1, params_files: {...}, nodes: {...}, controllers: [...]}
+
+:func:`effective_parameters` resolves, for one run, every declared parameter of every node: the
+node's defaults (its parameter dataclasses), then its profile files, then the scenario's overrides and
+what the launcher sets (duration, seed, time mode, ...). The launcher gives each node exactly that one
+complete file, the bag stores it, and an offline re-run or a headless case builds its cores from it
+(:func:`core_parameters`): one configuration, whoever flies it.
+"""
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import yaml
+
+from quad_ftc_common.params import as_mapping, defaults, fill_dataclass, params_for_node
+from quad_ftc_experiment import paths
+
+NODES = (  # (name, package, executable); started in this order (the plant last)
+    ('injector', 'quad_ftc_fault', 'injector_node'),
+    ('controller', 'quad_ftc_control', 'controller_node'),
+    ('plant', 'quad_ftc_sim', 'plant_node'),
+)
+NODE_NAMES = tuple(n for n, _, _ in NODES)
+PACKAGE_OF = {n: pkg for n, pkg, _ in NODES}
+CONTROLLERS = ('iifc', 'smc')
+SCENARIO_KEYS = {'description', 'duration', 'seed', 'controllers', 'record', 'fault_schedule',
+                 'fault_schedule_file', 'nodes', 'params_files', 'startup_timeout', 'variants'}
+# A variant replaces these keys of the scenario for its runs; its ``controllers`` narrows the
+# scenario's list (a variant that only makes sense for one controller).
+VARIANT_KEYS = {'description', 'seed', 'params_files', 'nodes', 'controllers'}
+CLOCK_RATE = 100.0   # /clock rate [Hz] the launcher asks of the plant (see run_overrides)
+
+
+class ScenarioError(ValueError):
+    """A scenario file is invalid; the message (one line) names the file and what is wrong."""
+
+
+def parameter_classes(node: str) -> tuple:
+    """The parameter dataclasses a node declares (its parameters are exactly their fields)."""
+    if node == 'plant':
+        from quad_ftc_sim.plant import PlantParams
+        from quad_ftc_sim.protocol import PlantNodeSettings
+        return (PlantNodeSettings, PlantParams)
+    if node == 'controller':
+        from quad_ftc_control.controller import ControllerParams
+        from quad_ftc_control.supervisor import ControllerNodeSettings
+        return (ControllerParams, ControllerNodeSettings)
+    if node == 'injector':
+        from quad_ftc_fault.faults import InjectorSettings
+        return (InjectorSettings,)
+    raise KeyError(f'unknown node {node!r}; known: {", ".join(NODE_NAMES)}')
+
+
+def node_defaults(node: str) -> dict:
+    """Every parameter of ``node`` with its default, as ROS params YAML values (lists, not tuples)."""
+    out: dict = {}
+    for cls in parameter_classes(node):
+        out.update({k: list(v) if isinstance(v, tuple) else v for k, v in defaults(cls).items()})
+    return out
+
+
+# ----- files ------------------------------------------------------------------------------------
+def scenario_path(name_or_path: str) -> Path:
+    p = Path(name_or_path)
+    if p.suffix in ('.yaml', '.yml') or p.exists():
+        if not p.is_file():
+            raise ScenarioError(f'scenario file {p} does not exist')
+        return p.resolve()
+    folder = paths.scenarios_dir()
+    cand = folder / f'{name_or_path}.yaml'
+    if not cand.is_file():
+        known = sorted(x.stem for x in folder.glob('*.yaml'))
+        raise ScenarioError(f'unknown scenario {name_or_path!r}; known: {", ".join(known)} (or give a path)')
+    return cand
+
+
+def _resolve_params_files(path: Path, params_files) -> dict:
+    """``{node: [file, ...]}`` with each name resolved to an absolute path (the scenario's folder, then
+    the package's installed ``config/``)."""
+    if not isinstance(params_files, dict) or set(params_files) - set(NODE_NAMES):
+        raise ScenarioError(f'{path}: params_files must map plant/controller/injector to lists of files')
+    resolved = {}
+    for node, files in params_files.items():
+        files = [files] if isinstance(files, str) else list(files or [])
+        out = []
+        for f in files:
+            cands = [Path(f) if Path(f).is_absolute() else path.parent / f]
+            try:
+                cands.append(paths.share(PACKAGE_OF[node]) / 'config' / f)
+            except (LookupError, ValueError):   # package not installed: only the scenario's folder
+                pass
+            hit = next((c for c in cands if c.is_file()), None)
+            if hit is None:
+                raise ScenarioError(f'{path}: params file {f!r} for {node} not found (looked in '
+                                    f'{", ".join(str(c.parent) for c in cands)})')
+            out.append(str(hit.resolve()))
+        resolved[node] = out
+    return resolved
+
+
+def load_scenario(name_or_path: str) -> dict:
+    """Read and check a scenario YAML; returns it with defaults filled in and files resolved."""
+    path = scenario_path(name_or_path)
+    try:
+        text = path.read_text()
+        doc = yaml.safe_load(text) or {}
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f'{path}: invalid YAML: {str(exc).splitlines()[0]}') from None
+    if not isinstance(doc, dict):
+        raise ScenarioError(f'{path}: expected a mapping at the top level')
+    unknown = sorted(set(doc) - SCENARIO_KEYS)
+    if unknown:
+        raise ScenarioError(f'{path}: unknown key(s) {unknown}; accepted: {sorted(SCENARIO_KEYS)}')
+    doc.setdefault('duration', 10.0)
+    doc.setdefault('seed', 0)
+    doc.setdefault('controllers', list(CONTROLLERS))
+    doc.setdefault('record', True)
+    doc.setdefault('nodes', {})
+    doc.setdefault('startup_timeout', 60.0)
+    if not isinstance(doc['nodes'], dict) or set(doc['nodes']) - set(NODE_NAMES):
+        raise ScenarioError(f'{path}: nodes must map plant/controller/injector to parameter overrides')
+    bad = [c for c in doc['controllers'] if c not in CONTROLLERS]
+    if bad:
+        raise ScenarioError(f'{path}: unknown controller(s) {bad}; accepted: {", ".join(CONTROLLERS)}')
+    doc['params_files'] = _resolve_params_files(path, doc.get('params_files', {}))
+    variants = doc.get('variants')
+    if variants is not None:
+        if not isinstance(variants, dict) or not variants:
+            raise ScenarioError(f'{path}: variants must map names to {{params_files, nodes, seed, description}}')
+        for vname, v in variants.items():
+            v = {} if v is None else v
+            if not isinstance(v, dict) or set(v) - VARIANT_KEYS:
+                raise ScenarioError(f'{path}: variant {vname!r}: accepted keys {sorted(VARIANT_KEYS)}')
+            if 'nodes' in v and (not isinstance(v['nodes'], dict) or set(v['nodes']) - set(NODE_NAMES)):
+                raise ScenarioError(f'{path}: variant {vname!r}: nodes must map plant/controller/injector')
+            if 'controllers' in v and (not isinstance(v['controllers'], list) or not v['controllers']
+                                       or set(v['controllers']) - set(CONTROLLERS)):
+                raise ScenarioError(f'{path}: variant {vname!r}: controllers must be a non-empty list of '
+                                    f'iifc, smc; got {v["controllers"]!r}')
+            if 'params_files' in v:
+                v['params_files'] = _resolve_params_files(path, v['params_files'])
+            variants[vname] = v
+    if 'fault_schedule_file' in doc:
+        f = Path(doc['fault_schedule_file'])
+        doc['fault_schedule_file'] = str(f if f.is_absolute() else (path.parent / f).resolve())
+    doc['name'] = path.stem
+    doc['path'] = str(path)
+    doc['text'] = text
+    return doc
+
+
+def scenario_variants(scenario: dict) -> list[tuple[str | None, dict]]:
+    """``[(variant name, scenario for it)]``; ``[(None, scenario)]`` without variants. A variant's
+    ``params_files``, ``seed`` and ``controllers`` replace the scenario's, its ``nodes`` overrides are
+    merged per node."""
+    variants = scenario.get('variants')
+    if not variants:
+        return [(None, scenario)]
+    out = []
+    for name, v in variants.items():
+        sc = copy.deepcopy({k: val for k, val in scenario.items() if k != 'variants'})
+        if 'params_files' in v:
+            sc['params_files'] = copy.deepcopy(v['params_files'])
+        if 'seed' in v:
+            sc['seed'] = v['seed']
+        if 'controllers' in v:
+            sc['controllers'] = list(v['controllers'])
+            sc['variant_controllers'] = True
+        for node, over in (v.get('nodes') or {}).items():
+            sc['nodes'][node] = {**(sc['nodes'].get(node) or {}), **(over or {})}
+        sc['variant'] = name
+        out.append((name, sc))
+    return out
+
+
+def variant_controllers(sc: dict, controllers: list[str], from_command_line: bool) -> list[str]:
+    """Controllers to run on one variant: its own ``controllers`` if it has them (narrowed to those
+    asked for with ``--controller``), else the run's list (``--controller``'s, or the scenario's)."""
+    if not sc.get('variant_controllers'):
+        return list(controllers)
+    return [c for c in sc['controllers'] if not from_command_line or c in controllers]
+
+
+# ----- parameters -------------------------------------------------------------------------------
+def profile_parameters(scenario: dict, node: str) -> dict:
+    """What the node's profile files (``params_files``, in order) set for it."""
+    out: dict = {}
+    for f in scenario.get('params_files', {}).get(node, []):
+        try:
+            doc = yaml.safe_load(Path(f).read_text()) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise ScenarioError(f'params file {f}: {exc}') from None
+        out.update(params_for_node(doc, node))
+    return out
+
+
+def run_overrides(scenario: dict, controller: str, realtime: bool, recording: bool,
+                  profiles: dict) -> dict:
+    """``{node: overrides}`` of one run: the scenario's ``nodes`` plus what the launcher sets.
+
+    * plant ``clock_every``: ``/clock`` at about ``CLOCK_RATE`` (100 Hz), not every control step, unless
+      the scenario sets it. Nothing needs it faster (control, the bag's analysis and the equivalence use
+      the header stamps; the injector's 50 Hz truth timer and the 1 Hz diagnostics fire on it), and every
+      sim-time node wakes up for each tick.
+    * real time: the plant applies each command one control period after the sample it answers, so the
+      controller gets ``observer_regressor: actuator_model`` and one more ``actuator_delay_steps`` than
+      its profile has, unless the scenario sets ``observer_regressor`` itself.
+    """
+    nodes = scenario['nodes']
+
+    def value(node, name, default):
+        over = nodes.get(node) or {}
+        return over[name] if name in over else profiles[node].get(name, default)
+
+    plant = dict(nodes.get('plant') or {})
+    plant['duration'] = float(scenario['duration'])
+    plant['seed'] = int(scenario['seed'])
+    plant['time_mode'] = 'realtime' if realtime else 'lockstep'
+    plant['min_imu_subscribers'] = 2 if recording else 1
+    plant.setdefault('startup_timeout_s', float(scenario['startup_timeout']))
+    if 'clock_every' not in plant:
+        rate = float(value('plant', 'control_rate', node_defaults('plant')['control_rate']))
+        plant['clock_every'] = max(1, int(round(rate / CLOCK_RATE)))
+    ctl = dict(nodes.get('controller') or {})
+    ctl['controller'] = controller
+    if realtime and 'observer_regressor' not in ctl:
+        ctl['observer_regressor'] = 'actuator_model'
+        ctl['actuator_delay_steps'] = int(value('controller', 'actuator_delay_steps', 0)) + 1
+    inj = dict(nodes.get('injector') or {})
+    if 'fault_schedule' in scenario:
+        inj['schedule_yaml'] = yaml.safe_dump(scenario['fault_schedule'], sort_keys=False)
+    elif 'fault_schedule_file' in scenario:
+        inj['schedule_file'] = scenario['fault_schedule_file']
+    return {'injector': inj, 'controller': ctl, 'plant': plant}
+
+
+def effective_parameters(scenario: dict, controller: str, realtime: bool = False,
+                         recording: bool = True, extra: dict | None = None) -> dict:
+    """``{node: every parameter it declares}`` for one run (defaults, then profiles, then overrides,
+    then ``extra``: ``{node: {...}}`` the launcher adds, e.g. the plant's status file).
+
+    A key no parameter class declares is kept: the node rejects it by name at start-up.
+    """
+    profiles = {n: profile_parameters(scenario, n) for n in NODE_NAMES}
+    over = run_overrides(scenario, controller, realtime, recording, profiles)
+    out = {}
+    for n in NODE_NAMES:
+        out[n] = {**node_defaults(n), **profiles[n], **over[n], **((extra or {}).get(n) or {})}
+    return out
+
+
+def core_parameters(params: dict):
+    """``(PlantParams, ControllerParams, FaultSchedule)`` from effective parameters (as stored in a bag
+    or returned by :func:`effective_parameters`), for a headless flight of the same run."""
+    from quad_ftc_control.controller import ControllerParams
+    from quad_ftc_fault.faults import FaultSchedule
+    from quad_ftc_sim.plant import PlantParams
+
+    def pick(cls, node):
+        names = set(defaults(cls))
+        return cls.from_mapping({k: v for k, v in params[node].items() if k in names})
+
+    inj = params['injector']
+    if inj.get('schedule_yaml', '').strip():
+        schedule = FaultSchedule.from_yaml_text(inj['schedule_yaml'])
+    elif inj.get('schedule_file'):
+        schedule = FaultSchedule.from_file(inj['schedule_file'])
+    else:
+        schedule = FaultSchedule.from_file(str(paths.share('quad_ftc_fault') / 'config' / 'eq63_schedule.yaml'))
+    return pick(PlantParams, 'plant'), pick(ControllerParams, 'controller'), schedule
+
+
+def write_params_file(path: Path, node_name: str, params: dict) -> Path:
+    """A ROS params file ``{node_name: {ros__parameters: params}}``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump({node_name: {'ros__parameters': params}}, sort_keys=False))
+    return path
+
+
+__all__ = ['NODES', 'NODE_NAMES', 'CONTROLLERS', 'ScenarioError', 'load_scenario', 'scenario_variants',
+           'variant_controllers', 'effective_parameters', 'core_parameters', 'write_params_file',
+           'node_defaults', 'parameter_classes', 'as_mapping', 'fill_dataclass']

@@ -1,0 +1,37 @@
+"""ament_python packaging of quad_ftc_experiment: executables to lib/quad_ftc_experiment (ros2 run),
+the benchmark's C floor program to share/quad_ftc_experiment."""
+from glob import glob
+import os
+
+from setuptools import setup
+
+package_name = 'quad_ftc_experiment'
+# --symlink-install runs this in build/<pkg>, where a deleted source file leaves a dangling symlink
+# that glob still matches: keep only files that exist.
+bench_files = sorted(f for f in glob(os.path.join('bench', '*')) if os.path.exists(f))
+
+setup(
+    name=package_name,
+    version='0.2.0',
+    packages=[package_name],
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        (os.path.join('share', package_name, 'bench'), bench_files),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='quad-ftc-hils developers',
+    maintainer_email='dev@quad-ftc-hils.org',
+    description='Launcher, recorder, bag I/O, replay, metrics, reports and benchmarks of the quad-ftc-hils rig.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'run_experiment = quad_ftc_experiment.launcher:main',
+            'recorder = quad_ftc_experiment.recorder:main',
+            'replay = quad_ftc_experiment.replay:main',
+            'analyze = quad_ftc_experiment.analysis:main',
+            'bench = quad_ftc_experiment.bench:main',
+        ],
+    },
+)

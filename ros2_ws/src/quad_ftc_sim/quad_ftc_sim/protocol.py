@@ -1,0 +1,249 @@
+"""The plant's side of the lockstep and real-time protocols (pure: no rclpy, an injected clock).
+
+The plant node wires ROS to these pieces; docs/interfaces.md states the protocols as a contract for
+someone who brings their own controller node.
+
+* :class:`PlantNodeSettings`: the node-level parameters (the physics is :class:`quad_ftc_sim.plant.PlantParams`).
+* :class:`CommandGate`: which ``rotors/thrust_cmd`` is accepted. Lockstep: only the answer to the
+  pending sample (its stamp equals the sample's); real time: the newest answer to a sample already
+  published. It counts what it refuses and what the rotor driver will clamp.
+* :class:`LockstepWait`: re-send and time-out of one unanswered sample.
+* :class:`RealtimeLatch`: the deadline rule of the real-time mode. At D_k = t0 + k T the command
+  answering sample k-1 acts over [t_k, t_k+1) if it was received by D_k; otherwise the previous
+  command is held and a missed deadline is counted (a late answer is never applied).
+* :class:`RealtimeStats`: rates, lateness, jitter and latency of a real-time run.
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from quad_ftc_common.params import require
+
+TIME_MODES = ('lockstep', 'realtime')
+
+
+@dataclass(frozen=True)
+class PlantNodeSettings:
+    """Node-level parameters of the plant node (besides PlantParams)."""
+
+    time_mode: str = 'lockstep'          # 'lockstep' (plant owns /clock, waits for each answer) | 'realtime'
+    control_rate: float = 500.0          # IMU / control rate [Hz]; must divide plant_rate
+    duration: float = 0.0                # sim time to run [s]; 0 = forever
+    wait_for_fault_schedule: bool = True  # hold the first step until fault/schedule arrived
+    min_imu_subscribers: int = 1         # matching before the first step (2 with a recorder)
+    lockstep_resend_s: float = 0.5       # re-publish an unanswered IMU sample after this wall time [s]
+    lockstep_timeout_s: float = 10.0     # give up waiting for a command after this wall time [s]
+    startup_timeout_s: float = 60.0      # give up waiting for schedule / matching [s]
+    frame_id: str = 'base_link'          # Imu header.frame_id (body frame, FLU)
+    progress_period: float = 1.0         # status and log every this many sim seconds (0 = never)
+    clock_every: int = 1                 # publish /clock every n-th control step (1 = every step)
+    state_every: int = 1                 # publish rotors/state every n-th control step
+    status_file: str = ''                # JSON run status for launchers and tests ('' = none)
+
+    def validate(self) -> None:
+        w = 'plant'
+        require(self.time_mode in TIME_MODES, w, 'time_mode', self.time_mode, "'lockstep' or 'realtime'")
+        for name in ('control_rate', 'lockstep_resend_s', 'lockstep_timeout_s', 'startup_timeout_s'):
+            require(getattr(self, name) > 0, w, name, getattr(self, name), 'a number > 0')
+        for name in ('duration', 'progress_period'):
+            require(getattr(self, name) >= 0, w, name, getattr(self, name), 'a number >= 0 (0 = off)')
+        require(self.min_imu_subscribers >= 0, w, 'min_imu_subscribers', self.min_imu_subscribers,
+                'an integer >= 0')
+        for name in ('clock_every', 'state_every'):
+            require(getattr(self, name) >= 1, w, name, getattr(self, name),
+                    'an integer >= 1 (1 = every control step)')
+        require(bool(self.frame_id), w, 'frame_id', self.frame_id, 'a non-empty string')
+
+
+class CommandGate:
+    """Acceptance of thrust commands (see the module docstring); the accepted one is ``cmd``.
+
+    ``offer`` takes a command already converted and checked finite; it returns a warning for the
+    log, or None. ``expect_ns`` (lockstep) is the stamp of the pending sample, None in real time,
+    where ``last_sample_ns`` is the stamp of the newest published sample.
+    """
+
+    COUNTERS = ('rejected_cmd', 'stale_cmd', 'future_cmd', 'clamped_cmd')
+
+    def __init__(self, thrust_min: float, thrust_max: float, initial_thrust: float,
+                 clock: Callable[[], float] = time.monotonic):
+        self.lo, self.hi = float(thrust_min), float(thrust_max)
+        self.cmd = [float(initial_thrust)] * 4   # last accepted command [N]
+        self.cmd_ns = -1                         # its stamp
+        self.expect_ns: int | None = None
+        self.last_sample_ns = -1
+        self.counters = dict.fromkeys(self.COUNTERS, 0)
+        self.clock = clock
+        self.on_accept_realtime: Callable[[int, float], None] | None = None   # (stamp, receive time)
+
+    def reject(self, text: str) -> str:
+        """A command that could not be read (malformed or non-finite)."""
+        self.counters['rejected_cmd'] += 1
+        return text
+
+    def offer(self, ns: int, cmd: list) -> str | None:
+        lo, hi = self.lo, self.hi
+        warning = None
+        if not (lo <= cmd[0] <= hi and lo <= cmd[1] <= hi and lo <= cmd[2] <= hi and lo <= cmd[3] <= hi):
+            # accepted, but the rotor driver (the plant core) clamps it to [thrust_min, thrust_max]
+            self.counters['clamped_cmd'] += 1
+            warning = f'thrust_cmd outside [{lo}, {hi}] N: clamped per rotor'
+        expect = self.expect_ns
+        if expect is not None:                   # lockstep: only the answer to the pending sample
+            if ns == expect:
+                self.cmd = cmd
+                self.cmd_ns = ns
+            elif ns < expect:
+                self.counters['stale_cmd'] += 1  # e.g. the second answer to a re-sent sample
+            else:
+                self.counters['future_cmd'] += 1
+                return f'rejected thrust_cmd stamped {ns} ns, ahead of the pending sample {expect} ns'
+        elif ns > self.last_sample_ns:           # realtime: no sample with that stamp went out
+            self.counters['future_cmd'] += 1
+            return f'rejected thrust_cmd stamped {ns} ns, ahead of the last sample {self.last_sample_ns} ns'
+        elif ns > self.cmd_ns:                   # realtime: the newest answer (latched at a deadline)
+            self.cmd = cmd
+            self.cmd_ns = ns
+            if self.on_accept_realtime is not None:
+                self.on_accept_realtime(ns, self.clock())
+        else:
+            self.counters['stale_cmd'] += 1      # repeated or older answer
+        return warning
+
+    def answered(self, sample_ns: int) -> bool:
+        """Whether the accepted command answers the sample stamped ``sample_ns``."""
+        return self.cmd_ns == sample_ns
+
+
+class LockstepWait:
+    """One sample awaiting its answer: when to re-send it, when to give up (wall clock)."""
+
+    def __init__(self, resend_s: float, timeout_s: float, clock: Callable[[], float] = time.monotonic):
+        self.resend_s, self.timeout_s, self.clock = resend_s, timeout_s, clock
+        self.start = self.next_resend = 0.0
+
+    def begin(self) -> float:
+        self.start = self.clock()
+        self.next_resend = self.start + self.resend_s
+        return self.start
+
+    def poll(self, now: float) -> str:
+        """``'resend'`` (publish the sample again), ``'timeout'`` (give up) or ``'wait'``."""
+        if now < self.next_resend:
+            return 'wait'
+        if now - self.start >= self.timeout_s:
+            return 'timeout'
+        self.next_resend = now + self.resend_s
+        return 'resend'
+
+
+class RealtimeStats:
+    """What a real-time run measures, and its summary (``summary``)."""
+
+    def __init__(self, max_missed_recorded: int = 50):
+        self.latencies: list[float] = []       # IMU stamp -> command reception [s]
+        self.cmd_wall: list[float] = []        # wall time of each accepted command [s]
+        self.latency_stamps: list[int] = []    # stamp [ns] of the sample each latency is for
+        self.missed_at: list[float] = []       # plant times [s] of the first missed deadlines
+        self.missed_steps: list[int] = []      # every missed deadline k (a headless replay needs them all)
+        self.tick_late: list[float] = []       # publish time of sample k - D_k [s]
+        self.max_missed_recorded = max_missed_recorded
+        self.t0: float | None = None
+
+    def command(self, ns: int, received: float) -> None:
+        """A command for the sample stamped ``ns`` received at wall time ``received``."""
+        self.cmd_wall.append(received)
+        self.latencies.append(received - self.t0 - ns * 1e-9)
+        self.latency_stamps.append(ns)
+
+    def missed(self, k: int, t: float) -> None:
+        self.missed_steps.append(k)
+        if len(self.missed_at) < self.max_missed_recorded:   # where they were: one burst or spread out
+            self.missed_at.append(round(t, 3))
+
+    def summary(self, period: float, k: int, substeps: int, answered: int, missed: int, late: int) -> dict:
+        """Statistics of a run that published samples 0..k (``substeps`` plant steps per period)."""
+        wall = k * period + self.tick_late[-1]          # t0 -> the wake-up for the last sample [s]
+        late_us = np.asarray(self.tick_late) * 1e6
+        lat = np.asarray(self.latencies) * 1e6
+        arr = np.diff(np.asarray(self.cmd_wall)) * 1e6 if len(self.cmd_wall) > 1 else np.zeros(0)
+        jitter = np.abs(arr - period * 1e6)
+
+        def stats(x):
+            if x.size == 0:
+                return None
+            return {'p50': float(np.percentile(x, 50)), 'p99': float(np.percentile(x, 99)),
+                    'max': float(x.max()), 'n': int(x.size)}
+
+        return {
+            'wall_s': wall, 'samples': k + 1, 'steps': k,
+            'plant_rate_hz': k * substeps / wall if wall else None,
+            'imu_rate_hz': k / wall if wall else None,
+            'control_rate_hz': (len(self.cmd_wall) - 1) / (self.cmd_wall[-1] - self.cmd_wall[0])
+            if len(self.cmd_wall) > 1 else None,
+            'commands_received': len(self.cmd_wall), 'commands_applied': answered,
+            'missed_deadlines': missed, 'late_ticks': late,
+            'tick_lateness_us': stats(late_us[1:]),      # wake-up for sample k - D_k
+            'command_period_jitter_us': stats(jitter),   # |inter-arrival of commands - T|
+            'imu_to_command_latency_us': stats(lat),     # stamp (plant time) -> reception
+            'max_latency_at_s': self.latency_stamps[int(lat.argmax())] * 1e-9 if lat.size else None,
+            'missed_at_s': self.missed_at,               # the first ones, plant time of the sample
+            'missed_steps': self.missed_steps,           # all of them (quad_ftc_sim.closed_loop replays them)
+        }
+
+
+class RealtimeLatch:
+    """The deadline rule of the real-time mode on absolute deadlines D_k = t0 + k T.
+
+    ``due(now)`` gives the deadlines passed; for each, ``latch(k, gate)`` returns the command acting
+    over [t_k, t_k+1): the answer to sample k-1 if the gate holds it, else the command held so far
+    (a missed deadline). A wake-up more than a period late handles every overdue deadline at once.
+    """
+
+    def __init__(self, period_s: float, period_ns: int, initial_cmd: list, stats: RealtimeStats):
+        self.period_s, self.period_ns = period_s, period_ns
+        self.applied = list(initial_cmd)     # command acting over the current period
+        self.t0 = 0.0
+        self.k = 0
+        self.answered = 0
+        self.missed = 0
+        self.late_ticks = 0
+        self.stats = stats
+
+    def start(self, t0: float) -> None:
+        self.t0 = t0
+        self.stats.t0 = t0
+        self.stats.tick_late.append(0.0)
+
+    def next_deadline(self) -> float:
+        return self.t0 + (self.k + 1) * self.period_s
+
+    def due(self, woke: float) -> range:
+        """Sample numbers whose deadline passed by ``woke``, not handled yet."""
+        due = int((woke - self.t0) / self.period_s)
+        if due - self.k > 1:
+            self.late_ticks += 1
+        return range(self.k + 1, due + 1)
+
+    def latch(self, k: int, gate: CommandGate, woke: float) -> list:
+        """D_k: the command for [t_k, t_k+1) (see the class docstring)."""
+        self.k = k
+        if gate.answered((k - 1) * self.period_ns):
+            self.applied = gate.cmd          # the answer to sample k-1, in time
+            self.answered += 1
+        else:
+            self.missed += 1
+            self.stats.missed(k, k * self.period_s)
+        self.stats.tick_late.append(woke - (self.t0 + k * self.period_s))
+        return self.applied
+
+
+def finite4(cmd: list) -> bool:
+    """All four thrusts finite."""
+    isfinite = math.isfinite
+    return isfinite(cmd[0]) and isfinite(cmd[1]) and isfinite(cmd[2]) and isfinite(cmd[3])

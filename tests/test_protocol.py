@@ -1,0 +1,124 @@
+"""The plant's protocol rules without ROS (quad_ftc_sim.protocol): command acceptance in both modes,
+the lockstep re-send and time-out, the real-time latch rule on absolute deadlines, its statistics.
+A fake clock is injected; every expectation is worked out by hand from the rule."""
+from __future__ import annotations
+
+import pytest
+
+from quad_ftc_sim.protocol import CommandGate, LockstepWait, PlantNodeSettings, RealtimeLatch, RealtimeStats
+
+pytestmark = pytest.mark.unit
+
+T_NS = 2_000_000          # 500 Hz
+T = 0.002
+A, B, C = [1.0] * 4, [2.0] * 4, [3.0] * 4
+
+
+class FakeClock:
+    def __init__(self, t=0.0):
+        self.t = t
+
+    def __call__(self):
+        return self.t
+
+
+def test_lockstep_gate_takes_only_the_answer_to_the_pending_sample():
+    gate = CommandGate(0.0, 8.0, initial_thrust=3.0)
+    gate.expect_ns = 4 * T_NS
+    assert gate.offer(3 * T_NS, A) is None and gate.counters['stale_cmd'] == 1      # an older answer
+    assert 'ahead of the pending sample' in gate.offer(5 * T_NS, B)
+    assert gate.counters['future_cmd'] == 1 and gate.cmd == [3.0] * 4                # nothing taken
+    assert gate.offer(4 * T_NS, C) is None and gate.cmd == C and gate.answered(4 * T_NS)
+    assert gate.offer(4 * T_NS, A) is None and gate.cmd == A      # a repeated answer replaces it
+
+
+def test_out_of_range_commands_are_accepted_and_counted_as_clamped():
+    gate = CommandGate(0.0, 8.0, initial_thrust=3.0)
+    gate.expect_ns = 0
+    assert 'clamped' in gate.offer(0, [9.0, 1.0, 1.0, -0.5])
+    assert gate.counters['clamped_cmd'] == 1 and gate.cmd == [9.0, 1.0, 1.0, -0.5]   # the core clamps
+    assert gate.reject('bad') == 'bad' and gate.counters['rejected_cmd'] == 1
+
+
+def test_realtime_gate_takes_the_newest_answer_to_a_published_sample_and_times_it():
+    clock = FakeClock(10.0)
+    gate = CommandGate(0.0, 8.0, initial_thrust=3.0, clock=clock)
+    seen = []
+    gate.on_accept_realtime = lambda ns, t: seen.append((ns, t))
+    gate.last_sample_ns = 2 * T_NS
+    assert 'ahead of the last sample' in gate.offer(3 * T_NS, A)      # no such sample went out
+    assert gate.offer(1 * T_NS, A) is None and gate.cmd_ns == T_NS
+    clock.t = 10.5
+    assert gate.offer(2 * T_NS, B) is None and gate.cmd == B
+    assert gate.offer(1 * T_NS, C) is None and gate.cmd == B and gate.counters['stale_cmd'] == 1
+    assert seen == [(T_NS, 10.0), (2 * T_NS, 10.5)]
+
+
+def test_lockstep_wait_resends_every_period_then_times_out():
+    clock = FakeClock(100.0)
+    wait = LockstepWait(resend_s=0.5, timeout_s=2.0, clock=clock)
+    assert wait.begin() == 100.0
+    assert [wait.poll(t) for t in (100.1, 100.49)] == ['wait', 'wait']
+    assert wait.poll(100.5) == 'resend'
+    assert wait.poll(100.9) == 'wait' and wait.poll(101.0) == 'resend'
+    assert wait.poll(101.7) == 'resend'
+    assert wait.poll(102.2) == 'timeout'          # 2.2 s after the start, at a re-send instant
+
+
+def test_latch_applies_the_answer_to_the_previous_sample_or_holds_and_counts_a_miss():
+    stats = RealtimeStats()
+    latch = RealtimeLatch(T, T_NS, initial_cmd=[3.0] * 4, stats=stats)
+    gate = CommandGate(0.0, 8.0, initial_thrust=3.0)
+    latch.start(t0=50.0)
+    assert latch.next_deadline() == pytest.approx(50.002)
+    # D_1: the answer to sample 0 arrived in time
+    gate.last_sample_ns = 0
+    gate.offer(0, A)
+    assert list(latch.due(50.0021)) == [1]
+    assert latch.latch(1, gate, 50.0021) == A
+    # D_2: no answer to sample 1 yet: A is held, a miss is counted; the late answer is not applied at D_3
+    gate.last_sample_ns = T_NS
+    assert list(latch.due(50.0041)) == [2]
+    assert latch.latch(2, gate, 50.0041) == A and latch.missed == 1
+    gate.last_sample_ns = 2 * T_NS
+    gate.offer(T_NS, B)                           # answers sample 1, after D_2
+    assert list(latch.due(50.0061)) == [3]
+    assert latch.latch(3, gate, 50.0061) == A and latch.missed == 2
+    assert latch.answered == 1 and latch.late_ticks == 0
+    assert stats.missed_at == [0.004, 0.006]
+    assert stats.tick_late == pytest.approx([0.0, 1e-4, 1e-4, 1e-4], abs=1e-12)
+
+
+def test_a_wake_up_several_periods_late_handles_every_overdue_deadline_and_counts_one_late_tick():
+    latch = RealtimeLatch(T, T_NS, initial_cmd=[3.0] * 4, stats=RealtimeStats())
+    gate = CommandGate(0.0, 8.0, initial_thrust=3.0)
+    latch.start(t0=0.0)
+    due = latch.due(0.0071)                       # D_1..D_3 passed
+    assert list(due) == [1, 2, 3] and latch.late_ticks == 1
+    for k in due:
+        latch.latch(k, gate, 0.0071)
+    assert latch.missed == 3 and latch.next_deadline() == pytest.approx(0.008)
+
+
+def test_realtime_summary_from_known_samples():
+    stats = RealtimeStats()
+    stats.t0 = 10.0
+    stats.tick_late = [0.0, 0.0001, 0.0003]
+    for ns, received in ((0, 10.0005), (T_NS, 10.0025), (2 * T_NS, 10.0047)):
+        stats.command(ns, received)
+    s = stats.summary(T, k=2, substeps=2, answered=2, missed=0, late=0)
+    assert s['samples'] == 3 and s['steps'] == 2 and s['wall_s'] == pytest.approx(0.0043)
+    assert s['imu_to_command_latency_us']['max'] == pytest.approx(700.0)       # 10.0047 - 10.004
+    assert s['imu_to_command_latency_us']['n'] == 3
+    assert s['max_latency_at_s'] == pytest.approx(0.004)
+    assert s['command_period_jitter_us']['max'] == pytest.approx(200.0)       # 2.2 ms between the last two
+    assert s['control_rate_hz'] == pytest.approx(2 / 0.0042)
+    assert s['tick_lateness_us']['max'] == pytest.approx(300.0)
+
+
+@pytest.mark.parametrize('field,value', [('time_mode', 'fast'), ('control_rate', 0.0), ('duration', -1.0),
+                                         ('clock_every', 0), ('min_imu_subscribers', -1), ('frame_id', '')])
+def test_node_settings_are_validated_by_name(field, value):
+    from quad_ftc_common.params import ParamError
+    with pytest.raises(ParamError, match=f'plant: {field}='):
+        PlantNodeSettings(**{field: value}).validate()
