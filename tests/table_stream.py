@@ -57,6 +57,13 @@ def make_messages(i: int, t: float):
     imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = 0.1 * i, -0.2, 0.3
     imu.linear_acceleration_covariance[0] = -1.0
     out['imu'] = imu
+    from nav_msgs.msg import Odometry
+    odo = Odometry()
+    odo.header.stamp, odo.header.frame_id, odo.child_frame_id = st, 'world', 'base_link'
+    o = odo.pose.pose.orientation
+    o.x, o.y, o.z, o.w = quat_xyzw(i + 1)
+    odo.twist.twist.angular.x, odo.twist.twist.angular.y, odo.twist.twist.angular.z = -0.1 * i, 0.2, -0.3
+    out['ground_truth/odometry'] = odo
     names = [f'rotor_{k}' for k in range(1, 5)]
 
     def js(**kw):

@@ -167,6 +167,10 @@ def test_record_short_scenario_in_process_and_read_back_with_both_readers(ctx, t
     q = np.array([quat_xyzw(i) for i in range(STEPS)])
     assert_allclose(run.imu.q_wxyz, q[:, [3, 0, 1, 2]], atol=1e-15)
     assert_allclose(run.imu.omega[:, 0], 0.1 * np.arange(STEPS))
+    q_truth = np.array([quat_xyzw(i + 1) for i in range(STEPS)])
+    assert_allclose(run.truth.q_wxyz, q_truth[:, [3, 0, 1, 2]], atol=1e-15)
+    assert_allclose(run.truth.omega, np.column_stack([-0.1 * np.arange(STEPS), np.full(STEPS, 0.2),
+                                                      np.full(STEPS, -0.3)]), atol=1e-15)
     assert_allclose(run.attitude_error.e_q_wxyz, q[:, [3, 0, 1, 2]], atol=1e-15)
     lam = run.fault_lambda.lam
     assert lam.shape == (STEPS, 4)

@@ -30,13 +30,15 @@ def test_plant_publishes_valid_imu(ros_context):
     resp = Responder(ros_context)
     probe = Node('probe', context=ros_context)
     clocks, states = [], []
+    truth = []
     qos.subscription(probe, '/clock', clocks.append)
     qos.subscription(probe, 'rotors/state', states.append)
+    qos.subscription(probe, 'ground_truth/odometry', truth.append)
     ex = make_executor(ros_context, plant, resp.node, probe)
     try:
         plant.wait_for_peers(ex, timeout=10.0)
         plant.run_lockstep(ex, max_steps=100)
-        assert spin_until(ex, lambda: len(resp.imu) >= 100 and len(states) >= 100, 5.0)
+        assert spin_until(ex, lambda: len(resp.imu) >= 100 and len(states) >= 100 and len(truth) >= 100, 5.0)
     finally:
         ex.shutdown()
         for n in (plant, resp.node, probe):
@@ -64,6 +66,15 @@ def test_plant_publishes_valid_imu(ros_context):
     # /clock carries the same sample times; rotors/state the hover thrust and n = sqrt(f / k_f)
     clock_ns = [c.clock.sec * 10**9 + c.clock.nanosec for c in clocks]
     assert clock_ns[:100] == list(stamps)
+    # ground truth: the same analytic rotation (the ideal sensor measures it exactly), world -> base_link
+    for k in (0, 50, 99):
+        m = truth[k]
+        assert (m.header.frame_id, m.child_frame_id) == ('world', 'base_link')
+        assert m.header.stamp.sec * 10**9 + m.header.stamp.nanosec == k * 2_000_000
+        o = m.pose.pose.orientation
+        np.testing.assert_allclose([o.w, o.x, o.y, o.z], quat_about([1, 0, 0], 10.0 + math.degrees(0.1 * k * 0.002)),
+                                   atol=1e-10)
+        assert m.twist.twist.angular.x == pytest.approx(0.1, abs=1e-12) and m.pose.pose.position.x == 0.0
     st = states[50]
     np.testing.assert_allclose(st.effort, [HOVER] * 4, rtol=1e-12)
     np.testing.assert_allclose(st.velocity, [math.sqrt(HOVER / 5.84e-6)] * 4, rtol=1e-9)

@@ -207,6 +207,24 @@ def test_rotor_state_cdr_fast_path_equals_the_message(ns, v, e):
     assert list(got.velocity) == list(ref.velocity) == v and list(got.effort) == list(ref.effort) == e
 
 
+@SETTINGS
+@given(ns=stamps_ns, q=quat, w=st.lists(bounded, min_size=3, max_size=3))
+def test_ground_truth_cdr_fast_path_equals_the_message(ns, q, w):
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import deserialize_message
+    qu = unit(q)
+    template = conv.make_odometry('world', 'base_link')
+    cdr = conv.OdometryCdr(template)
+    assert cdr.ok
+    got = deserialize_message(cdr.pack(ns, qu, w), Odometry)
+    ref = wire(conv.fill_odometry(template, ns, qu, w))
+    assert (got.header.frame_id, got.child_frame_id) == ('world', 'base_link')
+    assert conv.ns_from_stamp(got.header.stamp) == conv.ns_from_stamp(ref.header.stamp) == ns
+    assert conv.quat_wxyz_from_msg(got.pose.pose.orientation).tolist() == qu
+    assert [got.twist.twist.angular.x, got.twist.twist.angular.y, got.twist.twist.angular.z] == w
+    assert list(got.pose.covariance) == [0.0] * 36 and got.pose.pose.position.z == 0.0
+
+
 # ----- fault package ----------------------------------------------------------------------------------
 @SETTINGS
 @given(ns=stamps_ns, lam=st.lists(st.floats(0.0, 1.0, exclude_min=True), min_size=4, max_size=4))

@@ -141,6 +141,13 @@ _VEC3 = struct.Struct('<3d')
 _VEC4 = struct.Struct('<4d')
 
 
+def cdr_packer(cls, template):
+    """``cls(template)`` (ImuCdr, JointStateCdr, OdometryCdr) if its layout check holds, else None
+    (the caller then publishes messages)."""
+    packer = cls(template)
+    return packer if packer.ok else None
+
+
 class ImuCdr:
     """An Imu sample as CDR bytes, for ``Publisher.publish(bytes)`` on the plant's hot path.
 
@@ -282,6 +289,67 @@ def thrust_from_joint_state(msg: JointState) -> np.ndarray:
     return np.array([effort[names.index(n)] for n in ROTOR_NAMES])
 
 
+# ----- ground truth: nav_msgs/Odometry ------------------------------------------------------------
+def make_odometry(frame_id: str, child_frame_id: str):
+    """An Odometry to be re-filled every sample: the true attitude of ``child_frame_id`` in
+    ``frame_id`` and its body rate (twist expressed in the child frame, as the message defines it).
+    Position and linear velocity stay zero (an attitude-only rig); covariances zero (exact)."""
+    from nav_msgs.msg import Odometry
+    msg = Odometry()
+    msg.header.frame_id = frame_id
+    msg.child_frame_id = child_frame_id
+    return msg
+
+
+def fill_odometry(msg, t_ns: int, q_wxyz: Sequence[float], omega: Sequence[float]):
+    stamp_from_ns(t_ns, msg.header.stamp)
+    quat_msg_from_wxyz(q_wxyz, msg.pose.pose.orientation)
+    w = msg.twist.twist.angular
+    w.x, w.y, w.z = (float(v) for v in omega)
+    return msg
+
+
+class OdometryCdr:
+    """A ground-truth Odometry as CDR bytes packed into a template serialised once (see
+    :class:`ImuCdr`): per sample the stamp, the orientation and the body rate. ``ok`` False if the
+    layout check fails (then publish messages)."""
+
+    _Q = (1.0e-300, 2.0e-300, 3.0e-300, 4.0e-300)    # sentinels that locate the fields (xyzw)
+    _W = (5.0e-300, 6.0e-300, 7.0e-300)
+
+    def __init__(self, template):
+        from nav_msgs.msg import Odometry
+        from rclpy.serialization import deserialize_message, serialize_message
+        msg = Odometry()
+        msg.header.frame_id, msg.child_frame_id = template.header.frame_id, template.child_frame_id
+        o = msg.pose.pose.orientation
+        o.x, o.y, o.z, o.w = self._Q
+        a = msg.twist.twist.angular
+        a.x, a.y, a.z = self._W
+        data = serialize_message(msg)
+        q, w = data.find(_VEC4.pack(*self._Q)), data.find(_VEC3.pack(*self._W))
+        self.ok = False
+        if 8 <= q < w:
+            self._head, self._mid, self._between, self._end = data[:4], data[12:q], data[q + 32:w], data[w + 24:]
+            probe = self.pack(5_000_000_011, [0.5, -0.5, 0.25, -0.625], [0.1, -0.2, 0.3])
+            try:
+                m = deserialize_message(probe, Odometry)
+                self.ok = (len(probe) == len(data) and m.child_frame_id == template.child_frame_id
+                           and m.header.frame_id == template.header.frame_id
+                           and (m.header.stamp.sec, m.header.stamp.nanosec) == (5, 11)
+                           and quat_wxyz_from_msg(m.pose.pose.orientation).tolist() == [0.5, -0.5, 0.25, -0.625]
+                           and [m.twist.twist.angular.x, m.twist.twist.angular.y, m.twist.twist.angular.z]
+                           == [0.1, -0.2, 0.3] and m.pose.pose.position.x == 0.0)
+            except Exception:  # noqa: BLE001 - any mismatch: not usable
+                self.ok = False
+
+    def pack(self, t_ns: int, q_wxyz: Sequence[float], omega: Sequence[float]) -> bytes:
+        sec, nsec = divmod(int(t_ns), NS_PER_S)
+        w, x, y, z = q_wxyz
+        return b''.join((self._head, _STAMP.pack(sec, nsec), self._mid, _QUAT_XYZW.pack(x, y, z, w),
+                         self._between, _VEC3.pack(*omega), self._end))
+
+
 # ----- geometry_msgs --------------------------------------------------------------------------
 def make_vector3_stamped(frame_id: str) -> Vector3Stamped:
     msg = Vector3Stamped()
@@ -307,4 +375,28 @@ def fill_quaternion_wxyz(msg: QuaternionStamped, stamp: Time,
     """A ``wxyz`` quaternion into a QuaternionStamped (stored ``xyzw``)."""
     msg.header.stamp = stamp
     quat_msg_from_wxyz(q_wxyz, msg.quaternion)
+    return msg
+
+
+# ----- diagnostic_msgs ------------------------------------------------------------------------
+DIAGNOSTIC_LEVELS = {'ok': 0, 'warn': 1, 'error': 2}
+HARDWARE_ID = 'quad_ftc_rig'
+
+
+def diagnostic_status(name: str, level: str, message: str, values, hardware_id: str = HARDWARE_ID):
+    """A DiagnosticStatus (level ``ok`` / ``warn`` / ``error``) with ``values`` (pairs or a mapping) as
+    key/value strings (floats as repr, exact)."""
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+    items = values.items() if hasattr(values, 'items') else values
+    st = DiagnosticStatus(name=name, hardware_id=hardware_id, message=message,
+                          level=bytes([DIAGNOSTIC_LEVELS[level]]))
+    st.values = [KeyValue(key=str(k), value=repr(v) if isinstance(v, float) else str(v)) for k, v in items]
+    return st
+
+
+def diagnostic_array(stamp: Time, statuses) -> 'DiagnosticArray':  # noqa: F821
+    from diagnostic_msgs.msg import DiagnosticArray
+    msg = DiagnosticArray()
+    msg.header.stamp = stamp
+    msg.status = list(statuses)
     return msg

@@ -67,3 +67,14 @@ def freeze_startup_objects() -> None:
     import gc
     gc.collect()
     gc.freeze()
+
+
+def lock_memory() -> bool:
+    """mlockall(MCL_CURRENT | MCL_FUTURE), as a real-time task does: no page fault (swap, reclaim)
+    inside the loop. True if it worked (root or CAP_IPC_LOCK with a large enough RLIMIT_MEMLOCK)."""
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.mlockall(1 | 2) == 0
+    except (OSError, AttributeError):
+        return False

@@ -86,6 +86,10 @@ TOPICS: tuple[TopicSpec, ...] = (
               'name rotor_1..4, effort = commanded thrust [N]; stamp = stamp of the imu sample answered'),
     TopicSpec('rotors/state', 'sensor_msgs/msg/JointState', 'plant', STREAM,
               'velocity = rotor speed [rad/s], effort = actual thrust after lag, limits and fault [N]'),
+    TopicSpec('ground_truth/odometry', 'nav_msgs/msg/Odometry', 'plant', STREAM,
+              'the true state, every control step: pose.orientation = attitude of base_link in world (xyzw), '
+              'twist.angular = body rate in base_link [rad/s]; stamp = t_k; position and linear velocity zero '
+              '(attitude-only rig)'),
     TopicSpec('fault/schedule', 'std_msgs/msg/String', 'injector', LATCHED,
               'JSON of the validated fault schedule (`FaultSchedule.to_json()`)'),
     TopicSpec('fault/lambda', 'sensor_msgs/msg/JointState', 'injector', SAMPLED,

@@ -45,6 +45,8 @@ def _named(generic: dict, name: str) -> dict:
 
     if name == 'imu':
         return {'q_wxyz': g['orientation'][:, [3, 0, 1, 2]], 'omega': g['angular_velocity']}
+    if name == 'ground_truth/odometry':     # the true attitude (xyzw -> wxyz) and body rate
+        return {'q_wxyz': g['pose_orientation'][:, [3, 0, 1, 2]], 'omega': g['twist_angular']}
     if name == 'rotors/thrust_cmd':
         return {'thrust': four(g['effort'])}
     if name == 'rotors/state':
@@ -66,11 +68,11 @@ def _named(generic: dict, name: str) -> dict:
     return {}
 
 
-DECODED_TOPICS = ('imu', 'rotors/thrust_cmd', 'rotors/state', 'fault/lambda',
+DECODED_TOPICS = ('imu', 'ground_truth/odometry', 'rotors/thrust_cmd', 'rotors/state', 'fault/lambda',
                   'control/attitude_error', 'control/omega_error', 'control/sliding_surface',
                   'control/torque_cmd', 'observer/lambda_hat', 'observer/omega_error',
                   'observer/scaling', 'observer/fault_torque', '/clock')
-FAST_TYPES = ('sensor_msgs/msg/Imu', 'sensor_msgs/msg/JointState',
+FAST_TYPES = ('sensor_msgs/msg/Imu', 'sensor_msgs/msg/JointState', 'nav_msgs/msg/Odometry',
               'geometry_msgs/msg/Vector3Stamped', 'geometry_msgs/msg/QuaternionStamped',
               'rosgraph_msgs/msg/Clock')
 
@@ -116,6 +118,15 @@ def cdr_layout(msgtype: str, raw) -> tuple[dict, list] | None:
             p += 4
             if k:
                 p = _align(p, 8)
+            fields[key] = (p, k)
+            p += 8 * k
+    elif msgtype == 'nav_msgs/msg/Odometry':
+        p = _align(p, 4)                      # child_frame_id
+        ln = u32(p)
+        structure.append((p, p + 4 + ln))
+        p = _align(p + 4 + ln, 8)
+        for key, k in (('pose_position', 3), ('pose_orientation', 4), ('pose_covariance', 36),
+                       ('twist_linear', 3), ('twist_angular', 3), ('twist_covariance', 36)):
             fields[key] = (p, k)
             p += 8 * k
     else:
@@ -180,6 +191,10 @@ def _decode_slow(msgtype: str, raws: list, typestore) -> dict:
         else:
             st = m.header.stamp
         rows.setdefault('stamp', []).append(st.sec * 1_000_000_000 + st.nanosec)
+        if msgtype == 'nav_msgs/msg/Odometry':
+            o, a = m.pose.pose.orientation, m.twist.twist.angular
+            rows.setdefault('pose_orientation', []).append([o.x, o.y, o.z, o.w])
+            rows.setdefault('twist_angular', []).append([a.x, a.y, a.z])
         for key in ('orientation', 'angular_velocity', 'vector', 'quaternion'):
             v = getattr(m, key, None)
             if v is not None:
@@ -266,7 +281,8 @@ class Run:
         ``<run>/<controller>/bag``.
     series : dict[str, Series]
         By table topic name (relative, ``/clock`` absolute). Decoded topics have fields:
-        ``imu``: q_wxyz (N,4), omega (N,3) rad/s; ``rotors/thrust_cmd``: thrust (N,4) N;
+        ``imu``: q_wxyz (N,4), omega (N,3) rad/s; ``ground_truth/odometry`` (``run.truth``): q_wxyz
+        (N,4), omega (N,3) rad/s, the plant's true state; ``rotors/thrust_cmd``: thrust (N,4) N;
         ``rotors/state``: thrust (N,4) N, speed (N,4) rad/s; ``fault/lambda``: lam (N,4);
         ``control/attitude_error``: e_q_wxyz (N,4); ``control/omega_error``: omega_tilde (N,3);
         ``control/sliding_surface``: s (N,3); ``control/torque_cmd``: tau (N,3) N m;
@@ -297,6 +313,7 @@ class Run:
 
     # convenient names
     imu = property(lambda self: self['imu'])
+    truth = property(lambda self: self['ground_truth/odometry'])
     thrust_cmd = property(lambda self: self['rotors/thrust_cmd'])
     rotors = property(lambda self: self['rotors/state'])
     fault_lambda = property(lambda self: self['fault/lambda'])

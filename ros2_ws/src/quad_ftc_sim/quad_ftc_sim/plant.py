@@ -131,6 +131,11 @@ class Plant:
         return self._steps / self.params.plant_rate
 
     @property
+    def true_state(self) -> list:
+        """[q0, q1, q2, q3 (wxyz), wx, wy, wz [rad/s]] as plain floats (a copy): the ground truth."""
+        return self._y[0:7]
+
+    @property
     def q_wxyz(self) -> np.ndarray:
         return np.array(self._y[0:4])
 

@@ -1,41 +1,31 @@
 """ROS 2 node of the rig's plant: ``ros2 run quad_ftc_sim plant_node``.
 
 Wires ROS to the pure pieces: :class:`quad_ftc_sim.plant.Plant` (dynamics, rotors, faults, IMU) and
-:mod:`quad_ftc_sim.protocol` (command acceptance, the lockstep wait, the real-time latch rule and its
-statistics). Parameters: :class:`~quad_ftc_sim.protocol.PlantNodeSettings` and
-:class:`~quad_ftc_sim.plant.PlantParams`. The protocols, as a contract for a controller node of your
-own, are in docs/interfaces.md; in short:
-
-``lockstep`` (default): the plant owns ``/clock``. Step k: publish ``imu`` stamped t_k (first: it is the
-critical path), then ``/clock`` and ``rotors/state`` when due; wait for the ``rotors/thrust_cmd``
-whose stamp equals t_k (re-sending the sample after ``lockstep_resend_s``, giving up after
-``lockstep_timeout_s``); hold it for one control period.
-
-``realtime``: absolute wall deadlines D_k = t0 + k / control_rate; at D_k the answer to sample k-1 acts
-over [t_k, t_k+1) if it arrived by D_k, else the previous command is held (a missed deadline).
-
-Both first wait for the fault schedule (if ``wait_for_fault_schedule``) and for matching. Progress, the
-end of the run and its statistics go to the ``status_file`` (JSON, :mod:`quad_ftc_common.status`).
+:mod:`quad_ftc_sim.protocol` (command acceptance and the lockstep and real-time loops). Parameters:
+:class:`~quad_ftc_sim.protocol.PlantNodeSettings` and :class:`~quad_ftc_sim.plant.PlantParams`. The
+protocols, as a contract for a controller node of your own, are in docs/interfaces.md. Both modes first
+wait for the fault schedule (if ``wait_for_fault_schedule``) and for matching; progress, the end of the
+run and its statistics go to the ``status_file`` (:mod:`quad_ftc_common.status`).
 """
 from __future__ import annotations
 
 import sys
 import time
 
-import numpy as np
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from quad_ftc_common import conversions as conv
 from quad_ftc_common import qos
-from quad_ftc_common.node_main import StartupError, freeze_startup_objects, run_node
+from quad_ftc_common.node_main import StartupError, freeze_startup_objects, lock_memory, run_node
 from quad_ftc_common.params import declare_and_load
 from quad_ftc_common.status import StatusFile
+from quad_ftc_common.topics import WORLD_FRAME
 from quad_ftc_common.waitset import waiter_for
 from quad_ftc_fault.faults import FaultSchedule, FaultScheduleError
 from quad_ftc_sim.plant import Plant, PlantParams
-from quad_ftc_sim.protocol import (CommandGate, LockstepWait, PlantNodeSettings, RealtimeLatch,
-                                   RealtimeStats, finite4)
+from quad_ftc_sim.protocol import (CommandGate, LockstepLoop, PlantNodeSettings, RealtimeLoop, finite4,
+                                   missing_peers)
 
 SERVICE_PERIOD_S = 0.05   # how often the fast loops let the executor service everything else [s wall]
 
@@ -61,44 +51,48 @@ class PlantNode(Node):
         self._pub_clock = qos.publisher(self, '/clock')
         self._pub_imu = qos.publisher(self, 'imu')
         self._pub_state = qos.publisher(self, 'rotors/state')
+        self._pub_truth = qos.publisher(self, 'ground_truth/odometry')
         self._pub_diag = qos.publisher(self, 'diagnostics')
         self._sub_cmd = qos.subscription(self, 'rotors/thrust_cmd', self._on_cmd)
         self._sub_schedule = qos.subscription(self, 'fault/schedule', self._on_schedule)
 
         gyro_var = (p.gyro_noise_density ** 2) * s.control_rate   # per-sample variance [(rad/s)^2]
-        self._imu_msg = conv.make_imu(s.frame_id, [p.attitude_noise_std ** 2] * 3, [gyro_var] * 3)
-        cdr = conv.ImuCdr(self._imu_msg)
-        self._imu_cdr = cdr if cdr.ok else None
-        self._imu = self._imu_msg          # what goes out: the message, or its CDR bytes
+        self._imu = conv.make_imu(s.frame_id, [p.attitude_noise_std ** 2] * 3, [gyro_var] * 3)
+        self._imu_cdr = conv.cdr_packer(conv.ImuCdr, self._imu)    # then _imu holds CDR bytes
         self._state = conv.make_joint_state()
-        cdr = conv.JointStateCdr(self._state)
-        self._state_cdr = cdr if cdr.ok else None
+        self._state_cdr = conv.cdr_packer(conv.JointStateCdr, self._state)
+        self._truth = conv.make_odometry(WORLD_FRAME, s.frame_id)
+        self._truth_cdr = conv.cdr_packer(conv.OdometryCdr, self._truth)
         self._clock_msg = Clock()
 
         self.gate = CommandGate(p.thrust_min, p.thrust_max, p.initial_rotor_thrust)
-        self._counters = {'imu_resent': 0, 'schedules': 0, 'rejected_schedule': 0}
+        self._counters = {'schedules': 0, 'rejected_schedule': 0}
         self.schedule: FaultSchedule | None = None
         self.done = False
-        self.steps = 0
-        self.latch: RealtimeLatch | None = None
+        self.lockstep = LockstepLoop(self.plant, self.gate, s, self.control_period, self.period_ns,
+                                     service_period=SERVICE_PERIOD_S)
+        self.realtime: RealtimeLoop | None = None
         self.rt_stats: dict | None = None        # realtime: the summary at the end
-        self.wait_s = 0.0                        # lockstep: wall time spent waiting for commands [s]
-        self.split_s = [0.0, 0.0, 0.0]           # lockstep: imu measure+publish, /clock+rotors/state, step [s]
         self._next_progress = s.progress_period
         self._wall0 = time.monotonic()
 
     @property
+    def steps(self) -> int:
+        """Control steps done (the sample at t = steps / control_rate is the latest)."""
+        return self.realtime.steps if self.realtime is not None else self.lockstep.steps
+
+    @property
     def counters(self) -> dict:
-        out = {**self.gate.counters, **self._counters}
-        if self.latch is not None:
-            out['missed_deadlines'] = self.latch.missed
-            out['late_ticks'] = self.latch.late_ticks
+        out = {**self.gate.counters, **self._counters, 'imu_resent': self.lockstep.resent}
+        if self.realtime is not None:
+            out['missed_deadlines'] = self.realtime.latch.missed
+            out['late_ticks'] = self.realtime.latch.late_ticks
         return out
 
     @property
     def latencies(self) -> list:
         """Real time: IMU stamp -> command reception [s], one per accepted command."""
-        return self.latch.stats.latencies if self.latch is not None else []
+        return self.realtime.stats.latencies if self.realtime is not None else []
 
     # ----- callbacks --------------------------------------------------------------------------
     def _on_schedule(self, msg) -> None:
@@ -132,45 +126,14 @@ class PlantNode(Node):
     def _warn(self, text: str) -> None:
         self.get_logger().warning(text, throttle_duration_sec=1.0)
 
-    # ----- publishing -------------------------------------------------------------------------
-    def _publish_imu(self, t_ns: int) -> None:
-        # the critical path: the controller answers this while the rest is still going out
-        self._fill_imu(t_ns)
-        self._pub_imu.publish(self._imu)
-
-    def _fill_imu(self, t_ns: int) -> None:
-        sample = self.plant.measure(self.control_period)
-        if self._imu_cdr is not None:
-            self._imu = self._imu_cdr.pack(t_ns, sample.q_wxyz.tolist(), sample.omega.tolist())
-        else:
-            conv.fill_imu(self._imu, t_ns, sample.q_wxyz, sample.omega)
-
-    def _publish_aux(self, t_ns: int, k: int) -> None:
-        if k % self.settings.clock_every == 0:
-            conv.stamp_from_ns(t_ns, self._clock_msg.clock)
-            self._pub_clock.publish(self._clock_msg)
-        if k % self.settings.state_every == 0:
-            plant = self.plant
-            if self._state_cdr is not None:
-                self._pub_state.publish(self._state_cdr.pack(t_ns, plant.rotor_speed.tolist(),
-                                                             plant.rotor_thrust.tolist()))
-            else:
-                conv.fill_rotor_state(self._state, t_ns, plant.rotor_speed, plant.rotor_thrust)
-                self._pub_state.publish(self._state)
-
+    # ----- reporting (the per-step messages: _Transport) --------------------------------------
     def publish_diagnostics(self, t_ns: int) -> None:
-        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-        msg = DiagnosticArray()
-        conv.stamp_from_ns(t_ns, msg.header.stamp)
-        st = DiagnosticStatus(name=f'{self.get_name()}: plant', hardware_id='quad_ftc_rig')
         counters = self.counters
         bad = counters['rejected_cmd'] + counters['future_cmd']
-        st.level = DiagnosticStatus.WARN if bad else DiagnosticStatus.OK
-        st.message = f'{bad} commands rejected' if bad else 'ok'
-        st.values = [KeyValue(key=k, value=str(v)) for k, v in sorted(counters.items())]
-        st.values.append(KeyValue(key='steps', value=str(self.steps)))
-        msg.status.append(st)
-        self._pub_diag.publish(msg)
+        status = conv.diagnostic_status(f'{self.get_name()}: plant', 'warn' if bad else 'ok',
+                                        f'{bad} commands rejected' if bad else 'ok',
+                                        [*sorted(counters.items()), ('steps', self.steps)])
+        self._pub_diag.publish(conv.diagnostic_array(conv.stamp_from_ns(t_ns), [status]))
 
     def _progress(self, t: float) -> None:
         period = self.settings.progress_period
@@ -183,16 +146,8 @@ class PlantNode(Node):
     # ----- start-up ---------------------------------------------------------------------------
     def missing_peers(self) -> list[str]:
         """What the start-up handshake still waits for (empty = ready)."""
-        missing = []
-        s = self.settings
-        if s.wait_for_fault_schedule and self.schedule is None:
-            missing.append('the fault schedule on fault/schedule (is the injector running?)')
-        n_sub = self._pub_imu.get_subscription_count()
-        if n_sub < s.min_imu_subscribers:
-            missing.append(f'imu subscribers: {n_sub} of {s.min_imu_subscribers} (controller, recorder?)')
-        if self._sub_cmd.get_publisher_count() < 1:
-            missing.append('a publisher on rotors/thrust_cmd (is the controller running?)')
-        return missing
+        return missing_peers(self.settings, self.schedule is not None, self._pub_imu.get_subscription_count(),
+                             self._sub_cmd.get_publisher_count())
 
     def wait_for_peers(self, executor, timeout: float | None = None) -> None:
         """Spin ``executor`` until :meth:`missing_peers` is empty; StartupError after timeout."""
@@ -206,135 +161,24 @@ class PlantNode(Node):
                 raise StartupError(f'plant: still waiting after {timeout:.1f} s for ' + '; '.join(missing))
             executor.spin_once(timeout_sec=0.05)
 
-    # ----- lockstep ---------------------------------------------------------------------------
+    # ----- the two loops (quad_ftc_sim.protocol) on this node's transport ------------------------
     def run_lockstep(self, executor, max_steps: int | None = None, fast: bool = False) -> None:
-        """Lockstep steps on ``executor`` until ``duration`` (or ``max_steps``) is reached.
+        """Lockstep steps until ``duration`` (or ``max_steps`` more). ``executor`` holds this node (and,
+        in in-process tests, the peers); ``fast``: the peers run elsewhere (see _Transport)."""
+        if self.lockstep.steps == 0:
+            self._wall0 = time.monotonic()
+        final_ns = self.lockstep.run(_Transport(self, executor, fast), max_steps)
+        if final_ns is not None:
+            self._finish(final_ns, time.monotonic() - self._wall0, self.steps)
 
-        ``executor`` must contain this node (in-process tests add the peers to it too). With ``fast``
-        (the peers run elsewhere, as with ``ros2 run``) the command is awaited through a
-        SubscriptionWaiter and the executor services the other entities about every 50 ms.
-        Raises StartupError when a command does not arrive within ``lockstep_timeout_s``.
-        """
-        s = self.settings
-        duration = s.duration
-        spin_once = executor.spin_once
-        waiter = waiter_for(self, self._sub_cmd) if fast else None
-        period_ns = self.period_ns
-        dt = self.control_period
-        gate = self.gate
-        wait = LockstepWait(s.lockstep_resend_s, s.lockstep_timeout_s)
-        monotonic = time.monotonic
-        wall0 = self._wall0 = monotonic()
-        next_service = wall0 + SERVICE_PERIOD_S
-        steps0 = self.steps
-        publish_imu, publish_aux = self._publish_imu, self._publish_aux
-        split = self.split_s
-        while max_steps is None or self.steps - steps0 < max_steps:
-            k = self.steps
-            t_ns = k * period_ns
-            gate.expect_ns = t_ns
-            t_a = monotonic()
-            publish_imu(t_ns)
-            t_b = monotonic()
-            publish_aux(t_ns, k)
-            if duration > 0 and t_ns * 1e-9 >= duration - 1e-9:
-                self._finish(t_ns, monotonic() - wall0, self.steps - steps0)
-                break
-            start = wait.begin()
-            split[0] += t_b - t_a
-            split[1] += start - t_b
-            while gate.cmd_ns != t_ns:
-                if waiter is not None:
-                    waiter.wait_and_take(20_000_000)
-                else:
-                    spin_once(timeout_sec=0.002)
-                if gate.cmd_ns == t_ns:
-                    break
-                now = monotonic()
-                action = wait.poll(now)
-                if action == 'timeout':
-                    raise StartupError(
-                        f'plant: no rotors/thrust_cmd for the IMU sample at t={t_ns * 1e-9:.3f} s within '
-                        f'{s.lockstep_timeout_s:.1f} s (controller dead or not answering; thrust_cmd '
-                        f'publishers: {self._sub_cmd.get_publisher_count()})')
-                if action == 'resend':
-                    self._counters['imu_resent'] += 1
-                    self._pub_imu.publish(self._imu)
-                if waiter is not None and now >= next_service:
-                    spin_once(timeout_sec=0)
-                    next_service = now + SERVICE_PERIOD_S
-            t_d = monotonic()
-            self.wait_s += t_d - start
-            self.plant.step(gate.cmd, dt)
-            split[2] += monotonic() - t_d
-            self.steps += 1
-            self._progress(self.steps * period_ns * 1e-9)
-            if waiter is not None:
-                now = monotonic()
-                if now >= next_service:
-                    spin_once(timeout_sec=0)
-                    next_service = now + SERVICE_PERIOD_S
-        gate.expect_ns = None
-
-    # ----- realtime ---------------------------------------------------------------------------
     def run_realtime(self, executor, fast: bool = False) -> None:
-        """Plant time locked to the wall clock until ``duration`` (forever if 0).
-
-        Sample k+1 depends only on the command latched at D_k, so it is computed right after sample k
-        went out and at D_k+1 it is only published (no integration on the latency path). Between
-        deadlines the node takes commands (a SubscriptionWaiter with ``fast``, else the executor).
-        """
-        waiter = waiter_for(self, self._sub_cmd) if fast else None
-        T = self.control_period
-        period_ns = self.period_ns
-        substeps = self.plant.substeps_for(T)
-        duration = self.settings.duration
-        last_k = int(round(duration / T)) if duration > 0 else None
-        monotonic = time.monotonic
-        gate = self.gate
-        gate.expect_ns = None
-        stats = RealtimeStats()
-        latch = self.latch = RealtimeLatch(T, period_ns, gate.cmd, stats)
-        gate.on_accept_realtime = stats.command
-        publish = self._pub_imu.publish
-        self._fill_imu(0)
-        t0 = self._wall0 = monotonic()
-        latch.start(t0)
-        gate.last_sample_ns = 0
-        publish(self._imu)
-        self._publish_aux(0, 0)
-        self.plant.step(latch.applied, T)
-        self._fill_imu(period_ns)
-        next_service = t0 + SERVICE_PERIOD_S
-        while True:
-            deadline = latch.next_deadline()
-            while True:                      # take commands until the next deadline
-                remaining = deadline - monotonic()
-                if remaining <= 0.0:
-                    break
-                if waiter is not None:
-                    waiter.wait_and_take(int(remaining * 1e9))
-                else:
-                    executor.spin_once(timeout_sec=remaining)
-            woke = monotonic()
-            for k in latch.due(woke):
-                applied = latch.latch(k, gate, woke)    # D_k: the command for [t_k, t_k+1)
-                t_ns = k * period_ns
-                self.steps = k
-                gate.last_sample_ns = t_ns
-                publish(self._imu)           # sample k, prepared at D_k-1
-                self._publish_aux(t_ns, k)
-                self._progress(k * T)
-                if last_k is not None and k >= last_k:
-                    self.rt_stats = stats.summary(T, k, substeps, latch.answered, latch.missed, latch.late_ticks)
-                    self._finish(t_ns, monotonic() - t0, k)
-                    return
-                self.plant.step(applied, T)  # [t_k, t_k+1) with the command just latched
-                self._fill_imu(t_ns + period_ns)
-            now = monotonic()
-            if now >= next_service:
-                executor.spin_once(timeout_sec=0)
-                next_service = now + SERVICE_PERIOD_S
+        """Plant time locked to the wall clock until ``duration`` (forever if 0)."""
+        loop = self.realtime = RealtimeLoop(self.plant, self.gate, self.settings, self.control_period,
+                                            self.period_ns, service_period=SERVICE_PERIOD_S)
+        self._wall0 = time.monotonic()
+        final_ns = loop.run(_Transport(self, executor, fast))
+        self.rt_stats = loop.summary(self.plant.substeps_for(self.control_period))
+        self._finish(final_ns, time.monotonic() - loop.t0, loop.steps)
 
     # ----- end of run -------------------------------------------------------------------------
     def _finish(self, t_ns: int, wall: float, steps: int) -> None:
@@ -343,49 +187,90 @@ class PlantNode(Node):
         from rclpy.duration import Duration
         self.publish_diagnostics(t_ns)
         acked = {}
-        for pub in (self._pub_imu, self._pub_state, self._pub_clock):
+        for pub in (self._pub_imu, self._pub_state, self._pub_truth, self._pub_clock):
             t_wait = time.monotonic()
             if not pub.wait_for_all_acked(Duration(seconds=5.0)):
-                self.get_logger().warning(f'{pub.topic_name}: not every reader acknowledged the last samples '
-                                          f'within 5 s')
+                self.get_logger().warning(f'{pub.topic_name}: not every reader acknowledged within 5 s')
             acked[pub.topic_name] = round(time.monotonic() - t_wait, 3)
         q = self.plant.q_wxyz.tolist()
-        result = {'t': t_ns * 1e-9, 'steps': steps, 'wall_s': wall,
-                  'steps_per_s': steps / wall if wall > 0 else None,
-                  'rtf': steps * self.control_period / wall if wall > 0 else None,
-                  'q_wxyz': q, 'omega': self.plant.omega.tolist(), 'counters': self.counters,
-                  'acknowledged_s': acked}
-        if self.settings.time_mode == 'lockstep' and steps > 0:
-            result['lockstep_us_per_step'] = {
-                'waiting': 1e6 * self.wait_s / steps, 'in_plant': 1e6 * (wall - self.wait_s) / steps,
-                'imu': 1e6 * self.split_s[0] / steps, 'clock_and_state': 1e6 * self.split_s[1] / steps,
-                'integration': 1e6 * self.split_s[2] / steps}
+        result = {'t': t_ns * 1e-9, 'steps': steps, 'wall_s': wall, 'steps_per_s': steps / wall if wall > 0 else None,
+                  'rtf': steps * self.control_period / wall if wall > 0 else None, 'q_wxyz': q,
+                  'omega': self.plant.omega.tolist(), 'counters': self.counters, 'acknowledged_s': acked}
         if self.rt_stats is not None:
-            result['realtime'] = st = self.rt_stats
-            lat = st['imu_to_command_latency_us'] or {'p50': float('nan'), 'p99': float('nan')}
-            self.get_logger().info(f"realtime: {st['missed_deadlines']} of {st['steps']} deadlines missed, "
-                                   f"{st['late_ticks']} late wake-ups, IMU-to-command latency p50 "
-                                   f"{lat['p50']:.0f} us, p99 {lat['p99']:.0f} us")
-        elif 'lockstep_us_per_step' in result:
-            us = result['lockstep_us_per_step']
-            self.get_logger().info(f"lockstep: {us['waiting']:.0f} us per step waiting for the command, "
-                                   f"{us['in_plant']:.0f} us in the plant node")
+            result['realtime'] = self.rt_stats
+        elif steps > 0:
+            result['lockstep_us_per_step'] = self.lockstep.us_per_step(wall, steps)
         self.status.write('done', **result)
-        self.get_logger().info(
-            f'done t={t_ns * 1e-9:.3f} s steps={steps} wall={wall:.2f} s rtf={result["rtf"] or float("nan"):.2f} '
-            f'q_wxyz=[{", ".join(f"{x:.9f}" for x in q)}]')
+        self.get_logger().info(f'done t={result["t"]:.3f} s steps={steps} wall={wall:.2f} s rtf='
+                               f'{result["rtf"] or float("nan"):.2f} q_wxyz=[{", ".join(f"{x:.9f}" for x in q)}]')
         self.done = True
 
 
-def _lock_memory() -> bool:
-    """mlockall(MCL_CURRENT | MCL_FUTURE), as a real-time task does: no page fault (swap, reclaim)
-    inside the loop. True if it worked (root or CAP_IPC_LOCK with a large enough RLIMIT_MEMLOCK)."""
-    try:
-        import ctypes
-        libc = ctypes.CDLL(None, use_errno=True)
-        return libc.mlockall(1 | 2) == 0
-    except (OSError, AttributeError):
-        return False
+class _Transport:
+    """The plant node as the loops of quad_ftc_sim.protocol see it. ``fast``: commands are taken
+    through a SubscriptionWaiter and the executor is spun for the rest only when serviced; otherwise
+    (in-process tests, the peers in the same executor) the executor is spun for everything."""
+
+    def __init__(self, node: PlantNode, executor, fast: bool):
+        self.node, self.plant, self.executor = node, node.plant, executor
+        self.waiter = waiter_for(node, node._sub_cmd) if fast else None
+        self.publish_now = node._pub_imu.publish
+        self.progress = node._progress
+        self.clock_every, self.state_every = node.settings.clock_every, node.settings.state_every
+
+    def prepare_imu(self, t_ns: int) -> None:
+        """Measure sample ``t_ns`` into the node's message (CDR bytes on the fast path)."""
+        node = self.node
+        sample = self.plant.measure(node.control_period)
+        if node._imu_cdr is not None:
+            node._imu = node._imu_cdr.pack(t_ns, sample.q_wxyz.tolist(), sample.omega.tolist())
+        else:
+            conv.fill_imu(node._imu, t_ns, sample.q_wxyz, sample.omega)
+
+    def publish_imu(self, t_ns: int | None = None) -> None:
+        """With a stamp: measure and publish sample ``t_ns``; without: publish the prepared one."""
+        if t_ns is not None:
+            self.prepare_imu(t_ns)
+        self.publish_now(self.node._imu)
+
+    resend = publish_imu
+
+    def publish_aux(self, t_ns: int, k: int) -> None:
+        node, plant = self.node, self.plant
+        if k % self.clock_every == 0:
+            conv.stamp_from_ns(t_ns, node._clock_msg.clock)
+            node._pub_clock.publish(node._clock_msg)
+        if k % self.state_every == 0:      # rotors/state and the ground truth at t_k
+            if node._state_cdr is not None:
+                node._pub_state.publish(node._state_cdr.pack(t_ns, plant.rotor_speed.tolist(),
+                                                             plant.rotor_thrust.tolist()))
+            else:
+                node._pub_state.publish(conv.fill_rotor_state(node._state, t_ns, plant.rotor_speed,
+                                                              plant.rotor_thrust))
+            y = plant.true_state
+            if node._truth_cdr is not None:
+                node._pub_truth.publish(node._truth_cdr.pack(t_ns, y[0:4], y[4:7]))
+            else:
+                node._pub_truth.publish(conv.fill_odometry(node._truth, t_ns, y[0:4], y[4:7]))
+
+    def wait_command(self) -> None:
+        if self.waiter is not None:
+            self.waiter.wait_and_take(20_000_000)
+        else:
+            self.executor.spin_once(timeout_sec=0.002)
+
+    def wait(self, seconds: float) -> None:
+        if self.waiter is not None:
+            self.waiter.wait_and_take(int(seconds * 1e9))
+        else:
+            self.executor.spin_once(timeout_sec=seconds)
+
+    def service(self) -> None:
+        if self.waiter is not None:
+            self.executor.spin_once(timeout_sec=0)
+
+    def missing_peer(self) -> str:
+        return f'thrust_cmd publishers: {self.node._sub_cmd.get_publisher_count()}'
 
 
 def run(node: PlantNode, executor) -> int:
@@ -397,7 +282,7 @@ def run(node: PlantNode, executor) -> int:
                                f'plant {node.params.plant_rate:g} Hz, duration {s.duration:g} s)')
         node.status.write('running', t=0.0, steps=0, wall_s=0.0)
         freeze_startup_objects()
-        if s.time_mode == 'realtime' and not _lock_memory():
+        if s.time_mode == 'realtime' and not lock_memory():
             node.get_logger().info('mlockall not permitted: pages may be faulted in during the run')
         fast = list(executor.get_nodes()) == [node]
         if s.time_mode == 'lockstep':

@@ -12,6 +12,9 @@ someone who brings their own controller node.
   answering sample k-1 acts over [t_k, t_k+1) if it was received by D_k; otherwise the previous
   command is held and a missed deadline is counted (a late answer is never applied).
 * :class:`RealtimeStats`: rates, lateness, jitter and latency of a real-time run.
+* :class:`LockstepLoop` and :class:`RealtimeLoop`: the two stepping loops, driven through a transport
+  object the node provides (publish, wait for commands, service the executor), so they run here
+  without ROS too.
 """
 from __future__ import annotations
 
@@ -22,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quad_ftc_common.node_main import StartupError
 from quad_ftc_common.params import require
 
 TIME_MODES = ('lockstep', 'realtime')
@@ -42,7 +46,7 @@ class PlantNodeSettings:
     frame_id: str = 'base_link'          # Imu header.frame_id (body frame, FLU)
     progress_period: float = 1.0         # status and log every this many sim seconds (0 = never)
     clock_every: int = 1                 # publish /clock every n-th control step (1 = every step)
-    state_every: int = 1                 # publish rotors/state every n-th control step
+    state_every: int = 1                 # publish rotors/state and ground_truth/odometry every n-th step
     status_file: str = ''                # JSON run status for launchers and tests ('' = none)
 
     def validate(self) -> None:
@@ -58,6 +62,19 @@ class PlantNodeSettings:
             require(getattr(self, name) >= 1, w, name, getattr(self, name),
                     'an integer >= 1 (1 = every control step)')
         require(bool(self.frame_id), w, 'frame_id', self.frame_id, 'a non-empty string')
+
+
+def missing_peers(settings: PlantNodeSettings, have_schedule: bool, imu_subscribers: int,
+                  cmd_publishers: int) -> list[str]:
+    """What the start-up handshake still waits for (empty = ready to step)."""
+    missing = []
+    if settings.wait_for_fault_schedule and not have_schedule:
+        missing.append('the fault schedule on fault/schedule (is the injector running?)')
+    if imu_subscribers < settings.min_imu_subscribers:
+        missing.append(f'imu subscribers: {imu_subscribers} of {settings.min_imu_subscribers} (controller, recorder?)')
+    if cmd_publishers < 1:
+        missing.append('a publisher on rotors/thrust_cmd (is the controller running?)')
+    return missing
 
 
 class CommandGate:
@@ -247,3 +264,159 @@ def finite4(cmd: list) -> bool:
     """All four thrusts finite."""
     isfinite = math.isfinite
     return isfinite(cmd[0]) and isfinite(cmd[1]) and isfinite(cmd[2]) and isfinite(cmd[3])
+
+
+class LockstepLoop:
+    """Lockstep steps: publish sample k, wait for its answer (re-sending it, giving up after the
+    timeout), hold the answer over one control period. ``io`` is the node's transport:
+
+    ``publish_imu(t_ns)`` measure and publish sample k; ``publish_aux(t_ns, k)`` /clock and
+    rotors/state when due; ``wait_command()`` wait a little for commands (they reach ``gate``);
+    ``resend()`` publish the pending sample again; ``service()`` let the executor run the rest;
+    ``progress(t)`` after each step; ``missing_peer()`` text for the time-out error.
+    """
+
+    def __init__(self, plant, gate: CommandGate, settings: PlantNodeSettings, control_period: float,
+                 period_ns: int, clock: Callable[[], float] = time.monotonic, service_period: float = 0.05):
+        self.plant, self.gate, self.settings = plant, gate, settings
+        self.period_ns = period_ns
+        self.dt = control_period
+        self.clock = clock
+        self.service_period = service_period
+        self.steps = 0
+        self.resent = 0
+        self.wait_s = 0.0                    # wall time spent waiting for commands [s]
+        self.split_s = [0.0, 0.0, 0.0]       # imu measure+publish, /clock+rotors/state, integration [s]
+
+    def run(self, io, max_steps: int | None = None) -> int | None:
+        """Step until ``duration`` (returns the stamp [ns] of the final sample, published and not
+        stepped) or ``max_steps`` more steps (returns None). StartupError on a missing answer."""
+        s = self.settings
+        duration = s.duration
+        gate, plant, dt = self.gate, self.plant, self.dt
+        wait = LockstepWait(s.lockstep_resend_s, s.lockstep_timeout_s, self.clock)
+        monotonic = self.clock
+        publish_imu, publish_aux, wait_command = io.publish_imu, io.publish_aux, io.wait_command
+        next_service = monotonic() + self.service_period
+        split = self.split_s
+        steps0 = self.steps
+        try:
+            while max_steps is None or self.steps - steps0 < max_steps:
+                k = self.steps
+                t_ns = k * self.period_ns
+                gate.expect_ns = t_ns
+                t_a = monotonic()
+                publish_imu(t_ns)
+                t_b = monotonic()
+                publish_aux(t_ns, k)
+                if duration > 0 and t_ns * 1e-9 >= duration - 1e-9:
+                    return t_ns
+                start = wait.begin()
+                split[0] += t_b - t_a
+                split[1] += start - t_b
+                while gate.cmd_ns != t_ns:
+                    wait_command()
+                    if gate.cmd_ns == t_ns:
+                        break
+                    now = monotonic()
+                    action = wait.poll(now)
+                    if action == 'timeout':
+                        raise StartupError(
+                            f'plant: no rotors/thrust_cmd for the IMU sample at t={t_ns * 1e-9:.3f} s within '
+                            f'{s.lockstep_timeout_s:.1f} s (controller dead or not answering; {io.missing_peer()})')
+                    if action == 'resend':
+                        self.resent += 1
+                        io.resend()
+                    if now >= next_service:
+                        io.service()
+                        next_service = now + self.service_period
+                t_d = monotonic()
+                self.wait_s += t_d - start
+                plant.step(gate.cmd, dt)
+                split[2] += monotonic() - t_d
+                self.steps += 1
+                io.progress(self.steps * self.period_ns * 1e-9)
+                now = monotonic()
+                if now >= next_service:
+                    io.service()
+                    next_service = now + self.service_period
+            return None
+        finally:
+            gate.expect_ns = None
+
+    def us_per_step(self, wall: float, steps: int) -> dict:
+        """Where a step's wall time went [us]: waiting for the command, and the plant node's parts."""
+        return {'waiting': 1e6 * self.wait_s / steps, 'in_plant': 1e6 * (wall - self.wait_s) / steps,
+                'imu': 1e6 * self.split_s[0] / steps, 'clock_and_state': 1e6 * self.split_s[1] / steps,
+                'integration': 1e6 * self.split_s[2] / steps}
+
+
+class RealtimeLoop:
+    """The real-time mode: a periodic task on absolute deadlines with the latch rule of
+    :class:`RealtimeLatch`. Sample k+1 depends only on the command latched at D_k, so it is prepared
+    right after sample k went out and at D_k+1 it is only published (no integration on the latency
+    path). ``io``: ``prepare_imu(t_ns)`` measure and pack the next sample; ``publish_imu()`` publish the
+    prepared one; ``publish_aux``, ``progress``, ``service`` as for :class:`LockstepLoop`;
+    ``wait(seconds)`` take commands for at most that long.
+    """
+
+    def __init__(self, plant, gate: CommandGate, settings: PlantNodeSettings, control_period: float,
+                 period_ns: int, clock: Callable[[], float] = time.monotonic, service_period: float = 0.05):
+        self.plant, self.gate, self.settings = plant, gate, settings
+        self.period_ns = period_ns
+        self.period_s = control_period
+        self.clock = clock
+        self.service_period = service_period
+        self.stats = RealtimeStats()
+        self.latch = RealtimeLatch(self.period_s, period_ns, gate.cmd, self.stats)
+        self.steps = 0
+        self.t0 = 0.0
+
+    def run(self, io) -> int:
+        """Run until ``duration`` (forever if 0); returns the stamp [ns] of the final sample."""
+        T, period_ns = self.period_s, self.period_ns
+        duration = self.settings.duration
+        last_k = int(round(duration / T)) if duration > 0 else None
+        monotonic = self.clock
+        gate, latch, plant = self.gate, self.latch, self.plant
+        gate.expect_ns = None
+        gate.on_accept_realtime = self.stats.command
+        io.prepare_imu(0)
+        t0 = self.t0 = monotonic()
+        latch.start(t0)
+        gate.last_sample_ns = 0
+        io.publish_imu()
+        io.publish_aux(0, 0)
+        plant.step(latch.applied, T)
+        io.prepare_imu(period_ns)
+        next_service = t0 + self.service_period
+        while True:
+            deadline = latch.next_deadline()
+            while True:                      # take commands until the next deadline
+                remaining = deadline - monotonic()
+                if remaining <= 0.0:
+                    break
+                io.wait(remaining)
+            woke = monotonic()
+            for k in latch.due(woke):
+                applied = latch.latch(k, gate, woke)    # D_k: the command for [t_k, t_k+1)
+                t_ns = k * period_ns
+                self.steps = k
+                gate.last_sample_ns = t_ns
+                io.publish_imu()             # sample k, prepared at D_k-1
+                io.publish_aux(t_ns, k)
+                io.progress(k * T)
+                if last_k is not None and k >= last_k:
+                    return t_ns
+                plant.step(applied, T)       # [t_k, t_k+1) with the command just latched
+                io.prepare_imu(t_ns + period_ns)
+            now = monotonic()
+            if now >= next_service:
+                io.service()
+                next_service = now + self.service_period
+
+    def summary(self, substeps: int) -> dict:
+        latch = self.latch
+        return self.stats.summary(self.period_s, latch.k, substeps, latch.answered, latch.missed,
+                                  latch.late_ticks)
+
