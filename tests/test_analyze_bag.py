@@ -24,8 +24,10 @@ def _stamp(t):
     return Time(sec=sec, nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000)
 
 
-def synthetic_flight(controller, duration=20.0, rate=50.0):
-    """Error pitch = a exp(-k (t - tf)) after each fault, with controller-dependent a, k."""
+def synthetic_flight(controller, duration=20.0, rate=50.0, truth=True):
+    """Error pitch = a exp(-k (t - tf)) after each fault, with controller-dependent a, k, in what the
+    controller measured (control/attitude_error, and the IMU); the ground truth (q_d = identity) has
+    half of it, as if the sensor doubled the error (``truth``: record it)."""
     from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import Imu, JointState
@@ -37,6 +39,7 @@ def synthetic_flight(controller, duration=20.0, rate=50.0):
         m = t >= f['start']
         pitch[m] = a * np.exp(-k * (t[m] - f['start']))
     q = metrics.quat_from_euler_zyx_deg(0.5 * pitch, pitch, np.zeros_like(t))
+    q_true = metrics.quat_from_euler_zyx_deg(0.25 * pitch, 0.5 * pitch, np.zeros_like(t))
     msgs = [('fault/schedule', 0, String(data=json.dumps({'faults': FAULTS})))]
     names = [f'rotor_{i}' for i in range(1, 5)]
     for i, ti in enumerate(t):
@@ -48,6 +51,13 @@ def synthetic_flight(controller, duration=20.0, rate=50.0):
         w, x, y, z = q[i]
         imu.orientation.x, imu.orientation.y, imu.orientation.z, imu.orientation.w = x, y, z, w
         msgs.append(('imu', ns, imu))
+        if truth:
+            from nav_msgs.msg import Odometry
+            odo = Odometry()
+            odo.header.stamp = st
+            o = odo.pose.pose.orientation
+            o.w, o.x, o.y, o.z = q_true[i]
+            msgs.append(('ground_truth/odometry', ns, odo))
         e = QuaternionStamped()
         e.header.stamp = st
         e.quaternion.x, e.quaternion.y, e.quaternion.z, e.quaternion.w = x, y, z, w
@@ -92,9 +102,12 @@ def test_analyze_two_controllers_report_metrics_and_figures(tmp_path):
     for c, (t, pitch) in truth.items():
         r = doc['runs'][c]
         assert r['fault_times'] == [5.0, 12.0]  # read from fault/schedule
-        rows = {row['name']: row for row in r['table1']}
-        assert list(rows) == list(metrics.ROW_NAMES)
+        assert r['attitude_error_source'].startswith('ground truth')
+        true_rows = {row['name']: row for row in r['table1']}
         a, k = (2.0, 1.5) if c == 'iifc' else (6.0, 0.3)
+        assert_allclose(true_rows['1st MAX offset']['value'], a / 2, rtol=1e-6)     # from the truth
+        rows = {row['name']: row for row in r['table1_measured']}                  # from the measurement
+        assert list(rows) == list(metrics.ROW_NAMES)
         # pitch is the largest axis (roll is half of it): MAX = a (the onset sample)
         assert_allclose(rows['1st MAX offset']['value'], a, rtol=1e-6)
         # error angle ~ sqrt(1.25) * pitch (roll = pitch / 2): enters the 1 deg band at
@@ -107,7 +120,12 @@ def test_analyze_two_controllers_report_metrics_and_figures(tmp_path):
         assert_allclose(rows['1st RMS errors']['value'], np.sqrt(np.mean(pitch[m] ** 2)), rtol=1e-6)
     for c in ('iifc', 'smc'):
         assert f"{metrics.PAPER_TABLE1[c]['1st RMS errors'][2]}" in report
-    assert '| 1st MAX offset | 2.00° | 7° | 6.00° | 15° |' in report
+    assert report.index('## Table 1, from the ground truth') < report.index('## Table 1, from the measured attitude')
+    truth_part, measured_part = report.split('## Table 1, from the measured attitude')
+    assert '| 1st MAX offset | 1.00° | 7° | 3.00° | 15° |' in truth_part
+    assert '| 1st MAX offset | 2.00° | 7° | 6.00° | 15° |' in measured_part
+    for d in metrics.definitions():
+        assert d in report
     assert 'faults at 5 s, 12 s (from `fault/schedule`)' in report
     pngs = sorted(p.name for p in run_dir.glob('*.png'))
     for name in ('fig_iifc_attitude_euler.png', 'fig_iifc_attitude_quaternion.png',
@@ -120,6 +138,16 @@ def test_analyze_two_controllers_report_metrics_and_figures(tmp_path):
         assert data[:8] == b'\x89PNG\r\n\x1a\n' and len(data) > 10_000
         assert f']({name})' in report
     assert 'fig_smc_lambda_hat.png' not in pngs  # no observer in SMC runs
+
+
+def test_a_bag_without_ground_truth_gets_the_measured_table_and_says_so(tmp_path):
+    _, _, msgs = synthetic_flight('smc', truth=False)
+    bag_io.write_bag(tmp_path / 'smc' / 'bag', msgs, custom_data={'quad_ftc.controller': 'smc'})
+    res = analysis.analyze([tmp_path / 'smc' / 'bag'], tmp_path / 'out', figures=False)
+    r = res['runs']['smc']
+    assert r['attitude_error_source'].startswith('measured') and r['table1_measured'] == []
+    assert_allclose(r['table1'][0]['value'], 6.0, rtol=1e-6)
+    assert any('no ground_truth/odometry' in w for w in r['warnings'])
 
 
 def test_z_and_lambda_lookup_helpers():

@@ -11,19 +11,26 @@ from quad_ftc_sim.plant import PlantParams
 pytestmark = pytest.mark.unit
 
 
-def test_paper_scenario_plans_five_runs_with_the_remedy_taken_away_once():
-    """The README's first command: iifc and smc on both profiles, and iifc with the commanded-thrust
-    regressor on the rig (issue: rig realism, point 6). ``--controller`` narrows every variant."""
+def test_paper_scenario_plans_seven_runs_each_named_for_what_it_is():
+    """The README's first command: the held-thrust observer, the observer as printed (beta through the
+    control law) and the SMC on both profiles, and the held-thrust observer on the rig without its
+    actuator model. ``--controller`` narrows every variant."""
     scenario = launcher.load_scenario('paper')
     variants = launcher.scenario_variants(scenario)
     plan = [(name, c) for name, sc in variants
             for c in launcher.variant_controllers(sc, list(scenario['controllers']), False)]
-    assert plan == [('ideal', 'iifc'), ('ideal', 'smc'), ('rig', 'iifc'), ('rig', 'smc'),
-                    ('rig_commanded', 'iifc')]
+    assert plan == [('ideal', 'iifc'), ('ideal', 'iifc_control_law'), ('ideal', 'smc'),
+                    ('rig', 'iifc'), ('rig', 'iifc_control_law'), ('rig', 'smc'),
+                    ('rig_without_actuator_model', 'iifc')]
     by_name = dict(variants)
-    assert by_name['rig_commanded']['nodes']['controller']['observer_regressor'] == 'commanded'
-    assert by_name['rig_commanded']['params_files'] == by_name['rig']['params_files']
-    assert by_name['rig_commanded']['seed'] == by_name['rig']['seed']
+    no_model = by_name['rig_without_actuator_model']
+    assert no_model['nodes']['controller']['observer_regressor'] == 'commanded'
+    assert no_model['params_files'] == by_name['rig']['params_files'] and no_model['seed'] == by_name['rig']['seed']
+    params = {c: launcher.effective_parameters(by_name['rig'], c)['controller'] for c in ('iifc', 'iifc_control_law', 'smc')}
+    assert [params[c]['controller'] for c in params] == ['iifc', 'iifc', 'smc']
+    assert [params[c]['observer_beta'] for c in params] == ['held_thrust', 'control_law', 'held_thrust']
+    assert params['iifc_control_law']['observer_regressor'] == 'actuator_model'      # the rig profile kept
+    assert launcher.effective_parameters(no_model, 'iifc')['controller']['observer_regressor'] == 'commanded'
     only_smc = [(name, c) for name, sc in variants for c in launcher.variant_controllers(sc, ['smc'], True)]
     assert only_smc == [('ideal', 'smc'), ('rig', 'smc')]
 
@@ -66,6 +73,8 @@ def test_a_scenario_key_no_node_declares_is_kept_for_the_node_to_refuse(tmp_path
 @pytest.mark.parametrize('doc,needle', [
     ({'duratoin': 1.0}, "unknown key(s) ['duratoin']"),
     ({'controllers': ['pid']}, "unknown controller(s) ['pid']"),
+    ({'controller_variants': {'x': {'observer_beta': 'control_law'}}}, "controller variant 'x': needs"),
+    ({'controller_variants': {'iifc': {'controller': 'iifc'}}}, "controller variant 'iifc': needs a new name"),
     ({'nodes': {'plnt': {}}}, 'nodes must map plant/controller/injector'),
     ({'params_files': {'plant': ['no_such.yaml']}}, "params file 'no_such.yaml' for plant not found"),
 ])

@@ -1,6 +1,7 @@
 """Every bag carries its run's configuration, and the offline re-run reproduces every run of the
 paper scenario from the bag alone (issue: self-describing bags). The README's scenario, shortened to
-1.5 s of sim time: five runs through the node processes and the recorder, the rig ones included."""
+1.5 s of sim time: seven runs through the node processes and the recorder, the rig ones and the
+observer as printed included."""
 import json
 import subprocess
 import sys
@@ -13,7 +14,8 @@ from quad_ftc_experiment.bag_io import load_run
 
 pytestmark = pytest.mark.e2e
 
-RUNS = ('ideal/iifc', 'ideal/smc', 'rig/iifc', 'rig/smc', 'rig_commanded/iifc')
+RUNS = ('ideal/iifc', 'ideal/iifc_control_law', 'ideal/smc', 'rig/iifc', 'rig/iifc_control_law', 'rig/smc',
+        'rig_without_actuator_model/iifc')
 
 
 def test_each_paper_run_is_reproduced_from_its_bag_within_1e_9_newton(tmp_path, ros_domain):
@@ -25,6 +27,7 @@ def test_each_paper_run_is_reproduced_from_its_bag_within_1e_9_newton(tmp_path, 
         run = load_run(run_dir / 'bag')
         info = run.run_info
         assert info['scenario'] == 'paper' and info['controller'] == name.split('/')[1]
+        assert info['control_law'] == info['parameters']['controller']['controller'] == name.split('/')[1][:4]
         assert info['variant'] == name.split('/')[0] and info['seed'] == (0 if name.startswith('ideal') else 1)
         assert yaml.safe_load(info['scenario_yaml']) == yaml.safe_load((ROOT / 'scenarios' / 'paper.yaml').read_text())
         assert info['code_version'] not in ('', None)

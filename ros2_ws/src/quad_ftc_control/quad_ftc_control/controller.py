@@ -22,6 +22,7 @@ from quad_ftc_control.smc import sliding_mode_law
 Vec = NDArray[np.float64]
 CONTROLLERS = ('iifc', 'smc')
 REGRESSORS = ('commanded', 'actuator_model')
+OBSERVER_BETAS = ('held_thrust', 'control_law')
 SIGN_MODES = ('boundary_layer', 'sign')
 QUATERNION_NORM_TOLERANCE = 1e-3   # |1 - ||q||| above this is rejected; within it q is normalised
 
@@ -57,6 +58,10 @@ class ControllerParams:
     observer_r0: float = 1.0                        # r(0)
     observer_r_max: float = 1e6                     # cap on r
     observer_null_leakage: float = 0.0              # leakage toward 1 along null(L F) [1/s]; 0 = paper
+    observer_beta: str = 'held_thrust'              # beta of eqs. (29)-(32): 'held_thrust' (the sampled
+                                                    #   law's held F: Delta = 0, r = 1) or 'control_law'
+                                                    #   (through u(omega, X) of (58)-(59), as printed:
+                                                    #   Delta, r and omega_hat act); docs/observer.md
     observer_regressor: str = 'commanded'           # thrust in Phi = J^-1 L diag(f): 'commanded' (the
                                                     #   held command, the paper's F) or 'actuator_model'
     actuator_time_constant: float = 0.0             # model rotor lag (spin-up) for 'actuator_model' [s]
@@ -100,6 +105,11 @@ class ControllerParams:
         need(1 <= self.observer_r0 <= self.observer_r_max, 'observer_r0', '1 <= r0 <= observer_r_max')
         need(self.observer_null_leakage >= 0, 'observer_null_leakage', '>= 0 1/s')
         need(self.observer_regressor in REGRESSORS, 'observer_regressor', ' | '.join(REGRESSORS))
+        need(self.observer_beta in OBSERVER_BETAS, 'observer_beta', ' | '.join(OBSERVER_BETAS))
+        # the control-law observer differentiates the law in omega (below eq. 37: F continuously
+        # differentiable); sign() makes B jump and the bound ||Delta_bar|| infinite
+        need(self.observer_beta != 'control_law' or self.sign_mode == 'boundary_layer', 'observer_beta',
+             "'held_thrust' with sign_mode 'sign' ('control_law' needs sign_mode 'boundary_layer')")
         need(self.actuator_time_constant >= 0, 'actuator_time_constant', '>= 0 s')
         need(self.actuator_time_constant_down < 0 or self.actuator_time_constant > 0,
              'actuator_time_constant_down', '< 0 (same as spin-up), or > 0 with actuator_time_constant > 0')
@@ -160,10 +170,17 @@ class AttitudeController:
         self._k_s = self.k_s.tolist()
         self._gamma_s = self.gamma_s.tolist()
         self.use_observer = params.controller == 'iifc'
-        self.observer = IIObserver(self.inertia, self.L, ObserverGains(
-            params.observer_gamma, params.observer_c, params.observer_p, params.observer_m,
-            params.observer_r0, params.observer_r_max, params.observer_null_leakage,
-            params.lambda_hat_min, params.lambda_hat_max))
+        gains = ObserverGains(params.observer_gamma, params.observer_c, params.observer_p, params.observer_m,
+                              params.observer_r0, params.observer_r_max, params.observer_null_leakage,
+                              params.lambda_hat_min, params.lambda_hat_max)
+        if params.observer_beta == 'control_law' and self.use_observer:
+            from quad_ftc_control.observer_control_law import ControlLaw, ControlLawObserver
+            self.observer = ControlLawObserver(ControlLaw(params), gains, diagnostics=False)
+            self._observe = self.observer._update                       # (omega, q, h, thrust)
+        else:
+            self.observer = IIObserver(self.inertia, self.L, gains)
+            held = self.observer._update
+            self._observe = lambda w, q, h, f: held(w, h, f[0], f[1], f[2], f[3])
         self._last: ControlOutput | None = None
         self.actuator_model = ActuatorModel(params) if params.observer_regressor == 'actuator_model' else None
 
@@ -179,13 +196,13 @@ class AttitudeController:
         obs = self.observer
         if self.use_observer:
             if last is None:
-                obs.reset(w)
+                obs.reset(w, q)
             else:
                 h = t - last.t
                 # thrust the rotors produced over the last interval, as the regressor sees it
                 f_interval = (as_floats(last.thrust) if self.actuator_model is None
                               else self.actuator_model._advance(h))
-                obs._update(w, h, f_interval[0], f_interval[1], f_interval[2], f_interval[3])
+                self._observe(w, q, h, f_interval)
             l0, l1, l2, l3 = obs._lambda_list
         else:
             l0 = l1 = l2 = l3 = 1.0

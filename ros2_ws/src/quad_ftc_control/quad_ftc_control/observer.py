@@ -143,7 +143,9 @@ class IIObserver:
         return np.array([wh[0] - w[0], wh[1] - w[1], wh[2] - w[2]])
 
     # --- time stepping --------------------------------------------------------------------------
-    def reset(self, omega: Vec, lambda_hat: Vec | None = None) -> None:
+    def reset(self, omega: Vec, q_wxyz=None, lambda_hat: Vec | None = None) -> None:
+        """Start at the sample (q, omega) with lambda_hat (default 1). The held-thrust observer does not
+        use the attitude; it is taken for the same call as the control-law observer's."""
         omega = np.array(omega, dtype=float)
         lam = np.ones(4) if lambda_hat is None else np.array(lambda_hat, dtype=float)
         self.r = self.gains.r0

@@ -14,8 +14,11 @@ directory of the bags, else ``./analysis``):
 * ``fig_<controller>_<what>.png`` for Figs. 3-10 (and 11-14 for SMC) and
   ``fig_overlay_<what>.png`` SMC-vs-IIFC overlays.
 
-The attitude error is the controller's ``control/attitude_error`` (e_q of eq. 12); without it, the
-IMU attitude against q_d = [1, 0, 0, 0] (the paper's Section 4 reference).
+Table 1 is computed from the ground truth: the plant's true attitude (``ground_truth/odometry``)
+against the controller's q_d, e = q_d^-1 (x) q_true (eq. 12). Beside it, labelled, the same rows from
+what the controller measured (``control/attitude_error``, its e_q of eq. 12, which carries the IMU's
+noise and bias). A bag without ground truth (recorded before it existed) gets the measured table only,
+and the report says so. The definitions of every row (``metrics.definitions``) are printed in the report.
 """
 
 from __future__ import annotations
@@ -31,13 +34,15 @@ import numpy as np
 from quad_ftc_experiment import metrics as M
 from quad_ftc_experiment.bag_io import Run, load_run
 
-CONTROLLER_LABEL = {'iifc': 'IIFC, proposed', 'smc': 'standard SMC'}
-COLORS = {'iifc': 'tab:blue', 'smc': 'tab:red', 'iifc-rig': 'tab:cyan', 'smc-rig': 'tab:orange',
-          'iifc-rig_commanded': 'tab:purple'}
+CONTROLLER_LABEL = {'iifc': 'IIFC, proposed', 'smc': 'standard SMC',
+                    'iifc_printed': 'IIFC, observer as printed (control law)'}
+_PALETTE = ('tab:blue', 'tab:red', 'tab:green', 'tab:cyan', 'tab:orange', 'tab:olive', 'tab:purple',
+            'tab:brown', 'tab:pink', 'tab:gray')
+_COLOR_OF: dict = {}
 
 
 def _base(key: str) -> str:
-    """Controller of a run key: ``iifc`` for ``iifc`` and for ``iifc-rig`` (a scenario variant)."""
+    """Run name of a run key: ``iifc`` for ``iifc`` and for ``iifc-rig`` (a scenario variant)."""
     return key.split('-', 1)[0]
 
 
@@ -48,7 +53,10 @@ def _label(key: str) -> str:
 
 
 def _color(key: str, default=None):
-    return COLORS.get(key, COLORS.get(_base(key), default))
+    """One colour per run key, in the order the keys appear (stable within a report)."""
+    if key not in _COLOR_OF:
+        _COLOR_OF[key] = _PALETTE[len(_COLOR_OF) % len(_PALETTE)]
+    return _COLOR_OF[key]
 
 
 # -- finding bags ----------------------------------------------------------------------------------
@@ -68,10 +76,14 @@ def find_bags(paths) -> list[Path]:
     return out
 
 
-def _variant_of(bag: Path) -> str | None:
-    """``rig`` for ``<run>/rig/<controller>/bag`` (a scenario with variants), else None."""
+def _variant_of(run: Run, bag: Path) -> str | None:
+    """The scenario variant of a run: from the bag's run configuration, else the launcher's directory
+    layout ``<out>/<variant>/<controller>/bag`` (with ``<out>/summary.json``)."""
+    info = run.run_info
+    if info is not None:
+        return info.get('variant')
     b = bag if bag.is_dir() else bag.parent
-    if b.name == 'bag' and b.parent.name in CONTROLLER_LABEL and (b.parent.parent.parent / 'summary.json').exists():
+    if b.name == 'bag' and (b.parent.parent.parent / 'summary.json').exists():
         return b.parent.parent.name
     return None
 
@@ -85,15 +97,27 @@ def default_out(bags: list[Path]) -> Path:
 
 
 # -- per-run analysis ------------------------------------------------------------------------------
-def attitude_error(run: Run):
-    """(t, e_q_wxyz, source) of the attitude error."""
+def desired_attitude(run: Run) -> list:
+    """q_d (wxyz) of the run's controller: from the bag's run configuration, else the paper's [1 0 0 0]."""
+    info = run.run_info or {}
+    q = ((info.get('parameters') or {}).get('controller') or {}).get('q_desired_wxyz')
+    return list(q) if q else [1.0, 0.0, 0.0, 0.0]
+
+
+TRUTH_SOURCE = 'ground truth: ground_truth/odometry (the plant\'s true attitude) against q_d, e = q_d^-1 (x) q'
+MEASURED_SOURCE = 'measured: control/attitude_error (the controller\'s e_q of eq. 12, from the IMU)'
+
+
+def attitude_errors(run: Run) -> dict:
+    """``{'truth': (t, e_q_wxyz), 'measured': (t, e_q_wxyz)}``, each present when the bag has its topic."""
+    out = {}
+    tr = run.truth
+    if len(tr):
+        out['truth'] = (tr.t, M.error_quaternion_wxyz(tr.q_wxyz, desired_attitude(run)))
     ae = run.attitude_error
     if len(ae):
-        return ae.t, ae.e_q_wxyz, 'control/attitude_error (e_q, eq. 12)'
-    imu = run.imu
-    if len(imu):
-        return imu.t, imu.q_wxyz, 'imu attitude vs q_d = [1, 0, 0, 0]'
-    return np.zeros(0), np.zeros((0, 4)), 'none'
+        out['measured'] = (ae.t, ae.e_q_wxyz)
+    return out
 
 
 def previous_value(t_src, v_src, t_query):
@@ -120,20 +144,33 @@ def true_lambda(run: Run, t):
     return out
 
 
+def _table(t, eq, faults, band, horizon):
+    euler = M.euler_zyx_deg(eq)
+    angle = M.quat_error_angle_deg(eq)
+    rows = M.table1(t, euler, angle, faults, band=band, horizon=horizon) if len(t) and faults else []
+    return rows, {'t': t, 'eq': eq, 'euler': euler, 'angle': angle, 'rows': rows}
+
+
 def analyze_run(run: Run, band: float, horizon: float) -> dict:
-    t, eq, source = attitude_error(run)
-    euler = M.euler_zyx_deg(eq) if len(t) else np.zeros((0, 3))
-    angle = M.quat_error_angle_deg(eq) if len(t) else np.zeros(0)
     faults = run.fault_times
-    rows = M.table1(t, euler, angle, faults, band=band, horizon=horizon) if len(t) and faults \
-        else []
+    errors = attitude_errors(run)
+    tables, arrays = {}, {}
+    for source, (t, eq) in errors.items():
+        rows, arrays[source] = _table(t, eq, faults, band, horizon)
+        tables[source] = [r.to_dict() for r in rows]
+    primary = 'truth' if 'truth' in errors else ('measured' if 'measured' in errors else None)
+    a = arrays.get(primary) or {'t': np.zeros(0), 'eq': np.zeros((0, 4)), 'euler': np.zeros((0, 3)),
+                                'angle': np.zeros(0), 'rows': []}
+    t = a['t']
     meta = run.metadata or {}
     custom = meta.get('custom_data') or {}
+    info = run.run_info or {}
     res = {
         'bag': str(run.path),
         'controller': run.controller,
+        'controller_law': ((info.get('parameters') or {}).get('controller') or {}).get('controller'),
         'complete_bag': run.complete,
-        'attitude_error_source': source,
+        'attitude_error_source': {'truth': TRUTH_SOURCE, 'measured': MEASURED_SOURCE}.get(primary, 'none'),
         'fault_schedule': json.loads(run.fault_schedule) if run.fault_schedule else None,
         'fault_times': faults,
         'duration_s': float(t[-1] - t[0]) if len(t) > 1 else 0.0,
@@ -141,12 +178,19 @@ def analyze_run(run: Run, band: float, horizon: float) -> dict:
         't_end_s': float(t[-1]) if len(t) else None,
         'message_counts': dict(sorted(run.counts.items())),
         'recorder_sequence_gaps': custom.get('quad_ftc.sequence_gaps'),
-        'table1': [r.to_dict() for r in rows],
-        'max_error_angle_deg': float(np.nanmax(angle)) if len(angle) else None,
+        'table1': tables.get(primary, []),
+        'table1_measured': tables.get('measured', []) if primary == 'truth' else [],
+        'max_error_angle_deg': float(np.nanmax(a['angle'])) if len(a['angle']) else None,
+        'max_error_angle_measured_deg': (float(np.nanmax(arrays['measured']['angle']))
+                                         if 'measured' in arrays and len(arrays['measured']['angle']) else None),
+        'run_info': {k: v for k, v in info.items() if k not in ('parameters', 'scenario_yaml')} or None,
         'diagnostics_last': run.diagnostics,
     }
     res['coverage'], res['warnings'] = coverage(run)
-    res['_arrays'] = {'t': t, 'eq': eq, 'euler': euler, 'angle': angle, 'rows': rows}
+    if primary != 'truth':
+        res['warnings'].append('no ground_truth/odometry in the bag: Table 1 from the measured attitude')
+    res['_arrays'] = a
+    res['_arrays_measured'] = arrays.get('measured')
     return res
 
 
@@ -350,9 +394,30 @@ def _f(x, spec: str) -> str:
     return 'n/a' if x is None else str(x)
 
 
-def _paper_text(c, row_name):
-    p = M.PAPER_TABLE1.get(_base(c), {})
+def _paper_text(result: dict, row_name: str) -> str:
+    """The paper's number for the row, for the run's control law (iifc or smc)."""
+    law = result.get('controller_law') or _base(result.get('controller') or '')
+    p = M.PAPER_TABLE1.get(law, {})
     return p[row_name][2] if row_name in p else '–'
+
+
+def _table_lines(results: dict, ctrls: list, key: str) -> list[str]:
+    header = ['Row']
+    for c in ctrls:
+        header += [f'{_label(c)}: this run', 'paper']
+    lines = ['| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
+    names = []
+    for c in ctrls:
+        for row in results[c][key]:
+            if row['name'] not in names:
+                names.append(row['name'])
+    for name in names:
+        cells = [name]
+        for c in ctrls:
+            row = next((x for x in results[c][key] if x['name'] == name), None)
+            cells += [row['text'] if row else '–', _paper_text(results[c], name)]
+        lines.append('| ' + ' | '.join(cells) + ' |')
+    return lines
 
 
 def write_report(results: dict, figs: dict, out: Path, band: float, horizon: float) -> Path:
@@ -363,25 +428,18 @@ def write_report(results: dict, figs: dict, out: Path, band: float, horizon: flo
         lines.append(f"- **{_label(c)}**: `{r['bag']}`; "
                      f"faults at {', '.join(f'{x:g} s' for x in r['fault_times']) or 'none'} "
                      f"(from `fault/schedule`); data {r['t_start_s']}–{r['t_end_s']} s; "
-                     f"error from {r['attitude_error_source']}"
+                     f"Table 1 from the {r['attitude_error_source']}"
                      + ('' if r['complete_bag'] else '; **bag incomplete (recorder killed)**'))
-    lines += ['', '## Table 1', '']
-    header = ['Row']
-    for c in ctrls:
-        header += [f'{_label(c)}: this run', f'{_label(c)}: paper']
-    lines.append('| ' + ' | '.join(header) + ' |')
-    lines.append('|' + '---|' * len(header))
-    names = []
-    for c in ctrls:
-        for row in results[c]['table1']:
-            if row['name'] not in names:
-                names.append(row['name'])
-    for name in names:
-        cells = [name]
-        for c in ctrls:
-            row = next((x for x in results[c]['table1'] if x['name'] == name), None)
-            cells += [row['text'] if row else '–', _paper_text(c, name)]
-        lines.append('| ' + ' | '.join(cells) + ' |')
+    lines += ['', '## Table 1, from the ground truth', '',
+              'The plant\'s true attitude against q_d (what the vehicle did). Columns: each run, and the '
+              'paper\'s number for its controller.', '']
+    lines += _table_lines(results, ctrls, 'table1')
+    if any(results[c]['table1_measured'] for c in ctrls):
+        lines += ['', '## Table 1, from the measured attitude', '',
+                  'The same rows from the controller\'s own error quaternion (control/attitude_error), which '
+                  'carries the IMU\'s attitude noise and gyro bias: what a rig without a reference sensor '
+                  'would report.', '']
+        lines += _table_lines(results, ctrls, 'table1_measured')
     lines += ['', '### Details per fault', '']
     for c in ctrls:
         lines.append(f'**{_label(c)}**')
@@ -405,20 +463,7 @@ def write_report(results: dict, figs: dict, out: Path, band: float, horizon: flo
                              f"roll {_f(d['roll'], '.4f')}, pitch {_f(d['pitch'], '.4f')}, "
                              f"yaw {_f(d['yaw'], '.4f')}, error angle {_f(d['angle'], '.4f')}")
         lines.append('')
-    lines += ['### Definitions', '',
-              '- Error angle = 2 acos(|e0|) of the attitude error quaternion; Euler angles = '
-              'roll/pitch/yaw (ZYX) of the same rotation.',
-              '- MAX offset = max over the window [fault, next fault or end of data) of the largest '
-              'of |roll|, |pitch|, |yaw| (the error angle is in the details).',
-              f'- Regulating time = time after the fault from which the error angle stays within '
-              f'{band:g}° (interpolated), searched within {horizon:g} s (the paper reports '
-              f'">10 s"); ">{horizon:g} s" if not settled by then.',
-              '- RMS = the largest of the roll, pitch and yaw root-mean-square errors over '
-              '[fault + 5 s, fault + 35 s] (cut at the next fault / end of data): the paper\'s '
-              '85–115 s and 130–160 s for its faults at 80 s and 125 s, derived the same way for '
-              'any scenario. The RMS of the error angle is in the details.',
-              '- The paper gives no formulas for these rows; these are ours, applied identically '
-              'to both controllers.', '']
+    lines += ['### Definitions', ''] + [f'- {d}' for d in M.definitions(band, horizon)] + ['']
     lines += ['## Recording', '']
     for c in ctrls:
         r = results[c]
@@ -450,8 +495,8 @@ def analyze(bag_paths, out: Path | None = None, band: float = M.DEFAULT_BAND,
     runs, results = {}, {}
     for b in bags:
         run = load_run(b)
-        key = run.controller or Path(b).parent.name or 'run'
-        variant = _variant_of(Path(b))
+        key = (run.run_info or {}).get('controller') or run.controller or Path(b).parent.name or 'run'
+        variant = _variant_of(run, Path(b))
         if variant:
             key = f'{key}-{variant}'
         base, k = key, 2
@@ -468,12 +513,13 @@ def analyze(bag_paths, out: Path | None = None, band: float = M.DEFAULT_BAND,
         if ov:
             figs['overlay'] = ov
     report = write_report(results, figs, out, band, horizon)
-    clean = {k: {kk: vv for kk, vv in v.items() if kk != '_arrays'} for k, v in results.items()}
+    clean = {k: {kk: vv for kk, vv in v.items() if not kk.startswith('_')} for k, v in results.items()}
     doc = {'runs': clean, 'figures': figs,
            'paper_table1': {c: {n: {'value': M._json_number(v[0]), 'unit': v[1], 'text': v[2]}
                                 for n, v in rows.items()} for c, rows in M.PAPER_TABLE1.items()},
-           'definitions': {'band_deg': band, 'horizon_s': horizon,
-                           'rms_offsets_s': list(M.RMS_OFFSETS)}}
+           'definitions': {'band_deg': band, 'horizon_s': horizon, 'rms_offsets_s': list(M.RMS_OFFSETS),
+                           'text': M.definitions(band, horizon),
+                           'table1': TRUTH_SOURCE, 'table1_measured': MEASURED_SOURCE}}
     (out / 'metrics.json').write_text(json.dumps(doc, indent=2, default=_json_default) + '\n')
     return {'out': str(out), 'report': str(report), 'runs': clean, 'figures': figs}
 

@@ -38,9 +38,9 @@ from pathlib import Path
 from quad_ftc_common.quaternion import angle_between_deg
 from quad_ftc_common.status import read_status
 from quad_ftc_experiment import domains, fastdds_profile, paths
-from quad_ftc_experiment.scenario import (CONTROLLERS, NODES, ScenarioError, effective_parameters,
-                                          load_scenario, scenario_variants, variant_controllers,
-                                          write_params_file)
+from quad_ftc_experiment.scenario import (NODES, ScenarioError, control_law, controller_names,
+                                          effective_parameters, load_scenario, scenario_variants,
+                                          variant_controllers, write_params_file)
 
 GRACE_INT = 10.0    # s after SIGINT (the recorder closes its bag) before SIGTERM
 GRACE_TERM = 3.0    # s after SIGTERM before SIGKILL
@@ -236,6 +236,7 @@ def run_info(scenario: dict, controller: str, params: dict, realtime: bool) -> d
     """What a bag carries about its run: enough to reproduce it (docs/interfaces.md, "Bags")."""
     return {'scenario': scenario['name'], 'scenario_file': scenario['path'], 'scenario_yaml': scenario['text'],
             'variant': scenario.get('variant'), 'controller': controller,
+            'control_law': control_law(scenario, controller),
             'mode': 'realtime' if realtime else 'lockstep', 'seed': int(scenario['seed']),
             'duration_s': float(scenario['duration']), 'parameters': params,
             'code_version': paths.code_version()}
@@ -244,9 +245,9 @@ def run_info(scenario: dict, controller: str, params: dict, realtime: bool) -> d
 def build_children(run_dir: Path, params: dict, realtime: bool, recording: bool,
                    controller: str) -> list[Child]:
     children = []
-    if recording:
+    if recording:    # --controller: the law (the recorder waits for the observer topics of iifc only)
         rec = [str(paths.executable('quad_ftc_experiment', 'recorder')), '--output', str(run_dir / 'bag'),
-               '--controller', controller, '--mode', 'realtime' if realtime else 'lockstep',
+               '--controller', params['controller']['controller'], '--mode', 'realtime' if realtime else 'lockstep',
                '--run-info', str(run_dir / 'run_info.json'), '--ros-args', '-p', 'use_sim_time:=true']
         children.append(Child('recorder', rec, run_dir / 'logs' / 'recorder.log'))
     for name, pkg, exe in NODES:
@@ -383,12 +384,16 @@ def summarize(result: RunResult, scenario: dict, stream=sys.stdout) -> dict:
     try:
         from quad_ftc_experiment import metrics
         from quad_ftc_experiment.bag_io import load_run
+        from quad_ftc_experiment.analysis import attitude_errors
         run = load_run(result.bag)
-        err = run.attitude_error
-        if len(err) == 0:
-            w('    (bag has no control/attitude_error)\n')
+        errors = attitude_errors(run)
+        source = 'truth' if 'truth' in errors else 'measured'
+        if source not in errors:
+            w('    (bag has neither ground_truth/odometry nor control/attitude_error)\n')
             return out
-        rows = metrics.table1_from_quat(err.t, err.e_q_wxyz, run.fault_times)
+        t, eq = errors[source]
+        rows = metrics.table1_from_quat(t, eq, run.fault_times)
+        w(f'    Table 1 from the {"ground truth" if source == "truth" else "measured attitude"}:\n')
     except Exception as exc:  # noqa: BLE001 - the summary must not hide a finished run
         w(f'    (metrics failed: {type(exc).__name__}: {exc})\n')
         return out
@@ -449,9 +454,9 @@ def main(argv=None) -> int:
     if args.duration is not None:
         scenario['duration'] = args.duration
     controllers = args.controller.split(',') if args.controller else list(scenario['controllers'])
-    bad = [c for c in controllers if c not in CONTROLLERS]
+    bad = [c for c in controllers if c not in controller_names(scenario)]
     if bad:
-        print(f'run_experiment: error: unknown controller(s) {bad}; accepted: {", ".join(CONTROLLERS)}',
+        print(f'run_experiment: error: unknown controller(s) {bad}; accepted: {", ".join(controller_names(scenario))}',
               file=sys.stderr)
         return 2
     stamp = _dt.datetime.now().strftime('%Y%m%d-%H%M%S')

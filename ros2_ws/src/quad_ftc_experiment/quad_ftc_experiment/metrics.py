@@ -5,7 +5,7 @@ No ROS, no bags: times ``t`` are in seconds, errors in degrees, quaternions scal
 core tests.
 
 Definitions (the paper, Section 4, gives the row names but not the formulas; ours are stated
-here and printed in every report):
+here, and :func:`definitions` prints them in every report):
 
 * error angle of a quaternion error e: ``2 acos(|e0|)`` (the rotation angle of e, in [0, 180]).
 * Euler angles: roll/pitch/yaw of the error rotation, ZYX (yaw-pitch-roll) convention.
@@ -74,6 +74,19 @@ def _as_quat(q) -> np.ndarray:
     n = np.linalg.norm(q, axis=-1, keepdims=True)
     with np.errstate(invalid='ignore', divide='ignore'):
         return q / n
+
+
+def error_quaternion_wxyz(q_wxyz, q_desired_wxyz) -> np.ndarray:
+    """e = q_d^-1 (x) q of eq. (12) for attitudes (N, 4) against one desired attitude (4,), all wxyz:
+    the rotation of {B} relative to {B_d}."""
+    q = np.asarray(q_wxyz, dtype=float)
+    d = np.asarray(q_desired_wxyz, dtype=float)
+    d = d / np.linalg.norm(d)
+    q0, qv = q[..., 0], q[..., 1:]
+    d0, dv = d[0], d[1:]
+    e0 = q0 * d0 + qv @ dv
+    ev = d0 * qv - q0[..., None] * dv + np.cross(qv, dv)
+    return np.concatenate([e0[..., None], ev], axis=-1)
 
 
 def euler_zyx_deg(q_wxyz) -> np.ndarray:
@@ -183,6 +196,27 @@ def rms(t, err, t0: float, t1: float) -> float:
 
 
 # -- Table 1 ---------------------------------------------------------------------------------------
+def definitions(band: float = 1.0, horizon: float | None = 10.0) -> list[str]:
+    """What :func:`table1` computes, row by row, as the report and the docs state it (one source)."""
+    hz = f'{horizon:g} s' if horizon is not None else 'no horizon'
+    return [
+        'Error angle = 2 acos(|e0|) of the attitude error quaternion e (eq. 12); Euler angles = roll, pitch, '
+        'yaw (ZYX) of the same rotation.',
+        'Window of a fault = [its onset, the next onset or the end of data).',
+        'MAX offset = the maximum over the window of the largest of |roll|, |pitch|, |yaw| '
+        '(the worst axis; the error angle is in the details).',
+        f'Regulating time = the time after the onset from which the error angle stays within {band:g} deg '
+        f'(interpolated between samples), searched within {hz} (the paper reports ">10 s"); '
+        f'">{hz}" if not settled by then, 0 if it never left the band.',
+        'RMS errors = the largest of the roll, pitch and yaw root-mean-square values over [onset + 5 s, '
+        'onset + 35 s] cut at the next onset and the end of data (the worst axis, as for MAX; the paper\'s '
+        '85-115 s and 130-160 s for its onsets at 80 s and 125 s); the RMS of the error angle is in the details.',
+        'Sampling: every control step (500 Hz in the paper scenario); RMS is the sample mean.',
+        'The paper gives the row names but no formulas; these are ours, applied identically to every run.',
+    ]
+
+
+
 def ordinal(k: int) -> str:
     """1 -> '1st', 2 -> '2nd', 3 -> '3rd', 11 -> '11th'."""
     if 10 <= k % 100 <= 20:

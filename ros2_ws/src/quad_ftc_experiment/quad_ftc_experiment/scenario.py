@@ -17,8 +17,13 @@ A scenario (``scenarios/<name>.yaml``) describes an experiment by files, not cod
       plant: {...}
       controller: {...}
       injector: {...}
+    controller_variants:       # optional: named controllers, a control law and its overrides
+      iifc_control_law: {controller: iifc, observer_beta: control_law}
     variants:                  # optional: named variants (e.g. plant profiles) of the scenario,
       rig: {seed: 1, params_files: {...}, nodes: {...}, controllers: [...]}
+
+``controllers`` entries are ``iifc``, ``smc`` or names of ``controller_variants``; a run's directory and
+its report column are named after the entry.
 
 :func:`effective_parameters` resolves, for one run, every declared parameter of every node: the
 node's defaults (its parameter dataclasses), then its profile files, then the scenario's overrides and
@@ -45,7 +50,8 @@ NODE_NAMES = tuple(n for n, _, _ in NODES)
 PACKAGE_OF = {n: pkg for n, pkg, _ in NODES}
 CONTROLLERS = ('iifc', 'smc')
 SCENARIO_KEYS = {'description', 'duration', 'seed', 'controllers', 'record', 'fault_schedule',
-                 'fault_schedule_file', 'nodes', 'params_files', 'startup_timeout', 'variants'}
+                 'fault_schedule_file', 'nodes', 'params_files', 'startup_timeout', 'variants',
+                 'controller_variants'}
 # A variant replaces these keys of the scenario for its runs; its ``controllers`` narrows the
 # scenario's list (a variant that only makes sense for one controller).
 VARIANT_KEYS = {'description', 'seed', 'params_files', 'nodes', 'controllers'}
@@ -140,9 +146,18 @@ def load_scenario(name_or_path: str) -> dict:
     doc.setdefault('startup_timeout', 60.0)
     if not isinstance(doc['nodes'], dict) or set(doc['nodes']) - set(NODE_NAMES):
         raise ScenarioError(f'{path}: nodes must map plant/controller/injector to parameter overrides')
-    bad = [c for c in doc['controllers'] if c not in CONTROLLERS]
+    named = doc.setdefault('controller_variants', {}) or {}
+    if not isinstance(named, dict):
+        raise ScenarioError(f'{path}: controller_variants must map names to {{controller: iifc|smc, ...}}')
+    for name, over in named.items():
+        if name in CONTROLLERS or not isinstance(over, dict) or over.get('controller') not in CONTROLLERS:
+            raise ScenarioError(f'{path}: controller variant {name!r}: needs a new name and controller: iifc or smc, '
+                                f'then parameter overrides; got {over!r}')
+    doc['controller_variants'] = named
+    known = list(CONTROLLERS) + list(named)
+    bad = [c for c in doc['controllers'] if c not in known]
     if bad:
-        raise ScenarioError(f'{path}: unknown controller(s) {bad}; accepted: {", ".join(CONTROLLERS)}')
+        raise ScenarioError(f'{path}: unknown controller(s) {bad}; accepted: {", ".join(known)}')
     doc['params_files'] = _resolve_params_files(path, doc.get('params_files', {}))
     variants = doc.get('variants')
     if variants is not None:
@@ -155,9 +170,9 @@ def load_scenario(name_or_path: str) -> dict:
             if 'nodes' in v and (not isinstance(v['nodes'], dict) or set(v['nodes']) - set(NODE_NAMES)):
                 raise ScenarioError(f'{path}: variant {vname!r}: nodes must map plant/controller/injector')
             if 'controllers' in v and (not isinstance(v['controllers'], list) or not v['controllers']
-                                       or set(v['controllers']) - set(CONTROLLERS)):
+                                       or set(v['controllers']) - set(known)):
                 raise ScenarioError(f'{path}: variant {vname!r}: controllers must be a non-empty list of '
-                                    f'iifc, smc; got {v["controllers"]!r}')
+                                    f'{", ".join(known)}; got {v["controllers"]!r}')
             if 'params_files' in v:
                 v['params_files'] = _resolve_params_files(path, v['params_files'])
             variants[vname] = v
@@ -194,6 +209,17 @@ def scenario_variants(scenario: dict) -> list[tuple[str | None, dict]]:
     return out
 
 
+def controller_names(scenario: dict) -> list[str]:
+    """Every controller name a run of this scenario may take: iifc, smc and its controller variants."""
+    return list(CONTROLLERS) + list(scenario.get('controller_variants') or {})
+
+
+def control_law(scenario: dict, name: str) -> str:
+    """The control law (iifc or smc) of a controller name."""
+    named = (scenario.get('controller_variants') or {}).get(name)
+    return named['controller'] if named else name
+
+
 def variant_controllers(sc: dict, controllers: list[str], from_command_line: bool) -> list[str]:
     """Controllers to run on one variant: its own ``controllers`` if it has them (narrowed to those
     asked for with ``--controller``), else the run's list (``--controller``'s, or the scenario's)."""
@@ -217,7 +243,8 @@ def profile_parameters(scenario: dict, node: str) -> dict:
 
 def run_overrides(scenario: dict, controller: str, realtime: bool, recording: bool,
                   profiles: dict) -> dict:
-    """``{node: overrides}`` of one run: the scenario's ``nodes`` plus what the launcher sets.
+    """``{node: overrides}`` of one run: the scenario's ``nodes``, the named controller's overrides (a
+    ``controller_variants`` entry), and what the launcher sets.
 
     * plant ``clock_every``: ``/clock`` at about ``CLOCK_RATE`` (100 Hz), not every control step, unless
       the scenario sets it. Nothing needs it faster (control, the bag's analysis and the equivalence use
@@ -242,8 +269,9 @@ def run_overrides(scenario: dict, controller: str, realtime: bool, recording: bo
     if 'clock_every' not in plant:
         rate = float(value('plant', 'control_rate', node_defaults('plant')['control_rate']))
         plant['clock_every'] = max(1, int(round(rate / CLOCK_RATE)))
-    ctl = dict(nodes.get('controller') or {})
-    ctl['controller'] = controller
+    named = dict((scenario.get('controller_variants') or {}).get(controller) or {})
+    ctl = {**(nodes.get('controller') or {}), **named}
+    ctl['controller'] = control_law(scenario, controller)
     if realtime and 'observer_regressor' not in ctl:
         ctl['observer_regressor'] = 'actuator_model'
         ctl['actuator_delay_steps'] = int(value('controller', 'actuator_delay_steps', 0)) + 1

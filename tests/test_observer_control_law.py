@@ -1,0 +1,455 @@
+"""The control-law I&I observer (quad_ftc_control/observer_control_law.py, docs/observer_control_law.md):
+beta through the continuous-time law u(omega, X) of eqs. (58)-(59), with Delta_j, r and omega_hat acting.
+
+Reference numbers come from paths the module does not use: the law through smc.sliding_mode_law and
+Allocator._allocate (the controller's own functions), dense composite Simpson, a closed-form polynomial
+integral, central finite differences, numpy.linalg, the held-thrust IIObserver and Theorem 1's Lyapunov
+bound. No ROS.
+"""
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from quad_ftc_control.allocation import Allocator
+from quad_ftc_control.controller import AttitudeController, ControllerParams, thrust_map
+from quad_ftc_control.observer import IIObserver, ObserverGains
+from quad_ftc_control.observer_control_law import (ControlLaw,
+                                                   ControlLawObserver, observer_gains_of)
+from quad_ftc_control.smc import sliding_mode_law
+from quad_ftc_fault.faults import FaultSchedule
+from quad_ftc_sim.closed_loop import run_closed_loop
+from quad_ftc_sim.plant import Plant, PlantParams
+
+pytestmark = pytest.mark.unit
+
+H = 0.002
+P = ControllerParams()                                     # the paper's gains (= controller.yaml)
+P_WD = ControllerParams(omega_desired=(0.3, -0.2, 0.1))    # exercises the omega_d terms of (59)
+J = np.array(P.inertia)
+L = thrust_map(P.arm_length, P.yaw_coefficient)
+GAMMA = P.observer_gamma
+
+
+def control_law_controller(params, freeze_omega=False):
+    """AttitudeController with ``observer_beta: control_law`` (the controller's own selection); with
+    ``freeze_omega`` its observer is swapped for the frozen (sampled-data) view of the same class."""
+    ctrl = AttitudeController(dataclasses.replace(params, observer_beta='control_law'))
+    assert isinstance(ctrl.observer, ControlLawObserver)
+    if freeze_omega:
+        ctrl.observer = ControlLawObserver(ControlLaw(ctrl.params), ctrl.observer.gains, freeze_omega=True)
+        ctrl._observe = ctrl.observer._update
+    return ctrl
+
+
+# --- independent reference: the controller's own law and allocation -----------------------------
+_ALLOCATORS = {}
+
+
+def f_ref(params, w, q, lam):
+    """f(omega, X) through smc.sliding_mode_law and Allocator._allocate."""
+    alloc = _ALLOCATORS.get(params)
+    if alloc is None:
+        alloc = _ALLOCATORS[params] = Allocator(thrust_map(params.arm_length, params.yaw_coefficient),
+                                                params.thrust_min, params.thrust_max)
+    _, _, _, tau = sliding_mode_law(list(q), list(w), params.q_desired_wxyz, params.omega_desired, (0.0, 0.0, 0.0),
+                                    params.inertia, params.k_s, params.gamma_s, params.rho0, params.sign_mode,
+                                    params.boundary_layer_width)
+    return np.array(alloc._allocate(tau[0], tau[1], tau[2], params.collective_thrust, *lam)[0])
+
+
+def B_ref(params, w, q, lam):
+    """B(omega, X) = gamma (J^-1 L diag(f))^T, 4x3."""
+    f = f_ref(params, w, q, lam)
+    return GAMMA * (L / J[:, None] * f[None, :]).T
+
+
+def random_state(rng, rate_scale, est_scale):
+    q = np.array([1.0, *rng.normal(scale=0.2, size=3)])
+    q /= np.linalg.norm(q)
+    lam = rng.uniform(0.5, 1.5, size=4)
+    w = rng.normal(scale=rate_scale, size=3)
+    wh = w + rng.normal(scale=est_scale, size=3)
+    return q, lam, w, wh
+
+
+SCALES = [(0.02, 0.002), (0.02, 0.05), (0.3, 0.03), (0.3, 0.5), (3.0, 0.3), (30.0, 3.0)]
+
+
+def simpson(fn, a, b, n):
+    x = np.linspace(a, b, n + 1)
+    y = np.array([fn(xi) for xi in x])
+    wts = np.ones(n + 1)
+    wts[1:-1:2], wts[2:-1:2] = 4.0, 2.0
+    return (b - a) / (3.0 * n) * (wts[:, None] * y).sum(axis=0)
+
+
+# --- the law ------------------------------------------------------------------------------------
+@pytest.mark.parametrize('params', [P, P_WD], ids=['paper', 'omega_d'])
+def test_compact_law_equals_sliding_mode_law_and_allocation(params):
+    """f(omega, X) of the observer's compact form against the controller's functions, from hover to
+    30 rad/s (saturated); its allocation kernel against Allocator._allocate bit for bit."""
+    law = ControlLaw(params)
+    alloc = Allocator(L, params.thrust_min, params.thrust_max)
+    rng = np.random.default_rng(1)
+    worst = 0.0
+    for k in range(600):
+        q, lam, w, _ = random_state(rng, [0.01, 0.3, 3.0, 30.0][k % 4], 0.0)
+        X = law.state(q, lam, w)
+        worst = max(worst, np.max(np.abs(law.thrust(w, X) - f_ref(params, w, q, X.lam))))
+        tau = rng.normal(scale=[0.1, 1.0, 10.0][k % 3], size=3)
+        mine = law._alloc(*tau, X.lam)[:4]
+        assert list(mine) == alloc._allocate(*tau, params.collective_thrust, *X.lam)[0]
+    assert worst < 1e-12
+
+
+def test_sign_mode_is_refused_unless_frozen():
+    law = ControlLaw(ControllerParams(sign_mode='sign'))
+    with pytest.raises(ValueError, match='continuously differentiable'):
+        ControlLawObserver(law)
+    ControlLawObserver(law, freeze_omega=True)         # the sampled-data view does not differentiate
+    from quad_ftc_common.params import ParamError
+    with pytest.raises(ParamError, match="observer_beta='control_law' is invalid.*needs sign_mode 'boundary_layer'"):
+        ControllerParams(sign_mode='sign', observer_beta='control_law').validate()
+
+
+def test_allocation_lipschitz_constant_bounds_every_pair():
+    """The Lipschitz constant used by the Delta bound, (||M_tau|| + 2 max_k ||M_tau[k,:]||) / min lambda,
+    against pairs of torques through Allocator._allocate, unsaturated and saturated."""
+    law = ControlLaw(P)
+    alloc = Allocator(L, P.thrust_min, P.thrust_max)
+    rng = np.random.default_rng(2)
+    worst = 0.0
+    for k in range(4000):
+        lam = rng.uniform(0.05, 2.0, size=4)
+        t1 = rng.normal(scale=[0.05, 0.5, 3.0][k % 3], size=3)
+        t2 = t1 + rng.normal(scale=[1e-3, 0.05, 1.0][k % 3], size=3)
+        f1 = np.array(alloc._allocate(*t1, P.collective_thrust, *lam)[0])
+        f2 = np.array(alloc._allocate(*t2, P.collective_thrust, *lam)[0])
+        ratio = np.linalg.norm(f1 - f2) / (law.lip_tau / lam.min() * np.linalg.norm(t1 - t2))
+        worst = max(worst, ratio)
+    assert worst <= 1.0 + 1e-12
+    assert worst > 0.3                 # the constant is not vacuous (measured 0.67)
+
+
+# --- the quadrature (29)-(31) ------------------------------------------------------------------------
+@pytest.mark.parametrize('params', [P, P_WD], ids=['paper', 'omega_d'])
+def test_beta_quadrature_against_dense_simpson(params):
+    """beta (29)-(31) against composite Simpson on the reference integrand f_ref, over states with the
+    boundary-layer kinks and the allocation's saturation kinks inside the integration range. The
+    integrand is piecewise linear, so Simpson's error is only that of the kinks, O(h^2)."""
+    law = ControlLaw(params)
+    obs = ControlLawObserver(law, observer_gains_of(params))
+    rng = np.random.default_rng(3)
+    kinks = saturated = 0
+    for k in range(12):
+        q, lam, w, wh = random_state(rng, *SCALES[k % len(SCALES)])
+        X = law.state(q, lam, w)
+        ref = np.zeros(4)
+        for j in range(3):
+            def integrand(s, j=j):
+                pt = wh.copy()
+                pt[j] = s
+                return f_ref(params, pt, q, X.lam)
+            n = 4000 if abs(w[j]) < 1 else 16000
+            ref += GAMMA * L[j] / J[j] * simpson(integrand, 0.0, w[j], n)
+            kinks += len(law._sat_knots(X.prep, j, w[j]))
+            saturated += any(not law._f(X, *pt)[4] for pt in (np.r_[wh[:j], w[j], wh[j + 1:]],))
+        beta = obs.beta_of(w, wh, X)
+        scale = max(1.0, np.abs(ref).max())
+        assert np.max(np.abs(beta - ref)) < 5e-8 * scale, (k, beta, ref)     # measured <= 5e-9
+    assert kinks >= 4 and saturated >= 3                  # both kinds of kink were inside the ranges
+
+
+def test_beta_quadrature_against_the_closed_form_polynomial_case():
+    """q = q_d, omega_d = 0, lambda = 1, all |s_i| < phi and no rotor limit: eq. (59) is
+    u_i = (J_{i+1} - J_{i+2}) w_{i+1} w_{i+2} + kappa_i w_i, kappa_i = J_i k_i / 2 + Gamma_i + rho0/phi,
+    f = T/4 - M_tau u, and W_j has a closed form (polynomial in omega_j)."""
+    law = ControlLaw(P)
+    obs = ControlLawObserver(law, observer_gains_of(P))
+    M_tau = np.linalg.inv(np.vstack([L, np.ones(4)]))[:, :3]
+    kappa = J * np.array(P.k_s) / 2 + np.array(P.gamma_s) + P.rho0 / P.boundary_layer_width
+    g = np.array([J[1] - J[2], J[2] - J[0], J[0] - J[1]])
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        w = rng.uniform(-0.02, 0.02, size=3)
+        wh = w + rng.uniform(-0.02, 0.02, size=3)
+        X = law.state([1.0, 0.0, 0.0, 0.0], np.ones(4), w)
+        beta = np.zeros(4)
+        for j in range(3):
+            iu = np.zeros(3)                 # int_0^w_j u d sigma, other components at omega_hat
+            for i in range(3):
+                a, b = (i + 1) % 3, (i + 2) % 3
+                if i == j:
+                    iu[i] = g[i] * wh[a] * wh[b] * w[j] + kappa[i] * w[j] ** 2 / 2
+                else:
+                    other = b if a == j else a
+                    iu[i] = g[i] * wh[other] * w[j] ** 2 / 2 + kappa[i] * wh[i] * w[j]
+            int_f = w[j] * P.collective_thrust / 4 - M_tau @ iu
+            beta += GAMMA * L[j] / J[j] * int_f
+        np.testing.assert_allclose(obs.beta_of(w, wh, X), beta, rtol=1e-11, atol=1e-13)
+
+
+# --- the derivatives of beta in (23) ---------------------------------------------------------------
+def _fd(fun, x, dx, eps):
+    return (fun(x + eps * dx) - fun(x - eps * dx)) / (2 * eps)
+
+
+@pytest.mark.parametrize('params', [P, P_WD], ids=['paper', 'omega_d'])
+def test_dbeta_domega_is_B_at_the_end_points_and_matches_finite_differences(params):
+    """(34)-(37): column j of d beta / d omega is B_j(omega_j, omega_hat_-j, X) (reference law), and
+    both agree with central differences of beta."""
+    law = ControlLaw(params)
+    obs = ControlLawObserver(law, observer_gains_of(params))
+    rng = np.random.default_rng(5)
+    for k in range(30):
+        q, lam, w, wh = random_state(rng, *SCALES[k % len(SCALES)])
+        X = law.state(q, lam, w)
+        Bw = obs.dbeta_domega(w, wh, X)
+        for j in range(3):
+            pt = wh.copy()
+            pt[j] = w[j]
+            np.testing.assert_allclose(Bw[:, j], B_ref(params, pt, q, X.lam)[:, j], rtol=1e-11, atol=1e-10)
+            e = np.eye(3)[j]
+            eps = 1e-6 * max(1.0, abs(w[j]))
+            fd = _fd(lambda x: obs.beta_of(x, wh, X), w, e, eps)
+            assert np.max(np.abs(fd - Bw[:, j])) < 1e-7 * max(1.0, np.abs(Bw[:, j]).max()), (k, j, fd, Bw[:, j])
+
+
+@pytest.mark.parametrize('params', [P, P_WD], ids=['paper', 'omega_d'])
+def test_dbeta_domega_hat_matches_finite_differences(params):
+    """The d beta / d omega_hat term of (23): the integral of the law's derivative (allocation
+    Jacobian x du/d omega_k) along each axis, against central differences of beta in omega_hat."""
+    law = ControlLaw(params)
+    obs = ControlLawObserver(law, observer_gains_of(params))
+    rng = np.random.default_rng(6)
+    nonzero = 0
+    for k in range(30):
+        q, lam, w, wh = random_state(rng, *SCALES[k % len(SCALES)])
+        X = law.state(q, lam, w)
+        D = obs.dbeta_domega_hat(w, wh, X)
+        for m in range(3):
+            eps = 1e-6 * max(1.0, abs(wh[m]))
+            fd = _fd(lambda x: obs.beta_of(w, x, X), wh, np.eye(3)[m], eps)
+            scale = max(1.0, np.abs(fd).max())
+            assert np.max(np.abs(fd - D[:, m])) < 1e-7 * scale, (k, m, fd, D[:, m])      # measured 1.3e-8
+            nonzero += np.abs(D[:, m]).max() > 1e-3
+    assert nonzero > 60                        # omega_hat really enters beta
+
+
+@pytest.mark.parametrize('params', [P, P_WD], ids=['paper', 'omega_d'])
+def test_dbeta_dX_Xdot_matches_finite_differences(params):
+    """The d beta / dX X' term of (23) for X' = (q' = 1/2 q (x) (0, nu), lambda_alloc'), against
+    central differences of beta along X + eps X'."""
+    law = ControlLaw(params)
+    obs = ControlLawObserver(law, observer_gains_of(params))
+    rng = np.random.default_rng(7)
+    for k in range(30):
+        q, lam, w, wh = random_state(rng, *SCALES[k % len(SCALES)])
+        X = law.state(q, lam, w)
+        nu = rng.normal(size=3)
+        q_dot = 0.5 * np.array([-q[1:] @ nu, *(q[0] * nu + np.cross(q[1:], nu))])   # q (x) (0, nu) / 2
+        lam_dot = rng.normal(scale=0.3, size=4)
+        an = obs.dbeta_dX(w, wh, X, q_dot, lam_dot)
+
+        def beta_at(eps):
+            Xe = law.with_lam(law.with_q(X, q + eps * q_dot), np.array(X.lam) + eps * lam_dot)
+            return obs.beta_of(w, wh, Xe)
+        eps = 1e-6
+        fd = (beta_at(eps) - beta_at(-eps)) / (2 * eps)
+        scale = max(1.0, np.abs(fd).max())
+        assert np.max(np.abs(fd - an)) < 1e-7 * scale, (k, fd, an)        # measured 5e-9
+
+
+# --- the Delta bound (38)-(39), (42)-(43) ----------------------------------------------------------
+@pytest.mark.parametrize('params', [P, P_WD], ids=['paper', 'omega_d'])
+def test_delta_bar_bounds_the_measured_mismatch(params):
+    """||beta_omega - B(omega)||_F <= sum_j |e_wj| ||Delta_bar_j|| (eq. 39 with the Frobenius norm, which
+    bounds the operator norm the proof of eq. 45 uses), B from the reference law, on random states from
+    hover to 30 rad/s; and the bound is not vacuous."""
+    law = ControlLaw(params)
+    obs = ControlLawObserver(law, observer_gains_of(params))
+    rng = np.random.default_rng(8)
+    ratios = []
+    for k in range(600):
+        q, lam, w, wh = random_state(rng, *SCALES[k % len(SCALES)])
+        X = law.state(q, lam, w)
+        mismatch = np.linalg.norm(obs.dbeta_domega(w, wh, X) - B_ref(params, w, q, X.lam))
+        bound = np.abs(wh - w) @ np.array(obs.delta_bar_bound(w, wh, X))
+        assert mismatch <= bound * (1 + 1e-12) + 1e-12, (k, mismatch, bound)
+        ratios.append(mismatch / bound)
+    assert max(ratios) > 0.1                 # measured 0.43 (median 0.11)
+
+
+def test_delta_bar_magnitude_at_hover():
+    """At hover (q = q_d, omega = 0, lambda_alloc = 1) the bound is (gamma/J_i) max|L_i.| Lip ||C e_j +
+    (rho0/phi) e_j||, i != j: computed here from the paper's numbers with numpy (docs section 4)."""
+    law = ControlLaw(P)
+    obs = ControlLawObserver(law, observer_gains_of(P))
+    X = law.state([1.0, 0.0, 0.0, 0.0], np.ones(4), np.zeros(3))
+    M_tau = np.linalg.inv(np.vstack([L, np.ones(4)]))[:, :3]
+    lip = np.linalg.norm(M_tau, 2) + 2 * np.linalg.norm(M_tau, axis=1).max()
+    col = J * np.array(P.k_s) / 2 + np.array(P.gamma_s) + P.rho0 / P.boundary_layer_width   # diagonal C + rho0/phi
+    row = GAMMA * np.abs(L).max(axis=1) / J
+    expect = [math.sqrt(sum((row[i] * lip * col[j]) ** 2 for i in range(3) if i != j)) for j in range(3)]
+    np.testing.assert_allclose(obs.delta_bar_bound(np.zeros(3), np.zeros(3), X), expect, rtol=1e-12)
+    assert 1e6 < min(expect) ** 2 < max(expect) ** 2 < 3e6       # ||Delta_bar_j||^2 ~ 1.3e6 .. 2.6e6
+
+
+# --- the update: xi form, and the reduction to the held-thrust observer ----------------------------
+def test_update_equals_the_xi_form_of_eq_23_with_both_increments():
+    """The lambda_hat form of the update against the xi form of (23) written with numpy:
+    xi_k+1 = xi_k - h beta_omega (a_mean + Phi lambda_hat_k+1) - [d beta/d omega_hat term] - [d beta/dX term]
+    (the two increments as the observer reports them), beta_omega the trapezoid of the end-point values.
+    Without the projection box (the identity is that of the unprojected step; lambda_alloc in X is still
+    clipped, and the X increment accounts for it)."""
+    law = ControlLaw(P)
+    obs = ControlLawObserver(law, ObserverGains())
+    rng = np.random.default_rng(9)
+    w = rng.normal(scale=0.05, size=3)
+    q = np.array([1.0, 0.05, -0.03, 0.02])
+    q /= np.linalg.norm(q)
+    obs.reset(w, q, lambda_hat=[1.0, 0.9, 0.95, 1.05])
+    drift = lambda x: -np.cross(x, J * x) / J
+    moved = 0
+    for k in range(60):
+        f = f_ref(P, w, q, obs.state_X.lam) + rng.normal(scale=0.05, size=4)   # thrust that acted
+        w_next = w + 0.01 * rng.normal(size=3)
+        q_next = q + 0.002 * rng.normal(size=4)
+        q_next /= np.linalg.norm(q_next)
+        X, wh, xi = obs.state_X, obs.omega_hat, obs.xi
+        Bq = 0.5 * (obs.dbeta_domega(w, wh, X) + obs.dbeta_domega(w_next, wh, X))
+        obs.update(w_next, q_next, H, f)
+        phi = (L / J[:, None]) * f
+        a_mean = 0.5 * (drift(w) + drift(w_next))
+        xi_ref = xi - H * Bq @ (a_mean + phi @ obs.lambda_hat) - obs.increment_omega_hat - obs.increment_X
+        np.testing.assert_allclose(obs.xi, xi_ref, rtol=1e-9, atol=1e-9)
+        moved += np.abs(obs.increment_omega_hat).max() > 1e-6
+        w, q = w_next, q_next
+    assert moved > 30                      # the d beta / d omega_hat term is not zero here
+
+
+def test_frozen_law_reduces_to_the_held_thrust_observer_on_random_intervals():
+    """With the law's omega-dependence frozen at each sample (f = f(omega_k, X_k) over the interval),
+    beta = gamma Phi_k^T omega, Delta = 0, r = 1 and the update is IIObserver's, to rounding."""
+    gains = observer_gains_of(P)
+    law = ControlLaw(P)
+    held = IIObserver(J, L, gains)
+    frozen = ControlLawObserver(law, gains, freeze_omega=True)
+    rng = np.random.default_rng(10)
+    w = rng.normal(scale=0.1, size=3)
+    q = np.array([1.0, 0.1, -0.05, 0.02])
+    q /= np.linalg.norm(q)
+    lam0 = np.array([1.0, 0.9, 0.95, 1.05])
+    held.reset(w, lambda_hat=lam0)
+    frozen.reset(w, q, lam0)
+    for k in range(300):
+        f = f_ref(P, w, q, np.clip(held.lambda_hat, P.lambda_hat_min, P.lambda_hat_max))  # f(omega_k, X_k)
+        h = H if k % 3 else rng.uniform(0.001, 0.004)
+        w = w + [0.002, 0.05, 0.5][k % 3] * rng.normal(size=3)
+        q = q + 0.01 * rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        held.update(w, h, f)
+        frozen.update(w, q, h, f)
+        np.testing.assert_allclose(frozen.lambda_hat, held.lambda_hat, rtol=1e-10, atol=1e-13)
+        np.testing.assert_allclose(frozen.omega_hat, held.omega_hat, rtol=1e-10, atol=1e-13)
+        np.testing.assert_allclose(frozen.e_omega, held.e_omega, rtol=1e-8, atol=1e-13)
+        np.testing.assert_allclose(frozen.xi_minus, held.xi, rtol=1e-10, atol=1e-11)
+        assert frozen.r == held.r == 1.0 and not np.any(frozen.delta_bar)
+
+
+def _flight(controller, faults, duration, plant_params=None):
+    plant = Plant(plant_params or PlantParams(), FaultSchedule.from_entries(faults))
+    return run_closed_loop(plant, controller, duration, 500.0)
+
+
+FAULTS = [{'rotor': 3, 'pattern': 'loe', 'start': 0.4, 'lambda': 0.9},
+          {'rotor': 2, 'pattern': 'loe', 'start': 1.2, 'lambda': 0.8}]
+
+
+def test_frozen_law_reduces_to_the_held_thrust_observer_in_closed_loop():
+    """The closed loop (law + allocation + plant, two faults) with the frozen control-law observer is
+    the flight of AttitudeController with IIObserver, every ControlOutput field to rounding."""
+    a = _flight(AttitudeController(P), FAULTS, 2.0)
+    b = _flight(control_law_controller(P, freeze_omega=True), FAULTS, 2.0)
+    for key in a:
+        x, y = np.asarray(a[key], dtype=float), np.asarray(b[key], dtype=float)
+        np.testing.assert_allclose(y, x, rtol=1e-10, atol=1e-12 * max(1.0, np.abs(x).max()), err_msg=key)
+    assert np.all(b['ctrl_r'] == 1.0)
+
+
+def test_closed_loop_fault_r_rises_bounded_e_omega_and_torque_estimate_converge():
+    """Ideal profile, real law + allocation + plant, rotor 3 -> 0.9 at 0.4 s: r leaves 1 after the fault
+    and stays under Theorem 1's bound r^2 <= r_f^2 + (||e_f||^2 + ||z_f||^2 / (m gamma)) / p (V_r of
+    eq. 48 non-increasing, z_f = (lambda_hat_f - lambda) / r_f at the fault); e_omega goes to 0 and
+    L F lambda_hat to L F lambda (the fault torque the plant really had)."""
+    faults = FAULTS[:1]
+    ctrl = control_law_controller(P)
+    f = _flight(ctrl, faults, 2.5)
+    t, r = f['t'], f['ctrl_r']
+    lam = np.array([1.0, 1.0, 0.9, 1.0])
+    before, after = t < 0.4, t >= 0.4
+    assert np.all(r[before] == 1.0) and np.all(np.diff(r) >= 0.0)
+    kf = int(np.argmax(after))                            # the first sample after the fault
+    z_f = (f['ctrl_lambda_hat'][kf] - lam) / r[kf]
+    e_f = f['ctrl_e_omega'][kf]
+    r_bound = math.sqrt(r[kf] ** 2 + (e_f @ e_f + z_f @ z_f / (P.observer_m * GAMMA)) / P.observer_p)
+    print(f'\nr max - 1 = {r.max() - 1:.3e}, Theorem 1 bound - 1 = {r_bound - 1:.3e}')
+    assert r.max() > 1.0 + 1e-12                          # r really acts (measured 1 + 7.7e-11)
+    assert r.max() <= r_bound
+    e = np.linalg.norm(f['ctrl_e_omega'], axis=1)
+    assert e[after].max() > 1e-9                          # e_omega appeared (measured 9.7e-8) ...
+    assert np.all(e[t > 2.0] < 1e-6 * e[after].max())     # ... and went to 0
+    # L F lambda_hat over the interval just ended vs L F lambda: the command of the previous sample
+    ft = f['ctrl_fault_torque'][1:]
+    true = (L @ (f['thrust_cmd'][:-1] * np.where(t[:-1, None] >= 0.4, lam, 1.0)).T).T
+    err = np.linalg.norm(ft - true, axis=1)
+    assert err[after[1:]].max() > 1e-3                    # the fault hit the estimate (measured 8.8e-3)
+    assert np.all(err[t[1:] > 1.5] < 1e-7)                # measured 1.9e-12
+    assert np.all(ctrl.observer.delta_bar > 0) and ctrl.observer.solve_fallbacks == 0
+
+
+# --- bad inputs the held-thrust observer survives -------------------------------------------------
+def test_finite_with_thrusts_at_the_limits_and_lambda_half():
+    """tests/test_observer.py's bang-bang case (rotors alternating 0 / 8 N, lambda = 0.5 on rotors 1
+    and 3, open loop, no projection box): B comes from the law, not from the applied thrust, so this is
+    the worst case for Assumption 3; the estimate stays finite and the torque-level estimate converges."""
+    lam = np.array([0.5, 1.0, 0.5, 1.0])
+    plant = Plant(PlantParams(), FaultSchedule.from_entries(
+        [{'rotor': 1, 'pattern': 'loe', 'start': 0.0, 'lambda': 0.5},
+         {'rotor': 3, 'pattern': 'loe', 'start': 0.0, 'lambda': 0.5}]))
+    obs = ControlLawObserver(ControlLaw(P), ObserverGains())
+    obs.reset(plant.omega, plant.q_wxyz)
+    for k in range(500):
+        f = np.where((np.arange(4) + int(k * H / 0.05)) % 2 == 0, 0.0, 8.0)
+        plant.step(f, H)
+        obs.update(plant.omega, plant.q_wxyz, H, f)
+        assert np.all(np.isfinite(obs.lambda_hat)) and np.all(np.isfinite(obs.omega_hat))
+        assert math.isfinite(obs.r) and obs.r >= 1.0
+    assert np.max(np.abs(obs.lambda_hat)) < 10.0
+    np.testing.assert_allclose(obs.fault_torque(f), L @ (f * lam), atol=1e-3)
+
+
+def test_projection_box_bounds_an_absurd_sample_and_the_loop_recovers():
+    """One absurd 100 rad/s sample into the controller (closed loop, faults already present): the box
+    [0.05, 2]^4 bounds lambda_hat, r jumps (e_omega is huge for one sample) but stays finite, and the
+    torque-level estimate and the attitude recover."""
+    lam = np.array([1.0, 0.8, 0.9, 1.0])
+    plant = Plant(PlantParams(), FaultSchedule.from_entries(
+        [{'rotor': 2, 'pattern': 'loe', 'start': 0.0, 'lambda': 0.8},
+         {'rotor': 3, 'pattern': 'loe', 'start': 0.0, 'lambda': 0.9}]))
+    ctrl = control_law_controller(P)
+    err, rs = [], []
+    for k in range(1500):
+        s = plant.measure(H)
+        out = ctrl.update(s.t, s.q_wxyz, s.omega + (np.array([100.0, 0.0, 0.0]) if k == 500 else 0.0))
+        assert np.all(out.lambda_hat >= 0.05) and np.all(out.lambda_hat <= 2.0)
+        assert np.all(np.isfinite(out.thrust)) and math.isfinite(out.r)
+        err.append(np.linalg.norm(out.fault_torque - L @ plant.rotor_thrust))   # rotor_thrust = lambda f
+        rs.append(out.r)
+        plant.step(out.thrust, H)
+    assert max(err[501:504]) > 0.1                        # the outlier hit the estimate
+    assert err[-1] < 1e-6                                 # and it came back
+    assert rs[499] < 1.0 + 1e-6 < 2.0 < rs[-1] < P.observer_r_max   # r jumped (measured 6.2), finite
+    assert np.linalg.norm(plant.omega) < 1e-3
