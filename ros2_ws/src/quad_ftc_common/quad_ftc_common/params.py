@@ -64,6 +64,22 @@ def coerce(what: str, name: str, value: Any, default: Any) -> Any:
     return value
 
 
+class ParamsBase:
+    """Base of a frozen parameter dataclass: ``from_mapping`` fills and validates it. A subclass sets
+    ``WHAT`` (the name in error messages) and defines ``validate()``."""
+
+    WHAT = 'parameters'
+
+    @classmethod
+    def from_mapping(cls, mapping: Mapping[str, Any]):
+        p = fill_dataclass(cls, mapping, cls.WHAT)
+        p.validate()
+        return p
+
+    def validate(self) -> None:
+        pass
+
+
 def require(condition: bool, what: str, name: str, value: Any, accepted: str) -> None:
     """Raise ParamError('<what>: <name>=<value> is invalid; accepted: <accepted>') unless condition."""
     if not condition:

@@ -1,9 +1,16 @@
-"""Quaternion helpers every part shares (pure; scalar-first ``wxyz``, the paper's q = [q0, qv])."""
+"""Rotation helpers every part shares (pure; quaternions scalar-first ``wxyz``, the paper's q = [q0, qv])."""
 from __future__ import annotations
 
 import math
 
 import numpy as np
+
+
+def skew(a) -> np.ndarray:
+    """S(a) of eq. (2): S(a) b = a x b (3x3)."""
+    return np.array([[0.0, -a[2], a[1]],
+                     [a[2], 0.0, -a[0]],
+                     [-a[1], a[0], 0.0]])
 
 
 def error_angle_rad(q_wxyz) -> float:

@@ -44,7 +44,16 @@ class Allocator:
 
     def _allocate(self, t0: float, t1: float, t2: float, collective_thrust: float,
                   l0: float, l1: float, l2: float, l3: float) -> tuple[list, bool]:
-        """:meth:`allocate` on plain floats (torque t0..t2, effectiveness l0..l3); f as a list.
+        """:meth:`allocate` on plain floats (torque t0..t2, effectiveness l0..l3); f as a list."""
+        f0, f1, f2, f3, saturated, _ = self.allocate_floats(t0, t1, t2, collective_thrust, l0, l1, l2, l3)
+        return [f0, f1, f2, f3], saturated
+
+    def allocate_floats(self, t0: float, t1: float, t2: float, collective_thrust: float,
+                        l0: float, l1: float, l2: float, l3: float) -> tuple:
+        """The allocation kernel: (f0, f1, f2, f3, saturated, interior). ``interior``: the collective
+        thrust's share T/4 lies strictly inside the interval of feasible shifts, so near this torque f is
+        the linear map (M^-1 [tau; 0] + T/4) / lambda_hat and no rotor is clamped (the control-law
+        observer integrates along these linear pieces).
 
         max()/min() of the interval bounds and the clamps are written out with the builtins' semantics
         (a later value replaces the current one only if strictly greater / smaller)."""
@@ -76,16 +85,18 @@ class Allocator:
         if x < hi:
             hi = x
         saturated = lo > hi
+        c4 = 0.25 * collective_thrust
         if not saturated:
-            c = 0.25 * collective_thrust                      # min(max(T/4, lo), hi)
-            c = lo if lo > c else c
+            c = lo if lo > c4 else c4                        # min(max(T/4, lo), hi)
             c = hi if hi < c else c
+            interior = lo <= c4 <= hi
         else:
             c = 0.5 * (lo + hi)
+            interior = False
         f0, f1, f2, f3 = (u0 + c) / l0, (u1 + c) / l1, (u2 + c) / l2, (u3 + c) / l3
         f0 = f_min if f_min > f0 else f0                      # min(max(f_i, f_min), f_max)
         f1 = f_min if f_min > f1 else f1
         f2 = f_min if f_min > f2 else f2
         f3 = f_min if f_min > f3 else f3
-        return [f_max if f_max < f0 else f0, f_max if f_max < f1 else f1,
-                f_max if f_max < f2 else f2, f_max if f_max < f3 else f3], saturated
+        return (f_max if f_max < f0 else f0, f_max if f_max < f1 else f1,
+                f_max if f_max < f2 else f2, f_max if f_max < f3 else f3, saturated, interior)

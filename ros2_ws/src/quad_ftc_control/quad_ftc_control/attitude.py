@@ -14,14 +14,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from quad_ftc_common.quaternion import skew
+
 Vec = NDArray[np.float64]
-
-
-def skew(a: Vec) -> Vec:
-    """S(a) of eq. (2)."""
-    return np.array([[0.0, -a[2], a[1]],
-                     [a[2], 0.0, -a[0]],
-                     [-a[1], a[0], 0.0]])
 
 
 def cross3(a: Vec, b: Vec) -> Vec:

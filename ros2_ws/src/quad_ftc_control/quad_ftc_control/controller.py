@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_ftc_common.params import ParamError, fill_dataclass
+from quad_ftc_common.params import ParamError, ParamsBase
 from quad_ftc_control.allocation import Allocator
 from quad_ftc_control.observer import IIObserver, ObserverGains, as_floats
 from quad_ftc_control.smc import sliding_mode_law
@@ -34,8 +34,10 @@ def thrust_map(arm_length: float, yaw_coefficient: float) -> Vec:
 
 
 @dataclass(frozen=True)
-class ControllerParams:
+class ControllerParams(ParamsBase):
     """Controller parameters; defaults are the paper's Section 4 values where it gives them."""
+
+    WHAT = 'controller'
 
     controller: str = 'iifc'                        # 'iifc' (proposed) or 'smc' (standard SMC)
     inertia: tuple = (1.34e-2, 1.31e-2, 2.54e-2)    # model J diagonal [kg m^2]
@@ -71,12 +73,6 @@ class ControllerParams:
                                                     #   lambda_hat (holding every admissible lambda in
                                                     #   (0, 1]); also guards the allocation's division
     lambda_hat_max: float = 2.0                     # upper bound of that box
-
-    @classmethod
-    def from_mapping(cls, mapping: Mapping[str, Any]) -> 'ControllerParams':
-        p = fill_dataclass(cls, mapping, 'controller')
-        p.validate()
-        return p
 
     def validate(self) -> None:
         def need(ok: bool, name: str, accepted: str) -> None:

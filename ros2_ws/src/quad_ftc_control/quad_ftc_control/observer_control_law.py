@@ -43,6 +43,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from quad_ftc_control.allocation import Allocator
 from quad_ftc_control.controller import ControllerParams, thrust_map
 from quad_ftc_control.observer import ObserverGains, as_floats
 from quad_ftc_control.smc import sliding_mode_law
@@ -87,11 +88,9 @@ class ControlLaw:
         self.J = tuple(float(j) for j in params.inertia)
         self.L = thrust_map(params.arm_length, params.yaw_coefficient)
         self._L_rows = tuple(tuple(float(x) for x in row) for row in self.L)
-        M = np.vstack([self.L, np.ones(4)])
-        minv = np.linalg.inv(M)[:, :3]                 # u_tau = M^-1 [tau; 0], as Allocator
+        self._allocator = Allocator(self.L, params.thrust_min, params.thrust_max)
+        minv = self._allocator._M_inv_torque             # u_tau = M^-1 [tau; 0]
         self._minv = tuple(tuple(float(x) for x in row) for row in minv)
-        if not np.allclose(self.L @ np.ones(4), 0.0):
-            raise ValueError('the allocation assumes L [1 1 1 1]^T = 0 (true for eq. 3)')
         # Lipschitz constant of tau -> f for lambda_alloc = 1 (divide by min lambda_alloc): every linear
         # piece of the allocation has Jacobian diag(1/lambda) P (M_tau + 1 dc^T), P a 0/1 row selection
         # and dc in {0, -row_k, -(row_a + row_b)/2}; ||1|| = 2 (docs section 4)
@@ -181,51 +180,9 @@ class ControlLaw:
                 g2 * w0 * w1 + C20 * w0 + C21 * w1 + C22 * w2 + k2 + rho0 * z2)
 
     def _alloc(self, t0, t1, t2, lam):
-        """Allocator._allocate written out again (same operations, same floats) with one more output:
-        whether c = T/4 strictly holds the interval [lo, hi] (then f is the linear map
-        (M_tau tau + T/4) / lambda near tau and no rotor is clamped). Returns (f0, f1, f2, f3, interior)."""
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22), (r30, r31, r32) = self._minv
-        l0, l1, l2, l3 = lam
-        u0 = r00 * t0 + r01 * t1 + r02 * t2
-        u1 = r10 * t0 + r11 * t1 + r12 * t2
-        u2 = r20 * t0 + r21 * t1 + r22 * t2
-        u3 = r30 * t0 + r31 * t1 + r32 * t2
-        f_min, f_max = self.f_min, self.f_max
-        lo = f_min * l0 - u0
-        x = f_min * l1 - u1
-        if x > lo:
-            lo = x
-        x = f_min * l2 - u2
-        if x > lo:
-            lo = x
-        x = f_min * l3 - u3
-        if x > lo:
-            lo = x
-        hi = f_max * l0 - u0
-        x = f_max * l1 - u1
-        if x < hi:
-            hi = x
-        x = f_max * l2 - u2
-        if x < hi:
-            hi = x
-        x = f_max * l3 - u3
-        if x < hi:
-            hi = x
-        c4 = self.c4
-        if lo <= hi:
-            c = lo if lo > c4 else c4
-            c = hi if hi < c else c
-            interior = lo <= c4 <= hi
-        else:
-            c = 0.5 * (lo + hi)
-            interior = False
-        f0, f1, f2, f3 = (u0 + c) / l0, (u1 + c) / l1, (u2 + c) / l2, (u3 + c) / l3
-        f0 = f_min if f_min > f0 else f0
-        f1 = f_min if f_min > f1 else f1
-        f2 = f_min if f_min > f2 else f2
-        f3 = f_min if f_min > f3 else f3
-        return (f_max if f_max < f0 else f0, f_max if f_max < f1 else f1,
-                f_max if f_max < f2 else f2, f_max if f_max < f3 else f3, interior)
+        """The controller's allocation kernel (Allocator.allocate_floats): (f0, f1, f2, f3, interior)."""
+        f0, f1, f2, f3, _, interior = self._allocator.allocate_floats(t0, t1, t2, self.T, *lam)
+        return f0, f1, f2, f3, interior
 
     def _f(self, X: LawState, w0, w1, w2):
         """f(omega, X) and the interior flag of :meth:`_alloc`."""

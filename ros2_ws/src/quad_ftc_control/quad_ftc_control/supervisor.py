@@ -10,12 +10,14 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from quad_ftc_common.params import require
+from quad_ftc_common.params import ParamsBase, require
 
 
 @dataclass(frozen=True)
-class ControllerNodeSettings:
+class ControllerNodeSettings(ParamsBase):
     """Node-level parameters of the controller node (besides ControllerParams)."""
+
+    WHAT = 'controller'
 
     frame_id: str = 'base_link'         # frame of the control/observer vector messages
     diagnostics_period: float = 1.0     # diagnostics topic period [s, wall clock]

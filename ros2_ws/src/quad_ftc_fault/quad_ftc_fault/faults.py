@@ -26,7 +26,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from quad_ftc_common.params import require
+from quad_ftc_common.params import ParamsBase, require
 
 N_ROTORS = 4
 PATTERNS = ('none', 'loe', 'loe_ramp', 'intermittent', 'stuck', 'float', 'hard_over')
@@ -52,8 +52,10 @@ _REQUIRED_KEYS = {
 
 
 @dataclass(frozen=True)
-class InjectorSettings:
+class InjectorSettings(ParamsBase):
     """Parameters of the injector node."""
+
+    WHAT = 'injector'
 
     schedule_file: str = ''     # path of a schedule YAML; '' = the installed eq. (63) default
     schedule_yaml: str = ''     # inline schedule YAML text; wins when non-empty

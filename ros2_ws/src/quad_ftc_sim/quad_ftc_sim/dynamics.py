@@ -10,14 +10,9 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from quad_ftc_common.quaternion import skew
+
 Vec = NDArray[np.float64]
-
-
-def skew(a: Vec) -> Vec:
-    """S(a) of eq. (2): S(a) b = a x b."""
-    return np.array([[0.0, -a[2], a[1]],
-                     [a[2], 0.0, -a[0]],
-                     [-a[1], a[0], 0.0]])
 
 
 def thrust_map(arm_length: float, yaw_coefficient: float) -> Vec:

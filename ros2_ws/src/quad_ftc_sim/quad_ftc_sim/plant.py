@@ -14,11 +14,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
-from quad_ftc_common.params import ParamError, fill_dataclass, require
+from quad_ftc_common.params import ParamError, ParamsBase, require
 from quad_ftc_fault.faults import FaultApplier, FaultSchedule
 from quad_ftc_sim.dynamics import quat_times_rotvec_wxyz, thrust_map
 
@@ -33,8 +33,10 @@ HOVER_THRUST_PER_ROTOR = 1.5 * 9.81 / 4.0
 
 
 @dataclass(frozen=True)
-class PlantParams:
+class PlantParams(ParamsBase):
     """Plant parameters. Defaults: the paper's rig (Section 4) with ideal rotors and sensors."""
+
+    WHAT = 'plant'
 
     inertia: tuple = (1.34e-2, 1.31e-2, 2.54e-2)   # J = diag(J1, J2, J3) [kg m^2], Section 4
     arm_length: float = 0.225                      # l [m], Section 4
@@ -54,12 +56,6 @@ class PlantParams:
     attitude_noise_std: float = 0.0                # attitude-estimate noise, per axis [rad]
     disturbance_torque: tuple = (0.0, 0.0, 0.0)    # constant body torque, e.g. CoG offset [N m]
     seed: int = 0                                  # numpy.random.default_rng seed for all noise
-
-    @classmethod
-    def from_mapping(cls, mapping: Mapping[str, Any]) -> 'PlantParams':
-        p = fill_dataclass(cls, mapping, 'plant')
-        p.validate()
-        return p
 
     def validate(self) -> None:
         w = 'plant'

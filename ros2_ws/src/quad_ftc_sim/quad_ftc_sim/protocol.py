@@ -26,14 +26,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from quad_ftc_common.node_main import StartupError
-from quad_ftc_common.params import require
+from quad_ftc_common.params import ParamsBase, require
 
 TIME_MODES = ('lockstep', 'realtime')
 
 
 @dataclass(frozen=True)
-class PlantNodeSettings:
+class PlantNodeSettings(ParamsBase):
     """Node-level parameters of the plant node (besides PlantParams)."""
+
+    WHAT = 'plant'
 
     time_mode: str = 'lockstep'          # 'lockstep' (plant owns /clock, waits for each answer) | 'realtime'
     control_rate: float = 500.0          # IMU / control rate [Hz]; must divide plant_rate
