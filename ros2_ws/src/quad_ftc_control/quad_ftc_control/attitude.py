@@ -20,7 +20,8 @@ Vec = NDArray[np.float64]
 
 
 def cross3(a: Vec, b: Vec) -> Vec:
-    """a x b for 3-vectors; numpy.cross costs ~10 us a call, this ~1 us."""
+    """a x b for 3-vectors; numpy.cross's generality (broadcasting, axis handling) costs far more than
+    the arithmetic on one pair of 3-vectors."""
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 

@@ -4,13 +4,10 @@ Why: a reliable Fast DDS reader delivers in order, so one sample lost in transpo
 port or UDP buffer full while the receiver is descheduled on a loaded 2-core machine) holds back
 everything after it until the writer re-sends it, and the writer only learns of the loss from the
 reader's ACKNACK, which answers the writer's HEARTBEAT; Fast DDS's default heartbeat period is
-3 s. Measured here with the recorder's SIGINT test under two CPU hogs: with the default period,
-2 of 8 runs had a topic frozen for the rest of the 2 s stream (recorded up to step 385 or 595 of
-720, writer still matched, "no gap" because nothing after the loss was delivered); with a 50 ms
-period 8 of 8 runs recorded all 720. A writer whose history (KEEP_LAST depth) is shorter than
-the repair delay turns that freeze into a real gap (the paper run lost ~30 consecutive samples
-per topic once per run with depth 100 at ~830 steps/s), and one that exits before the repair
-loses its tail: a short heartbeat shortens both windows.
+3 s, so a topic can stay frozen for seconds with its writer still matched and no gap visible
+(measurements: docs/performance.md, "Fast DDS heartbeat"). A writer whose history (KEEP_LAST
+depth) is shorter than the repair delay turns that freeze into a real gap, and one that exits
+before the repair loses its tail: a short heartbeat shortens both windows.
 
 Use: set ``FASTRTPS_DEFAULT_PROFILES_FILE`` (and ``FASTDDS_DEFAULT_PROFILES_FILE``, the newer
 name) to :func:`write_profile`'s file in the environment of every node before it starts. The

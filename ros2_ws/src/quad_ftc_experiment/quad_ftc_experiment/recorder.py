@@ -20,7 +20,8 @@ What it does, like ``ros2 bag record`` but with rosbags (rosbag2_py is not on Py
   reliable ``/clock`` subscription (rclpy's TimeSource would use a best-effort depth-1 one and
   needs an executor), so under lockstep no tick is skipped;
 * it does not use an rclpy executor: a wait set over its raw subscriptions and a take loop that
-  empties each ready subscription (rclpy's SingleThreadedExecutor tops out near 21 k msg/s here;
+  empties each ready subscription (rclpy's SingleThreadedExecutor is slower than the rig's
+  message rate, docs/performance.md;
   the EventsExecutor fails on message-info callbacks, which give the publisher sequence numbers
   used to count drops).
 

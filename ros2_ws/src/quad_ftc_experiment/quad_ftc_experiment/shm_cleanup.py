@@ -3,8 +3,8 @@
 Fast DDS (the default RMW's middleware) keeps each participant's shared-memory transport in files
 ``/dev/shm/fastrtps_*`` (segments, mapped) and ``fastrtps_*_el`` (their locks, held open). A
 process that exits normally removes its own; one killed with SIGKILL cannot, and its files stay in
-RAM-backed /dev/shm for good (measured here: 8 segments + 8 locks from one run of the launcher
-death tests, 597 files / 77 MB after two days of test runs). Nothing of ours needs them back.
+RAM-backed /dev/shm for good, and repeated test runs pile them up (docs/performance.md,
+"Stale shared memory"). Nothing of ours needs them back.
 The per-port named semaphores (``sem.fastrtps_port*_mutex``, 32 bytes each, shared by every
 participant on that port) are left alone.
 

@@ -62,7 +62,7 @@ def quat_times_rotvec_wxyz(q, r0: float, r1: float, r2: float) -> Vec:
     """normalise(q (x) quat_from_rotvec_wxyz([r0, r1, r2])), q wxyz, on plain floats: the plant's IMU
     attitude noise at every sample. The same operations as the two numpy routines above, in the same
     order (the dot products stay numpy's, whose BLAS rounds them differently from a Python sum), so it
-    gives the same bits (tests/test_dynamics.py), in a fifth of the time."""
+    gives the same bits (tests/test_dynamics.py) without the array allocations."""
     rv = np.array([r0, r1, r2])
     angle = math.sqrt(rv.dot(rv))
     if angle < 1e-12:

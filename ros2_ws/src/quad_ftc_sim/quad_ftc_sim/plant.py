@@ -8,7 +8,8 @@ Signal chain per rotor: command -> clamp to [thrust_min, thrust_max] -> first-or
 constant ``motor_time_constant``; 0 = ideal, the rotor follows the command at once) -> fault
 (quad_ftc_fault, applied to the actual thrust) -> torque through L of eq. (3) -> eq. (5).
 
-The hot path uses plain Python floats: for 3- and 4-vectors that is several times faster than numpy.
+The hot path uses plain Python floats: for 3- and 4-vectors numpy's per-call overhead dominates the
+arithmetic.
 """
 from __future__ import annotations
 
