@@ -2,7 +2,7 @@
 """Run the test suite: ``scripts/run_tests.py [pytest args...]``, e.g. ``-m unit`` for the fast tier.
 
 Sets up ``.venv`` and builds ``ros2_ws`` on first use (``scripts/bootstrap.py``), then runs pytest from
-the repository root (``pytest.ini``: the tiers ``unit``, ``node``, ``e2e``); ``tests`` unless the
+the repository root (``pytest.ini``: the tiers ``unit``, ``integration``, ``node``, ``e2e``); ``tests`` unless the
 arguments name test files or directories themselves.
 """
 import os

@@ -15,7 +15,7 @@ import os
 
 import pytest
 
-TIERS = ('unit', 'node', 'e2e')
+TIERS = ('unit', 'integration', 'node', 'e2e')
 
 
 def pytest_collection_modifyitems(config, items):

@@ -14,7 +14,7 @@ from quad_ftc_common.quaternion import error_angle_deg_array
 from quad_ftc_control.controller import ControllerParams
 from quad_ftc_sim.plant import PlantParams
 
-pytestmark = pytest.mark.unit
+pytestmark = pytest.mark.integration
 
 FAULTS = [{'rotor': 3, 'pattern': 'loe', 'start': 3.0, 'lambda': 0.9},
           {'rotor': 2, 'pattern': 'loe', 'start': 13.0, 'lambda': 0.8}]

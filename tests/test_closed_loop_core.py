@@ -15,7 +15,7 @@ from quad_ftc_control.controller import ControllerParams
 from quad_ftc_experiment import metrics
 from quad_ftc_sim.plant import PlantParams
 
-pytestmark = pytest.mark.unit
+pytestmark = pytest.mark.integration
 
 
 @pytest.fixture(scope='module')

@@ -1,9 +1,10 @@
-"""The control-law I&I observer (quad_ftc_control/observer_control_law.py, docs/observer_control_law.md):
+"""The control-law I&I observer (quad_ftc_control/observer_control_law.py, docs/observer.md, section 8):
 beta through the continuous-time law u(omega, X) of eqs. (58)-(59), with Delta_j, r and omega_hat acting.
 
 Reference numbers come from paths the module does not use: the law through smc.sliding_mode_law and
-Allocator._allocate (the controller's own functions), dense composite Simpson, a closed-form polynomial
-integral, central finite differences, numpy.linalg, the held-thrust IIObserver and Theorem 1's Lyapunov
+Allocator._allocate (the controller's own functions; tests/control_law_reference.py), dense composite
+Simpson (test_observer_control_law_quadrature.py), a closed-form polynomial integral, central finite
+differences, numpy.linalg, the held-thrust IIObserver and Theorem 1's Lyapunov
 bound. No ROS.
 """
 import dataclasses
@@ -11,6 +12,7 @@ import math
 
 import numpy as np
 import pytest
+from control_law_reference import B_ref, f_ref, random_state, SCALES
 
 from quad_ftc_control.allocation import Allocator
 from quad_ftc_control.controller import AttitudeController, ControllerParams, thrust_map
@@ -41,48 +43,6 @@ def control_law_controller(params, freeze_omega=False):
         ctrl.observer = ControlLawObserver(ControlLaw(ctrl.params), ctrl.observer.gains, freeze_omega=True)
         ctrl._observe = ctrl.observer._update
     return ctrl
-
-
-# --- independent reference: the controller's own law and allocation -----------------------------
-_ALLOCATORS = {}
-
-
-def f_ref(params, w, q, lam):
-    """f(omega, X) through smc.sliding_mode_law and Allocator._allocate."""
-    alloc = _ALLOCATORS.get(params)
-    if alloc is None:
-        alloc = _ALLOCATORS[params] = Allocator(thrust_map(params.arm_length, params.yaw_coefficient),
-                                                params.thrust_min, params.thrust_max)
-    _, _, _, tau = sliding_mode_law(list(q), list(w), params.q_desired_wxyz, params.omega_desired, (0.0, 0.0, 0.0),
-                                    params.inertia, params.k_s, params.gamma_s, params.rho0, params.sign_mode,
-                                    params.boundary_layer_width)
-    return np.array(alloc._allocate(tau[0], tau[1], tau[2], params.collective_thrust, *lam)[0])
-
-
-def B_ref(params, w, q, lam):
-    """B(omega, X) = gamma (J^-1 L diag(f))^T, 4x3."""
-    f = f_ref(params, w, q, lam)
-    return GAMMA * (L / J[:, None] * f[None, :]).T
-
-
-def random_state(rng, rate_scale, est_scale):
-    q = np.array([1.0, *rng.normal(scale=0.2, size=3)])
-    q /= np.linalg.norm(q)
-    lam = rng.uniform(0.5, 1.5, size=4)
-    w = rng.normal(scale=rate_scale, size=3)
-    wh = w + rng.normal(scale=est_scale, size=3)
-    return q, lam, w, wh
-
-
-SCALES = [(0.02, 0.002), (0.02, 0.05), (0.3, 0.03), (0.3, 0.5), (3.0, 0.3), (30.0, 3.0)]
-
-
-def simpson(fn, a, b, n):
-    x = np.linspace(a, b, n + 1)
-    y = np.array([fn(xi) for xi in x])
-    wts = np.ones(n + 1)
-    wts[1:-1:2], wts[2:-1:2] = 4.0, 2.0
-    return (b - a) / (3.0 * n) * (wts[:, None] * y).sum(axis=0)
 
 
 # --- the law ------------------------------------------------------------------------------------
@@ -134,34 +94,6 @@ def test_allocation_lipschitz_constant_bounds_every_pair():
 
 
 # --- the quadrature (29)-(31) ------------------------------------------------------------------------
-@pytest.mark.parametrize('params', [P, P_WD], ids=['paper', 'omega_d'])
-def test_beta_quadrature_against_dense_simpson(params):
-    """beta (29)-(31) against composite Simpson on the reference integrand f_ref, over states with the
-    boundary-layer kinks and the allocation's saturation kinks inside the integration range. The
-    integrand is piecewise linear, so Simpson's error is only that of the kinks, O(h^2)."""
-    law = ControlLaw(params)
-    obs = ControlLawObserver(law, observer_gains_of(params))
-    rng = np.random.default_rng(3)
-    kinks = saturated = 0
-    for k in range(12):
-        q, lam, w, wh = random_state(rng, *SCALES[k % len(SCALES)])
-        X = law.state(q, lam, w)
-        ref = np.zeros(4)
-        for j in range(3):
-            def integrand(s, j=j):
-                pt = wh.copy()
-                pt[j] = s
-                return f_ref(params, pt, q, X.lam)
-            n = 4000 if abs(w[j]) < 1 else 16000
-            ref += GAMMA * L[j] / J[j] * simpson(integrand, 0.0, w[j], n)
-            kinks += len(law._sat_knots(X.prep, j, w[j]))
-            saturated += any(not law._f(X, *pt)[4] for pt in (np.r_[wh[:j], w[j], wh[j + 1:]],))
-        beta = obs.beta_of(w, wh, X)
-        scale = max(1.0, np.abs(ref).max())
-        assert np.max(np.abs(beta - ref)) < 5e-8 * scale, (k, beta, ref)     # measured <= 5e-9
-    assert kinks >= 4 and saturated >= 3                  # both kinds of kink were inside the ranges
-
-
 def test_beta_quadrature_against_the_closed_form_polynomial_case():
     """q = q_d, omega_d = 0, lambda = 1, all |s_i| < phi and no rotor limit: eq. (59) is
     u_i = (J_{i+1} - J_{i+2}) w_{i+1} w_{i+2} + kappa_i w_i, kappa_i = J_i k_i / 2 + Gamma_i + rho0/phi,
