@@ -17,6 +17,9 @@ def test_a_bag_without_ground_truth_gets_the_measured_table_and_says_so(tmp_path
     assert r['attitude_error_source'].startswith('measured') and r['table1_measured'] == []
     assert_allclose(r['table1'][0]['value'], 6.0, rtol=1e-6)
     assert any('no ground_truth/odometry' in w for w in r['warnings'])
+    report = (tmp_path / 'out' / 'report.md').read_text()
+    assert 'from the ground truth' not in report
+    assert '## Table 1, from measured: control/attitude_error' in report
 
 
 def test_z_and_lambda_lookup_helpers():

@@ -50,7 +50,11 @@ def test_analyze_two_controllers_report_metrics_and_figures(tmp_path):
         assert_allclose(rows['1st RMS errors']['value'], np.sqrt(np.mean(pitch[m] ** 2)), rtol=1e-6)
     for c in ('iifc', 'smc'):
         assert f"{metrics.PAPER_TABLE1[c]['1st RMS errors'][2]}" in report
-    assert report.index('## Table 1, from the ground truth') < report.index('## Table 1, from the measured attitude')
+    assert report.index('## Summary') < report.index('## Table 1, from the ground truth') \
+        < report.index('## Table 1, from the measured attitude')
+    # the summary: one row per run, truth values, then the measured MAX offsets (a / 2 and a, above)
+    assert '| iifc | - | 1.00° / 1.00° |' in report and '| 2.00° / 2.00° |' in report
+    assert '| smc | - | 3.00° / 3.00° |' in report and '| 6.00° / 6.00° |' in report
     truth_part, measured_part = report.split('## Table 1, from the measured attitude')
     assert '| 1st MAX offset | 1.00° | 7° | 3.00° | 15° |' in truth_part
     assert '| 1st MAX offset | 2.00° | 7° | 6.00° | 15° |' in measured_part

@@ -31,7 +31,11 @@ def test_variants_run_apart_and_share_one_report(tmp_path, ros_domain):
     metrics = json.loads((out / 'report' / 'metrics.json').read_text())
     assert set(metrics['runs']) == {'iifc-ideal', 'iifc-rig'}
     report = (out / 'report' / 'report.md').read_text()
-    assert 'IIFC, proposed [ideal]: this run' in report and 'IIFC, proposed [rig]: this run' in report
+    assert 'IIFC, held-thrust observer [ideal]: this run' in report
+    assert 'IIFC, held-thrust observer [rig]: this run' in report
+    # one panel per plant variant in the error-angle figure
+    assert (out / 'report' / 'fig_error_angle_by_variant.png').read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    assert metrics['figures']['overlay']['error_angle_by_variant'] == 'fig_error_angle_by_variant.png'
     # noise and lag make the rig flight differ from the ideal one
     ideal = metrics['runs']['iifc-ideal']['table1'][0]['value']
     rig = metrics['runs']['iifc-rig']['table1'][0]['value']

@@ -34,8 +34,9 @@ import numpy as np
 from quad_ftc_experiment import metrics as M
 from quad_ftc_experiment.bag_io import Run, load_run
 
-CONTROLLER_LABEL = {'iifc': 'IIFC, proposed', 'smc': 'standard SMC',
-                    'iifc_printed': 'IIFC, observer as printed (control law)'}
+# Run names of the shipped scenarios (scenarios/paper.yaml); other names are shown as they are.
+CONTROLLER_LABEL = {'iifc': 'IIFC, held-thrust observer', 'smc': 'standard SMC',
+                    'iifc_control_law': 'IIFC, observer as printed (beta through the control law)'}
 _PALETTE = ('tab:blue', 'tab:red', 'tab:green', 'tab:cyan', 'tab:orange', 'tab:olive', 'tab:purple',
             'tab:brown', 'tab:pink', 'tab:gray')
 _COLOR_OF: dict = {}
@@ -377,6 +378,9 @@ def overlay_figures(results: dict, runs: dict, out: Path) -> dict[str, str]:
             lambda c: (runs[c].omega_tilde.t, runs[c].omega_tilde.omega_tilde)
             if len(runs[c].omega_tilde) else None, ['ω̃1', 'ω̃2', 'ω̃3'],
             ['ω̃1 [rad/s]', 'ω̃2 [rad/s]', 'ω̃3 [rad/s]'])
+    by_variant = error_angle_by_variant(results, out, plt)
+    if by_variant:
+        figs['error_angle_by_variant'] = by_variant
     overlay('rotor_thrusts', 'actual rotor thrusts',
             lambda c: (runs[c].rotors.t, runs[c].rotors.thrust) if len(runs[c].rotors) else None,
             ['f1', 'f2', 'f3', 'f4'], [f'f{i} [N]' for i in range(1, 5)])
@@ -384,6 +388,40 @@ def overlay_figures(results: dict, runs: dict, out: Path) -> dict[str, str]:
             lambda c: (runs[c].rotors.t, runs[c].rotors.speed) if len(runs[c].rotors) else None,
             ['n1', 'n2', 'n3', 'n4'], [f'n{i} [rad/s]' for i in range(1, 5)])
     return figs
+
+
+def error_angle_by_variant(results: dict, out: Path, plt, floor_deg: float = 1e-4) -> str | None:
+    """``fig_error_angle_by_variant.png``: the error angle 2 acos|e0| of every run, one panel per
+    scenario variant (keys ``<controller>-<variant>``), on a log axis because the runs span four decades
+    (thousandths of a degree for iifc on the ideal plant, degrees for the SMC on the rig). Values
+    below ``floor_deg`` are drawn at the floor, which the axis label says. The signal is each run's
+    Table 1 source (the ground truth when the bag has it); a controller has one colour in every panel.
+    None when no key has a variant."""
+    variants: dict[str, list[str]] = {}
+    for key in results:
+        base, _, variant = key.partition('-')
+        if variant:
+            variants.setdefault(variant, []).append(key)
+    if not variants:
+        return None
+    sources = sorted({results[k]['attitude_error_source'] for ks in variants.values() for k in ks})
+    fig, axes = _panels(plt, len(variants), 'attitude error angle 2 acos|e0|, from the '
+                        + ' / '.join(sources), height=1.9)
+    faults = sorted({tf for r in results.values() for tf in r['fault_times']})
+    for ax, (variant, keys) in zip(axes, variants.items()):
+        for key in keys:
+            a = results[key]['_arrays']
+            if len(a['t']):
+                ax.semilogy(a['t'], np.maximum(a['angle'], floor_deg), lw=0.7, color=_color(_base(key)),
+                            label=CONTROLLER_LABEL.get(_base(key), _base(key)))
+        _mark_faults(ax, faults)
+        ax.set_title(f'variant: {variant}', fontsize=9)
+        ax.set_ylim(floor_deg, None)
+        ax.set_ylabel(f'angle [deg]\n(floor {floor_deg:g})', fontsize=8)
+        ax.grid(True, which='both', alpha=0.25)
+        ax.legend(loc='lower right', fontsize=7)
+    axes[-1].set_xlabel('t [s]')
+    return _save(fig, out / 'fig_error_angle_by_variant.png', plt)
 
 
 # -- report ----------------------------------------------------------------------------------------
@@ -420,6 +458,25 @@ def _table_lines(results: dict, ctrls: list, key: str) -> list[str]:
     return lines
 
 
+def summary_lines(results: dict) -> list[str]:
+    """Table 1 as one row per run (Markdown): the Table 1 source's values, then the measured attitude's
+    MAX offsets beside them. The same table heads report.md and is printed by analyze_bag, so a
+    document can quote it verbatim."""
+    head = ('| run | variant | 1st / 2nd MAX offset | 1st / 2nd RMS errors | 1st / 2nd regulating time '
+            '| measured 1st / 2nd MAX offset |')
+    lines = [head, '|' + '---|' * head.count(' | ') + '---|']
+    for key, r in results.items():
+        base, _, variant = key.partition('-')
+        txt = {row['name']: row['text'] for row in r['table1']}
+        meas = {row['name']: row['text'] for row in r['table1_measured']}
+
+        def pair(rows, what):
+            return f"{rows.get(f'1st {what}', 'n/a')} / {rows.get(f'2nd {what}', 'n/a')}"
+        lines.append(f"| {base} | {variant or '-'} | {pair(txt, 'MAX offset')} | {pair(txt, 'RMS errors')} "
+                     f"| {pair(txt, 'Regulating time')} | {pair(meas, 'MAX offset') if meas else 'n/a'} |")
+    return lines
+
+
 def write_report(results: dict, figs: dict, out: Path, band: float, horizon: float) -> Path:
     ctrls = list(results)
     lines = ['# Table 1 reproduction: attitude control under actuator faults', '']
@@ -430,9 +487,18 @@ def write_report(results: dict, figs: dict, out: Path, band: float, horizon: flo
                      f"(from `fault/schedule`); data {r['t_start_s']}–{r['t_end_s']} s; "
                      f"Table 1 from the {r['attitude_error_source']}"
                      + ('' if r['complete_bag'] else '; **bag incomplete (recorder killed)**'))
-    lines += ['', '## Table 1, from the ground truth', '',
-              'The plant\'s true attitude against q_d (what the vehicle did). Columns: each run, and the '
-              'paper\'s number for its controller.', '']
+    all_truth = all(results[c]['attitude_error_source'] == TRUTH_SOURCE for c in ctrls)
+    primary = ('the ground truth' if all_truth else
+               ' / '.join(sorted({results[c]['attitude_error_source'] for c in ctrls})))
+    lines += ['', '## Summary', '', f'Table 1 per run, from {primary}; the last column from the measured '
+              'attitude (control/attitude_error). Definitions below the tables.', '']
+    lines += summary_lines(results)
+    if 'error_angle_by_variant' in figs.get('overlay', {}):
+        lines += ['', f"![error angle of every run]({figs['overlay']['error_angle_by_variant']})"]
+    lines += ['', f'## Table 1, from {primary}', '',
+              ('The plant\'s true attitude against q_d (what the vehicle did). ' if all_truth else
+               'Each run\'s Table 1 source is named in the list above. ')
+              + 'Columns: each run, and the paper\'s number for its controller.', '']
     lines += _table_lines(results, ctrls, 'table1')
     if any(results[c]['table1_measured'] for c in ctrls):
         lines += ['', '## Table 1, from the measured attitude', '',
@@ -553,6 +619,9 @@ def main(argv=None) -> int:
                                                for row in r['table1']))
         for wmsg in r['warnings']:
             print(f'analyze_bag: {c}: warning: {wmsg}')
+    print('analyze_bag: summary (report.md, ## Summary):')
+    for line in summary_lines(res['runs']):
+        print(line)
     print(f"analyze_bag: wrote {res['report']}, metrics.json and "
           f"{sum(len(v) for v in res['figures'].values())} figures to {res['out']}")
     return 0
