@@ -1,4 +1,5 @@
 """analyze_bag.py on small synthetic bags of both controllers, and the loader's decode paths."""
+import json
 
 import numpy as np
 import pytest
@@ -8,6 +9,7 @@ from quad_ftc_experiment import analysis, bag_io
 from synthetic_flight import stamp, synthetic_flight
 
 pytestmark = pytest.mark.unit
+
 
 def test_a_bag_without_ground_truth_gets_the_measured_table_and_says_so(tmp_path):
     _, _, msgs = synthetic_flight('smc', truth=False)
@@ -64,3 +66,15 @@ def test_loader_fast_path_falls_back_for_varying_layouts(tmp_path):
     off, n = fields['effort']
     assert n == 4 and np.frombuffer(raw[off:off + 32], '<f8').tolist() == [0.0] * 4
     assert fields['position'][1] == 0 and fields['velocity'][1] == 0
+
+
+def test_run_directories_are_read_in_the_launchers_order(tmp_path):
+    """A launcher output directory is analysed in its summary.json's run order (the scenario's), not
+    in path order; bags it does not list come last; without summary.json, path order."""
+    for name in ('smc_wide', 'iifc', 'smc', 'extra'):
+        (tmp_path / name / 'bag').mkdir(parents=True)
+        (tmp_path / name / 'bag' / 'b_0.mcap').write_bytes(b'')
+    assert [b.parent.name for b in analysis.find_bags([tmp_path])] == ['extra', 'iifc', 'smc', 'smc_wide']
+    runs = [{'controller': c, 'variant': None} for c in ('smc_wide', 'smc', 'iifc')]
+    (tmp_path / 'summary.json').write_text(json.dumps({'runs': runs}))
+    assert [b.parent.name for b in analysis.find_bags([tmp_path])] == ['smc_wide', 'smc', 'iifc', 'extra']

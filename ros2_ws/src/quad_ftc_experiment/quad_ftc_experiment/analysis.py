@@ -73,8 +73,21 @@ def find_bags(paths) -> list[Path]:
             sorted(q.parent for q in p.glob('*/*.mcap'))
         if not subs:
             raise FileNotFoundError(f'{p}: not a bag and no <controller>/bag inside')
-        out.extend(subs)
+        out.extend(_in_run_order(p, subs))
     return out
+
+
+def _in_run_order(run_dir: Path, bags: list[Path]) -> list[Path]:
+    """The launcher's run order (``summary.json``: the scenario's variants and controllers as listed)
+    when the directory has one, so the report's columns read as the scenario does; bags it does not
+    name follow in path order."""
+    try:
+        runs = json.loads((run_dir / 'summary.json').read_text())['runs']
+        rank = {(run_dir / (r['variant'] or '') / r['controller'] / 'bag').resolve(): k
+                for k, r in enumerate(runs)}
+    except (OSError, ValueError, KeyError, TypeError):
+        return bags
+    return sorted(bags, key=lambda b: (rank.get(b.resolve(), len(rank)), str(b)))
 
 
 def _variant_of(run: Run, bag: Path) -> str | None:
