@@ -37,6 +37,10 @@ from quad_ftc_experiment.bag_io import Run, load_run
 # Run names of the shipped scenarios (scenarios/paper.yaml); other names are shown as they are.
 CONTROLLER_LABEL = {'iifc': 'IIFC, held-thrust observer', 'smc': 'standard SMC',
                     'iifc_control_law': 'IIFC, observer as printed (beta through the control law)'}
+# Fixed colours (and a dash for the second observer, which often lies on top of the first) for the
+# shipped run names, so a controller looks the same in every panel and every report.
+_RUN_COLOR = {'iifc': 'tab:blue', 'iifc_control_law': 'tab:orange', 'smc': 'tab:red'}
+_RUN_STYLE = {'iifc_control_law': (0, (4, 2))}
 _PALETTE = ('tab:blue', 'tab:red', 'tab:green', 'tab:cyan', 'tab:orange', 'tab:olive', 'tab:purple',
             'tab:brown', 'tab:pink', 'tab:gray')
 _COLOR_OF: dict = {}
@@ -403,10 +407,10 @@ def overlay_figures(results: dict, runs: dict, out: Path) -> dict[str, str]:
     return figs
 
 
-def error_angle_by_variant(results: dict, out: Path, plt, floor_deg: float = 1e-4) -> str | None:
+def error_angle_by_variant(results: dict, out: Path, plt, floor_deg: float = 1e-6) -> str | None:
     """``fig_error_angle_by_variant.png``: the error angle 2 acos|e0| of every run, one panel per
-    scenario variant (keys ``<controller>-<variant>``), on a log axis because the runs span four decades
-    (thousandths of a degree for iifc on the ideal plant, degrees for the SMC on the rig). Values
+    scenario variant (keys ``<controller>-<variant>``), on a log axis because the runs span six decades
+    (1e-6 deg RMS for iifc on the ideal plant, degrees for the SMC on the rig). Values
     below ``floor_deg`` are drawn at the floor, which the axis label says. The signal is each run's
     Table 1 source (the ground truth when the bag has it); a controller has one colour in every panel.
     None when no key has a variant."""
@@ -417,16 +421,18 @@ def error_angle_by_variant(results: dict, out: Path, plt, floor_deg: float = 1e-
             variants.setdefault(variant, []).append(key)
     if not variants:
         return None
-    sources = sorted({results[k]['attitude_error_source'] for ks in variants.values() for k in ks})
+    truth = all(results[k]['attitude_error_source'] == TRUTH_SOURCE for ks in variants.values() for k in ks)
     fig, axes = _panels(plt, len(variants), 'attitude error angle 2 acos|e0|, from the '
-                        + ' / '.join(sources), height=1.9)
+                        + ('ground truth' if truth else 'Table 1 source of each run (see report)'), height=1.9)
     faults = sorted({tf for r in results.values() for tf in r['fault_times']})
     for ax, (variant, keys) in zip(axes, variants.items()):
         for key in keys:
             a = results[key]['_arrays']
             if len(a['t']):
-                ax.semilogy(a['t'], np.maximum(a['angle'], floor_deg), lw=0.7, color=_color(_base(key)),
-                            label=CONTROLLER_LABEL.get(_base(key), _base(key)))
+                base = _base(key)
+                ax.semilogy(a['t'], np.maximum(a['angle'], floor_deg), lw=0.7,
+                            color=_RUN_COLOR.get(base) or _color(base), ls=_RUN_STYLE.get(base, '-'),
+                            label=CONTROLLER_LABEL.get(base, base))
         _mark_faults(ax, faults)
         ax.set_title(f'variant: {variant}', fontsize=9)
         ax.set_ylim(floor_deg, None)
