@@ -4,8 +4,8 @@ controller:
   ros__parameters:
     # Boundary layer: inside it the sliding loop has gain (Gamma + rho0/phi)/J. With phi = 0.05 rad/s
     # that is ~740 1/s, far above what 12.5/25 ms motor lag plus 3 ms of delay and hold allow: the
-    # standard SMC limit-cycles at ~25 Hz after a fault and the spin-down lag rectifies it into a
-    # ~3.4 deg offset. phi = 0.2 rad/s (~290 1/s) does not limit-cycle.
+    # standard SMC rings after a fault and the slower spin-down rectifies it into a larger offset
+    # (docs/results.md, section 3). phi = 0.2 rad/s (~290 1/s) settles.
     boundary_layer_width: 0.2                # [rad/s]
     # The observer's regressor from the thrust the rotors produce, through a model of their lag and
     # delay (the plant_rig.yaml values), instead of the command: with the command, the observer
