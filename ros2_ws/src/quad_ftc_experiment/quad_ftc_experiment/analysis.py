@@ -267,6 +267,14 @@ def _mark_faults(ax, faults, label=True):
                    label='fault' if (label and k == 0) else None)
 
 
+def _decorate(ax, faults, ylabel, legend_loc='upper right'):
+    """Fault lines, y label, grid and legend: the same on every time-series panel."""
+    _mark_faults(ax, faults)
+    ax.set_ylabel(ylabel, fontsize=8 if '\n' in ylabel else None)
+    ax.grid(True, which='both', alpha=0.3)
+    ax.legend(loc=legend_loc, fontsize=7)
+
+
 def _panels(plt, n, title, height=1.7):
     fig, axes = plt.subplots(n, 1, sharex=True, figsize=(8.0, 0.9 + height * n), squeeze=False)
     axes = axes[:, 0]
@@ -298,10 +306,7 @@ def figures_for_run(run: Run, res: dict, out: Path) -> dict[str, str]:
             ax.plot(t, data[:, i], lw=0.8, color=_color(c, 'k'), label=names[i])
             if extra is not None:
                 extra(ax, i)
-            _mark_faults(ax, faults)
-            ax.set_ylabel(ylabels[i])
-            ax.grid(True, alpha=0.3)
-            ax.legend(loc='upper right', fontsize=7)
+            _decorate(ax, faults, ylabels[i])
         axes[-1].set_xlabel('t [s]')
         figs[key] = _save(fig, out / f'fig_{c}_{key}.png', plt)
 
@@ -377,10 +382,7 @@ def overlay_figures(results: dict, runs: dict, out: Path) -> dict[str, str]:
             plt.close(fig)
             return
         for i, ax in enumerate(axes):
-            _mark_faults(ax, faults)
-            ax.set_ylabel(ylabels[i])
-            ax.grid(True, alpha=0.3)
-            ax.legend(loc='upper right', fontsize=7)
+            _decorate(ax, faults, ylabels[i])
         axes[-1].set_xlabel('t [s]')
         figs[key] = _save(fig, out / f'fig_overlay_{key}.png', plt)
 
@@ -433,12 +435,9 @@ def error_angle_by_variant(results: dict, out: Path, plt, floor_deg: float = 1e-
                 ax.semilogy(a['t'], np.maximum(a['angle'], floor_deg), lw=0.7,
                             color=_RUN_COLOR.get(base) or _color(base), ls=_RUN_STYLE.get(base, '-'),
                             label=CONTROLLER_LABEL.get(base, base))
-        _mark_faults(ax, faults)
+        _decorate(ax, faults, f'angle [deg]\n(floor {floor_deg:g})', legend_loc='lower right')
         ax.set_title(f'variant: {variant}', fontsize=9)
         ax.set_ylim(floor_deg, None)
-        ax.set_ylabel(f'angle [deg]\n(floor {floor_deg:g})', fontsize=8)
-        ax.grid(True, which='both', alpha=0.25)
-        ax.legend(loc='lower right', fontsize=7)
     axes[-1].set_xlabel('t [s]')
     return _save(fig, out / 'fig_error_angle_by_variant.png', plt)
 
