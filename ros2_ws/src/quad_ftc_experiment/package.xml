@@ -22,7 +22,8 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- from PyPI (no rosdep keys on every distribution): rosbags, mcap, mcap-ros2-support -->
+  <!-- from PyPI (no rosdep keys on every distribution): rosbags, mcap, mcap-ros2-support; for sweeps
+       dask, distributed, pyarrow, tqdm -->
 
   <test_depend>python3-pytest</test_depend>
 

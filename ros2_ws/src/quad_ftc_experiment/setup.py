@@ -32,6 +32,7 @@ setup(
             'replay = quad_ftc_experiment.replay:main',
             'analyze = quad_ftc_experiment.analysis:main',
             'bench = quad_ftc_experiment.bench:main',
+            'sweep = quad_ftc_experiment.sweep:main',
         ],
     },
 )

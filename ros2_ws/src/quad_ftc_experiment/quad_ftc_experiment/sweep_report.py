@@ -1,0 +1,500 @@
+"""The report of a sweep: ``<out>/report.md`` with figures (matplotlib, Agg) and the numbers behind them.
+
+Pure functions on the table's rows (dicts) and the spec; what each aggregate means is printed in the
+report itself:
+
+* **robustness map**: median over onsets and seeds of the max error after the fault, per rotor x
+  lambda, one panel per controller, per plant profile;
+* **success rate** against lambda, over rotors, onsets and seeds, with 95 % Wilson score intervals
+  (:func:`wilson_interval`);
+* **difference map** of the compared pair (``report.compare``, default iifc - smc): median over
+  paired cases (same profile, fault, onset, seed) of the difference of their max errors;
+* **critical effectiveness lambda***: per group of cases that differ only in lambda (one rotor,
+  controller, profile, onset, seed), the lowest lambda of the grid down to which every case of the group
+  succeeds (:func:`lambda_star`); its spread over the groups of a rotor and controller (min, median, max);
+* **actuator-model-mismatch map** (specs with ``actuator_model``): median max error per model time
+  constant factor x delay offset, per model shape, and the share of paired cases in which the
+  model-based controller has the lower max error than each controller without a model.
+
+Error rows (the case raised) are counted and listed, never averaged in; diverged cases are results
+(their max error counts, they are failures).
+"""
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from quad_ftc_experiment.sweep_spec import SEVERITY_PATTERNS
+
+Z95 = 1.959963984540054        # two-sided 95 % standard-normal quantile
+NOMINAL_MODEL = (1.0, 'up_down', 0)   # (time constant factor, shape, delay offset): the model = the plant
+MODEL_KEYS = ('model_time_constant_factor', 'model_shape', 'model_delay_offset_steps')
+
+
+# ----- statistics -------------------------------------------------------------------------------
+def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion: the p for which |k/n - p| <= z sqrt(p (1-p) / n).
+    (nan, nan) for n = 0."""
+    if n == 0:
+        return math.nan, math.nan
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def lambda_star(results: dict) -> float | None:
+    """The lowest lambda down to which every case succeeds: ``results`` maps lambda -> success (one group
+    of cases that differ only in lambda). Walking from the mildest lambda down, lambda* is the last one
+    before the first failure; None if the mildest one fails already."""
+    star = None
+    for lam in sorted(results, reverse=True):
+        if not results[lam]:
+            break
+        star = lam
+    return star
+
+
+def _median(values) -> float:
+    v = [x for x in values if x is not None and not (isinstance(x, float) and math.isnan(x))]
+    return float(np.median(v)) if v else math.nan
+
+
+# ----- selections -------------------------------------------------------------------------------
+def _usable(rows):
+    return [r for r in rows if r['status'] != 'error']
+
+
+def _uses_model(r) -> bool:
+    return r.get('model_time_constant_factor') is not None
+
+
+def _nominal(rows):
+    """Rows of controllers without a model, and of model-based ones only with the nominal model (the
+    severity maps compare controllers at their design point; the mismatch map covers the rest)."""
+    out = []
+    for r in rows:
+        if not _uses_model(r) or tuple(r[k] for k in MODEL_KEYS) == NOMINAL_MODEL:
+            out.append(r)
+    return out
+
+
+def _severity_rows(rows):
+    return [r for r in _nominal(_usable(rows)) if r['fault_pattern'] in SEVERITY_PATTERNS]
+
+
+def _grid_lambdas(rows) -> bool:
+    return len({r['fault_lambda'] for r in rows}) <= 25
+
+
+def _lam_key(rows):
+    """lambda as a map axis: the grid's values, or bins of 0.1 for randomly drawn lambdas."""
+    if _grid_lambdas(rows):
+        return lambda r: r['fault_lambda']
+    return lambda r: round(round(r['fault_lambda'] * 10.0) / 10.0, 1)
+
+
+def _pair_key(r, columns) -> tuple:
+    """What two cases of different controllers share when they are the same experiment."""
+    skip = {'controller', *MODEL_KEYS}
+    return tuple(r.get(c) for c in columns if c not in skip)
+
+
+# ----- aggregates (the numbers in the report) ---------------------------------------------------
+def severity_map(rows, profile: str, controller: str) -> dict:
+    """{(rotor, lambda): median max error [deg]} over onsets and seeds."""
+    key = _lam_key(rows)
+    cells = defaultdict(list)
+    for r in rows:
+        if r['profile'] == profile and r['controller'] == controller:
+            cells[(r['fault_rotor'], key(r))].append(r['max_error_deg'])
+    return {k: _median(v) for k, v in cells.items()}
+
+
+def success_curve(rows, profile: str, controller: str) -> dict:
+    """{lambda: (successes, n, wilson_lo, wilson_hi)} over rotors, onsets and seeds."""
+    key = _lam_key(rows)
+    cells = defaultdict(list)
+    for r in rows:
+        if r['profile'] == profile and r['controller'] == controller:
+            cells[key(r)].append(bool(r['success']))
+    out = {}
+    for lam, s in sorted(cells.items()):
+        k, n = sum(s), len(s)
+        out[lam] = (k, n, *wilson_interval(k, n))
+    return out
+
+
+def difference_map(rows, profile: str, pair: list, columns: list) -> dict:
+    """{(rotor, lambda): median over paired cases of max error (pair[0]) - max error (pair[1])}."""
+    key = _lam_key(rows)
+    by = {c: {} for c in pair}
+    for r in rows:
+        if r['profile'] == profile and r['controller'] in by:
+            by[r['controller']][_pair_key(r, columns)] = r
+    cells = defaultdict(list)
+    for k, a in by[pair[0]].items():
+        b = by[pair[1]].get(k)
+        if b is not None:
+            cells[(a['fault_rotor'], key(a))].append(a['max_error_deg'] - b['max_error_deg'])
+    return {k: _median(v) for k, v in cells.items()}
+
+
+def lambda_star_table(rows, columns: list) -> list[dict]:
+    """Per (profile, controller, rotor): lambda* of every group (cases differing only in lambda) and
+    its spread."""
+    groups = defaultdict(dict)
+    skip = {'fault_lambda'}
+    for r in rows:
+        g = tuple(r.get(c) for c in columns if c not in skip)
+        groups[g][r['fault_lambda']] = bool(r['success'])
+    per = defaultdict(list)
+    idx = {c: i for i, c in enumerate(c for c in columns if c not in skip)}
+    lam_min = min((r['fault_lambda'] for r in rows), default=math.nan)
+    for g, results in groups.items():
+        per[(g[idx['profile']], g[idx['controller']], g[idx['fault_rotor']])].append(lambda_star(results))
+    out = []
+    for (profile, ctl, rotor), stars in sorted(per.items()):
+        known = [s for s in stars if s is not None]
+        out.append({'profile': profile, 'controller': ctl, 'rotor': rotor, 'groups': len(stars),
+                    'fails_at_mildest': len(stars) - len(known), 'lambda_min_grid': lam_min,
+                    'min': min(known) if known else None, 'median': _median(known) if known else None,
+                    'max': max(known) if known else None})
+    return out
+
+
+def mismatch_table(rows, columns: list) -> list[dict]:
+    """Per (profile, model controller, shape, delay offset, factor): median max error, success count,
+    and per reference controller (one without a model) the share of paired cases won (lower max error)."""
+    usable = _usable(rows)
+    refs = sorted({r['controller'] for r in usable if not _uses_model(r)})
+    ref_rows = {c: {(r['profile'], _pair_key(r, columns)): r for r in usable if r['controller'] == c} for c in refs}
+    cells = defaultdict(list)
+    for r in usable:
+        if _uses_model(r):
+            cells[(r['profile'], r['controller'], r['model_shape'], r['model_delay_offset_steps'],
+                   r['model_time_constant_factor'])].append(r)
+    out = []
+    for (profile, ctl, shape, offset, factor), rs in sorted(cells.items()):
+        entry = {'profile': profile, 'controller': ctl, 'shape': shape, 'delay_offset': offset, 'factor': factor,
+                 'n': len(rs), 'median_max_error_deg': _median(r['max_error_deg'] for r in rs),
+                 'successes': sum(bool(r['success']) for r in rs), 'wins': {}}
+        for c in refs:
+            pairs = [(r, ref_rows[c].get((profile, _pair_key(r, columns)))) for r in rs]
+            pairs = [(a, b) for a, b in pairs if b is not None]
+            entry['wins'][c] = (sum(a['max_error_deg'] < b['max_error_deg'] for a, b in pairs), len(pairs))
+        out.append(entry)
+    return out
+
+
+def reference_summary(rows) -> list[dict]:
+    """Per (profile, controller without a model): median max error and success count (the mismatch
+    map's references)."""
+    cells = defaultdict(list)
+    for r in _usable(rows):
+        if not _uses_model(r):
+            cells[(r['profile'], r['controller'])].append(r)
+    return [{'profile': p, 'controller': c, 'n': len(rs), 'median_max_error_deg': _median(r['max_error_deg'] for r in rs),
+             'successes': sum(bool(r['success']) for r in rs)} for (p, c), rs in sorted(cells.items())]
+
+
+def beats_ranges(table: list[dict], reference: str) -> list[str]:
+    """Lines saying, per (controller, shape, delay offset), over which factors the model controller has
+    the lower max error in every paired case against ``reference``."""
+    lines = []
+    by = defaultdict(list)
+    for e in table:
+        if reference in e['wins']:
+            by[(e['profile'], e['controller'], e['shape'], e['delay_offset'])].append(e)
+    for (profile, ctl, shape, offset), es in sorted(by.items()):
+        won = [e['factor'] for e in es if e['wins'][reference][1] and e['wins'][reference][0] == e['wins'][reference][1]]
+        allf = [e['factor'] for e in es]
+        lines.append(f'{profile}, {ctl}, model shape {shape}, delay offset {offset:+d}: beats {reference} in every '
+                     f'pair at factor{"s" if len(won) != 1 else ""} {", ".join(f"{f:g}" for f in won) or "none"} '
+                     f'(of {", ".join(f"{f:g}" for f in allf)})')
+    return lines
+
+
+# ----- figures ----------------------------------------------------------------------------------
+def _plt():
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _heatmap(ax, cells: dict, rows_axis: list, cols_axis: list, norm, cmap, fmt='{:.2g}'):
+    data = np.full((len(rows_axis), len(cols_axis)), np.nan)
+    for (a, b), v in cells.items():
+        if a in rows_axis and b in cols_axis:
+            data[rows_axis.index(a), cols_axis.index(b)] = v
+    im = ax.imshow(data, origin='lower', aspect='auto', cmap=cmap, norm=norm)
+    ax.set_xticks(range(len(cols_axis)), [f'{c:g}' if isinstance(c, float) else str(c) for c in cols_axis],
+                  fontsize=7)
+    ax.set_yticks(range(len(rows_axis)), [str(r) for r in rows_axis], fontsize=8)
+    for i in range(len(rows_axis)):
+        for j in range(len(cols_axis)):
+            if np.isfinite(data[i, j]):
+                ax.text(j, i, fmt.format(data[i, j]), ha='center', va='center', fontsize=6, color='k',
+                        bbox={'boxstyle': 'square,pad=0.05', 'fc': 'w', 'ec': 'none', 'alpha': 0.55})
+    return im
+
+
+def _positive_range(values):
+    v = [x for x in values if np.isfinite(x) and x > 0]
+    if not v:
+        return 1e-3, 1.0
+    return max(min(v), 1e-4), max(max(v), min(v) * 10)
+
+
+def figure_severity_maps(rows, profile, controllers, out: Path) -> str:
+    from matplotlib.colors import LogNorm
+    plt = _plt()
+    maps = {c: severity_map(rows, profile, c) for c in controllers}
+    rotors = sorted({k[0] for m in maps.values() for k in m})
+    lams = sorted({k[1] for m in maps.values() for k in m})
+    lo, hi = _positive_range([v for m in maps.values() for v in m.values()])
+    fig, axes = plt.subplots(1, len(controllers), figsize=(4.6 * len(controllers), 2.9), squeeze=False)
+    norm = LogNorm(vmin=lo, vmax=hi)
+    for ax, c in zip(axes[0], controllers):
+        im = _heatmap(ax, {k: max(v, lo) for k, v in maps[c].items()}, rotors, lams, norm, 'viridis')
+        ax.set_title(f'{c}: max error after the fault [deg]', fontsize=9)
+        ax.set_xlabel('lambda (effectiveness left)', fontsize=8)
+        ax.set_ylabel('rotor', fontsize=8)
+    fig.colorbar(im, ax=axes[0].tolist(), shrink=0.9)
+    fig.suptitle(f'profile {profile}: median over onsets and seeds', fontsize=9, y=1.04)
+    name = f'fig_max_error_{profile}.png'
+    fig.savefig(out / name, dpi=110, bbox_inches='tight')
+    plt.close(fig)
+    return name
+
+
+def figure_success(rows, profile, controllers, out: Path) -> str:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.0, 3.2))
+    for c in controllers:
+        curve = success_curve(rows, profile, c)
+        lams = list(curve)
+        rate = [curve[x][0] / curve[x][1] for x in lams]
+        ax.plot(lams, rate, marker='o', ms=3, label=f'{c} (n = {curve[lams[0]][1] if lams else 0} per lambda)')
+        ax.fill_between(lams, [curve[x][2] for x in lams], [curve[x][3] for x in lams], alpha=0.2)
+    ax.set_xlabel('lambda (effectiveness left)')
+    ax.set_ylabel('success rate')
+    ax.set_ylim(-0.03, 1.03)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(f'profile {profile}: success rate, 95 % Wilson interval (over rotors, onsets, seeds)', fontsize=8)
+    name = f'fig_success_{profile}.png'
+    fig.savefig(out / name, dpi=110, bbox_inches='tight')
+    plt.close(fig)
+    return name
+
+
+def figure_difference(rows, profile, pair, columns, out: Path) -> str:
+    from matplotlib.colors import SymLogNorm
+    plt = _plt()
+    cells = difference_map(rows, profile, pair, columns)
+    rotors = sorted({k[0] for k in cells})
+    lams = sorted({k[1] for k in cells})
+    vmax = max([abs(v) for v in cells.values() if np.isfinite(v)] or [1.0])
+    fig, ax = plt.subplots(figsize=(6.0, 2.9))
+    im = _heatmap(ax, cells, rotors, lams, SymLogNorm(linthresh=0.01, vmin=-vmax, vmax=vmax), 'RdBu_r', '{:+.2g}')
+    fig.colorbar(im, ax=ax)
+    ax.set_xlabel('lambda (effectiveness left)', fontsize=8)
+    ax.set_ylabel('rotor', fontsize=8)
+    ax.set_title(f'profile {profile}: max error {pair[0]} - {pair[1]} [deg], median over paired cases '
+                 f'(blue: {pair[0]} lower)', fontsize=8)
+    name = f'fig_difference_{profile}.png'
+    fig.savefig(out / name, dpi=110, bbox_inches='tight')
+    plt.close(fig)
+    return name
+
+
+def figure_lambda_star(table, out: Path) -> str:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 3.2))
+    keys = sorted({(e['profile'], e['controller']) for e in table})
+    width = 0.8 / max(1, len(keys))
+    for i, (profile, ctl) in enumerate(keys):
+        es = [e for e in table if (e['profile'], e['controller']) == (profile, ctl) and e['median'] is not None]
+        x = [e['rotor'] - 0.4 + width * (i + 0.5) for e in es]
+        med = [e['median'] for e in es]
+        err = [[m - e['min'] for m, e in zip(med, es)], [e['max'] - m for m, e in zip(med, es)]]
+        ax.errorbar(x, med, yerr=err, fmt='o', ms=4, capsize=3, label=f'{ctl} [{profile}]')
+    ax.set_xticks([1, 2, 3, 4])
+    ax.set_xlabel('rotor')
+    ax.set_ylabel('lambda* (median, min..max)')
+    ax.set_ylim(0.0, 1.05)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title('critical effectiveness: lowest lambda down to which every case succeeds', fontsize=8)
+    name = 'fig_lambda_star.png'
+    fig.savefig(out / name, dpi=110, bbox_inches='tight')
+    plt.close(fig)
+    return name
+
+
+def figure_mismatch(table, references, out: Path) -> list[str]:
+    from matplotlib.colors import LogNorm
+    plt = _plt()
+    names = []
+    for profile, ctl in sorted({(e['profile'], e['controller']) for e in table}):
+        es = [e for e in table if (e['profile'], e['controller']) == (profile, ctl)]
+        shapes = sorted({e['shape'] for e in es})
+        factors = sorted({e['factor'] for e in es})
+        offsets = sorted({e['delay_offset'] for e in es})
+        refs = sorted({c for e in es for c in e['wins']})
+        ncols = len(shapes)
+        fig, axes = plt.subplots(1 + len(refs), ncols, figsize=(4.4 * ncols, 2.5 * (1 + len(refs))), squeeze=False)
+        lo, hi = _positive_range([e['median_max_error_deg'] for e in es])
+        ref_text = '; '.join(f'{r["controller"]}: {r["median_max_error_deg"]:.3g} deg' for r in references
+                             if r['profile'] == profile)
+        for j, shape in enumerate(shapes):
+            cells = {(e['delay_offset'], e['factor']): max(e['median_max_error_deg'], lo) for e in es if e['shape'] == shape}
+            im = _heatmap(axes[0, j], cells, offsets, factors, LogNorm(vmin=lo, vmax=hi), 'viridis')
+            axes[0, j].set_title(f'{ctl}, model {shape}: median max error [deg]', fontsize=8)
+            axes[0, j].set_ylabel('delay offset [steps]', fontsize=8)
+            fig.colorbar(im, ax=axes[0, j])
+            for i, ref in enumerate(refs, start=1):
+                wins = {(e['delay_offset'], e['factor']): (e['wins'][ref][0] / e['wins'][ref][1]
+                                                          if e['wins'][ref][1] else math.nan)
+                        for e in es if e['shape'] == shape}
+                im2 = _heatmap(axes[i, j], wins, offsets, factors, None, 'RdYlGn', '{:.2f}')
+                im2.set_clim(0.0, 1.0)
+                axes[i, j].set_title(f'share of pairs with lower max error than {ref}', fontsize=8)
+                axes[i, j].set_ylabel('delay offset [steps]', fontsize=8)
+                fig.colorbar(im2, ax=axes[i, j])
+            axes[-1, j].set_xlabel('model time constant / plant time constant', fontsize=8)
+        fig.suptitle(f'profile {profile}: actuator model of {ctl} against the plant (references, median max '
+                     f'error: {ref_text})', fontsize=8)
+        name = f'fig_mismatch_{profile}_{ctl}.png'
+        fig.savefig(out / name, dpi=110, bbox_inches='tight')
+        plt.close(fig)
+        names.append(name)
+    return names
+
+
+# ----- the report -------------------------------------------------------------------------------
+def _fmt(x, spec='.3g') -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return 'n/a'
+    if isinstance(x, float) and math.isinf(x):
+        return 'inf'
+    return format(x, spec)
+
+
+def write_report(spec, rows: list[dict], out: Path, meta: dict | None = None) -> Path:
+    """``out/report.md`` and its figures; returns the report's path."""
+    out = Path(out)
+    columns = list(spec.columns)
+    usable = _usable(rows)
+    lines = [f'# Sweep `{spec.name}`', '', spec.description, '',
+             f'Spec: `{spec.path}`; {len(rows)} cases'
+             + (f', engine: {meta["engine"]}, {meta["wall_s"]:g} s wall, code {meta["code_version"]}'
+                if meta else '') + '.', '']
+    status = {s: sum(r['status'] == s for r in rows) for s in ('ok', 'diverged', 'error')}
+    lines += [f'Status: {status["ok"]} ok, {status["diverged"]} diverged, {status["error"]} errors '
+              f'(error rows are left out of every aggregate below).', '']
+    sc = spec.success
+    lines += ['**Success** (per case): status ok (the error angle stays below '
+              f'{sc["divergence_deg"]:g} deg and the state finite), the max error angle after the first fault '
+              f'below {sc["max_error_deg"]:g} deg, and the error back inside {sc["recovery_band_deg"]:g} deg, for '
+              f'good, within {sc["recovery_within_s"]:g} s of the last fault. Errors are of the ground truth: '
+              'e = q_d^-1 (x) q_true, angle 2 acos|e0|.', '']
+    seedless = sorted({r['profile'] for r in rows if r['seed_dependent'] is False})
+    if seedless:
+        lines += [f'Seeds: the profile(s) {", ".join(seedless)} have no noise, so every seed flies the same '
+                  'flight; their cases were flown once (seed column = the first seed), and their success rates '
+                  'count rotors and onsets only.', '']
+    errors = [r for r in rows if r['status'] == 'error']
+    if errors:
+        lines += ['## Errors', '', '| case | profile | controller | message |', '|---|---|---|---|']
+        for r in errors[:20]:
+            lines.append(f'| {r["case_id"]} | {r["profile"]} | {r["controller"]} | {r["message"][:200]} |')
+        lines += [f'({len(errors)} in all)' if len(errors) > 20 else '', '']
+    sev = _severity_rows(rows)
+    controllers = list(spec.controllers)
+    if sev:
+        lines += ['## Robustness maps', '',
+                  'Max error angle after the fault [deg], median over onsets and seeds; model-based controllers '
+                  'at the nominal model (the plant\'s lag and delay) where the spec varies the model.', '']
+        for profile in sorted({r['profile'] for r in sev}):
+            ctls = [c for c in controllers if any(r['profile'] == profile and r['controller'] == c for r in sev)]
+            lines += [f'### Profile `{profile}`', '', f'![max error]({figure_severity_maps(sev, profile, ctls, out)})', '']
+            lams = sorted({_lam_key(sev)(r) for r in sev if r['profile'] == profile})
+            lines += ['| controller | rotor | ' + ' | '.join(f'{x:g}' for x in lams) + ' |',
+                      '|---|---|' + '---|' * len(lams)]
+            for c in ctls:
+                m = severity_map(sev, profile, c)
+                for rotor in sorted({k[0] for k in m}):
+                    lines.append(f'| {c} | {rotor} | ' + ' | '.join(_fmt(m.get((rotor, x))) for x in lams) + ' |')
+            lines += ['', f'![success]({figure_success(sev, profile, ctls, out)})', '',
+                      'Success rate per lambda (successes / cases, 95 % Wilson interval):', '',
+                      '| controller | ' + ' | '.join(f'{x:g}' for x in lams) + ' |', '|---|' + '---|' * len(lams)]
+            for c in ctls:
+                curve = success_curve(sev, profile, c)
+                lines.append(f'| {c} | ' + ' | '.join(
+                    f'{curve[x][0]}/{curve[x][1]} [{curve[x][2]:.2f}, {curve[x][3]:.2f}]' if x in curve else 'n/a'
+                    for x in lams) + ' |')
+            lines.append('')
+            if spec.compare and all(c in ctls for c in spec.compare):
+                a, b = spec.compare
+                lines += [f'![difference]({figure_difference(sev, profile, spec.compare, columns, out)})', '',
+                          f'Max error {a} - {b} [deg], median over paired cases (same fault, onset and seed): '
+                          f'negative where {a} is better.', '']
+        if _grid_lambdas(sev):
+            table = lambda_star_table(sev, columns)
+            lines += ['## Critical effectiveness lambda*', '',
+                      'For each group of cases that differ only in lambda (one profile, controller, rotor, onset '
+                      'and seed), lambda* is the lowest lambda of the grid down to which every case of the group '
+                      'succeeds, walking down from the mildest fault (1.0 = fails at the first fault below 1 on '
+                      'the grid; the grid\'s lowest value = no failure on the grid). Spread: min, median and max '
+                      'over the groups; "fails at mildest" counts groups whose mildest case already fails.', '',
+                      f'![lambda*]({figure_lambda_star(table, out)})', '',
+                      '| profile | controller | rotor | groups | lambda* min | median | max | fails at mildest |',
+                      '|---|---|---|---|---|---|---|---|']
+            for e in table:
+                lines.append(f'| {e["profile"]} | {e["controller"]} | {e["rotor"]} | {e["groups"]} | {_fmt(e["min"])} | '
+                             f'{_fmt(e["median"])} | {_fmt(e["max"])} | {e["fails_at_mildest"]} |')
+            lines.append('')
+        else:
+            lines += ['(lambda drawn at random: lambda* is defined on a grid and not computed; the maps bin lambda '
+                      'to 0.1.)', '']
+    if spec.actuator_model is not None:
+        table = mismatch_table(rows, columns)
+        refs = reference_summary(rows)
+        lines += ['## Actuator-model mismatch', '',
+                  'The model-based controller\'s actuator model against the plant: its lag is `factor` times the '
+                  'plant\'s (spin-down scaled with it for `up_down`, equal to the model\'s spin-up for '
+                  '`symmetric`), its delay the plant\'s plus `delay offset` control periods. Median max error over '
+                  'faults and seeds; "wins" = paired cases (same fault, seed) in which it has the lower max error '
+                  'than the reference controller (which has no model).', '']
+        for name in figure_mismatch(table, refs, out):
+            lines += [f'![mismatch]({name})', '']
+        lines += ['References (no actuator model):', '', '| profile | controller | cases | median max error [deg] | '
+                  'successes |', '|---|---|---|---|---|']
+        for r in refs:
+            lines.append(f'| {r["profile"]} | {r["controller"]} | {r["n"]} | {_fmt(r["median_max_error_deg"])} | '
+                         f'{r["successes"]}/{r["n"]} |')
+        ref_names = sorted({c for e in table for c in e['wins']})
+        lines += ['', '| profile | controller | shape | delay offset | factor | median max error [deg] | successes | '
+                  + ' | '.join(f'wins vs {c}' for c in ref_names) + ' |',
+                  '|---|---|---|---|---|---|---|' + '---|' * len(ref_names)]
+        for e in table:
+            lines.append(f'| {e["profile"]} | {e["controller"]} | {e["shape"]} | {e["delay_offset"]:+d} | {e["factor"]:g} | '
+                         f'{_fmt(e["median_max_error_deg"])} | {e["successes"]}/{e["n"]} | '
+                         + ' | '.join(f'{e["wins"][c][0]}/{e["wins"][c][1]}' for c in ref_names) + ' |')
+        lines.append('')
+        for ref in ref_names:
+            lines += [f'Where the model-based controller beats `{ref}` (lower max error in every paired case):', '']
+            lines += [f'- {x}' for x in beats_ranges(table, ref)]
+            lines.append('')
+    lines += ['## Files', '', '`cases.csv` (the journal, one row per case as it finished), `cases.parquet` (the same, '
+              'typed), `spec.yaml` (the spec as run), `sweep.json` (counts, engine, wall time).', '']
+    path = out / 'report.md'
+    path.write_text('\n'.join(lines))
+    return path

@@ -1,0 +1,578 @@
+"""Sweep specs (``scenarios/sweeps/<name>.yaml``) and the cases they generate. Pure: no Dask, no ROS.
+
+A spec describes a robustness map by files, like a scenario describes one run::
+
+    description: text
+    base_scenario: paper          # the scenario the cases start from (name in scenarios/ or a path
+                                  #   relative to this file); its variants are not used
+    duration: {after_last_fault: 12.0}   # sim time per case [s]: a number, or this long after the
+                                  #   case's last fault onset
+    plant_profiles:               # named plant (and controller-profile) settings
+      ideal: {params_files: {plant: [plant.yaml], controller: [controller.yaml]}}
+      rig:   {variant: rig}       # or a variant of the base scenario (its params_files and nodes)
+    controllers:                  # named controller variants: controller parameter overrides; each
+      iifc: {controller: iifc}    #   names its law (iifc | smc); observer variants are more entries
+      smc:  {controller: smc}
+    fault:                        # the first fault; every list is an axis, a scalar a single value
+      pattern: [loe]              #   loe, loe_ramp, intermittent, stuck, float, hard_over
+      rotor: [1, 2, 3, 4]
+      lambda: {from: 0.2, to: 1.0, step: 0.1}   # effectiveness (loe, loe_ramp, intermittent)
+      onset_s: [2.0, 6.0]
+      # ramp_s (loe_ramp: lambda reached ramp_s after the onset), period_s, duty (intermittent),
+      # level (hard_over: max | min) are single values
+    second_fault:                 # optional, the same keys with after_s (onset = first onset + after_s)
+      rotor: [2]
+      lambda: [0.8]
+      after_s: [10.0]
+    actuator_model:               # optional: the controller's actuator model against the plant's
+      time_constant_factor: [0.5, 1.0, 2.0]   # model lag = factor x the plant's motor lag
+      shape: [up_down, symmetric]  # up_down: spin-up and spin-down scaled from the plant's;
+                                   #   symmetric: model spin-down = model spin-up
+      delay_offset_steps: [-1, 0, 1]   # model delay = the plant's command_delay_steps + offset
+    seeds: [1, 2, 3, 4, 5]        # plant noise seeds
+    sampling: {mode: grid}        # the cartesian product; or {mode: random, cases: 400, seed: 7}:
+                                  #   each axis drawn uniformly ({uniform: [lo, hi]} for lambda)
+    metrics: [max_error_deg, recovery_time_s, saturated_fraction, pre_fault_error_deg,
+              final_error_deg, table1]      # which metric columns to keep (default: all)
+    success:                      # the criterion (defaults shown)
+      max_error_deg: 10.0         # error angle after the first fault below this
+      recovery_band_deg: 1.0      # back inside this band, for good,
+      recovery_within_s: 10.0     # within this long after the last fault
+      divergence_deg: 90.0        # status 'diverged' at this error angle (or a non-finite state)
+    report: {compare: [iifc, smc]}   # the pair of controllers of the difference map
+
+Rules that keep the table honest:
+
+* The actuator-model axis applies to controller variants that use a model (``controller: iifc`` with
+  ``observer_regressor: actuator_model`` in their effective parameters); for the others (the SMC, the
+  observer as printed) its columns are empty and the case is flown once, not once per model.
+* The seed axis applies to noisy plant profiles only (``gyro_noise_density`` or ``attitude_noise_std``
+  > 0: the plant draws its noise, and nothing else, from the seed). A noise-free profile flies the same
+  flight for every seed (``tests/test_sweep_spec.py`` checks it), so its cases are flown once with the
+  first seed and say so (``seed_dependent`` false).
+* A case carries every node's effective parameters (``scenario.effective_parameters`` of the base
+  scenario with the case's settings), so a worker needs no file of this checkout; its ``case_id`` is a
+  hash of everything that determines its row, which makes ``--resume`` safe against an edited spec.
+* Parameter *names* are checked here (one-line :class:`SweepSpecError`); parameter *values* are checked
+  by the cores when a case is built, so a bad value fails its cases (status ``error`` with the core's
+  message), not the sweep.
+"""
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from quad_ftc_experiment import paths, scenario as scn
+
+SPEC_KEYS = {'description', 'base_scenario', 'duration', 'plant_profiles', 'controllers', 'fault',
+             'second_fault', 'actuator_model', 'seeds', 'sampling', 'metrics', 'success', 'report'}
+REQUIRED_KEYS = ('base_scenario', 'duration', 'plant_profiles', 'controllers', 'fault', 'seeds')
+PROFILE_KEYS = {'description', 'variant', 'params_files', 'nodes'}
+FAULT_AXES = ('pattern', 'rotor', 'lambda', 'onset_s')
+SECOND_FAULT_AXES = ('pattern', 'rotor', 'lambda', 'after_s')
+FAULT_OPTIONS = ('ramp_s', 'period_s', 'duty', 'level')        # single values, per fault
+MODEL_AXES = ('time_constant_factor', 'shape', 'delay_offset_steps')
+MODEL_SHAPES = ('up_down', 'symmetric')
+SEVERITY_PATTERNS = ('loe', 'loe_ramp', 'intermittent')        # the patterns lambda applies to
+FAULT_PATTERNS = SEVERITY_PATTERNS + ('stuck', 'float', 'hard_over')
+METRICS = ('max_error_deg', 'recovery_time_s', 'saturated_fraction', 'pre_fault_error_deg',
+           'final_error_deg', 'table1')
+SUCCESS_DEFAULTS = {'max_error_deg': 10.0, 'recovery_band_deg': 1.0, 'recovery_within_s': 10.0,
+                    'divergence_deg': 90.0}
+# plant parameters through which the seed reaches a flight (quad_ftc_sim.plant.Plant.measure)
+NOISE_PARAMETERS = ('gyro_noise_density', 'attitude_noise_std')
+
+
+class SweepSpecError(ValueError):
+    """A sweep spec is invalid; the message (one line) names the file, the key and what is accepted."""
+
+
+@dataclass
+class SweepSpec:
+    """A validated spec; ``profiles`` maps a name to the base scenario with that profile applied."""
+
+    name: str
+    path: Path
+    text: str
+    description: str
+    base: dict                          # the loaded base scenario (scenario.load_scenario)
+    duration: float | None              # fixed sim time [s], or None with after_last_fault_s
+    after_last_fault_s: float | None
+    profiles: dict                      # name -> scenario dict (params_files, nodes, seed)
+    controllers: dict                   # name -> controller parameter overrides (with 'controller')
+    fault: dict                         # axis -> list of values; options -> value
+    second_fault: dict | None
+    actuator_model: dict | None
+    seeds: list
+    sampling: dict
+    metrics: list
+    success: dict
+    compare: list | None
+    columns: list = field(default_factory=list)   # the table's axis columns, in order
+
+
+# ----- small validators (every message one line, naming the file and the key) -------------------
+def _fail(path: Path, what: str) -> SweepSpecError:
+    return SweepSpecError(f'{path}: {what}')
+
+
+def _number(path: Path, key: str, value, lo: float | None = None, hi: float | None = None,
+            lo_open: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise _fail(path, f'{key}={value!r} is not a finite number')
+    x = float(value)
+    if lo is not None and (x < lo or (lo_open and x == lo)):
+        raise _fail(path, f'{key}={value!r} must be {">" if lo_open else ">="} {lo:g}')
+    if hi is not None and x > hi:
+        raise _fail(path, f'{key}={value!r} must be <= {hi:g}')
+    return x
+
+
+def _integer(path: Path, key: str, value, lo: int | None = None, hi: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise _fail(path, f'{key}={value!r} is not an integer')
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        raise _fail(path, f'{key}={value!r} must be an integer in [{lo}, {hi}]'.replace('None', '...'))
+    return value
+
+
+def grid_values(path: Path, key: str, raw) -> list:
+    """An axis as a list: a list, a scalar (one value), or ``{from, to, step}`` (both ends included)."""
+    if isinstance(raw, dict):
+        if set(raw) != {'from', 'to', 'step'}:
+            raise _fail(path, f'{key}: a range is {{from: a, to: b, step: s}}, got keys {sorted(raw)}')
+        a, b = _number(path, f'{key}.from', raw['from']), _number(path, f'{key}.to', raw['to'])
+        step = _number(path, f'{key}.step', raw['step'], lo=0.0, lo_open=True)
+        n = (b - a) / step
+        if n < -1e-9 or abs(n - round(n)) > 1e-9:
+            raise _fail(path, f'{key}: to - from = {b - a:g} is not a non-negative multiple of step {step:g}')
+        # rounded to 12 digits, so 0.2 + 3 * 0.1 is 0.5 and not 0.5000000000000001
+        return [round(a + i * step, 12) for i in range(int(round(n)) + 1)]
+    values = list(raw) if isinstance(raw, list) else [raw]
+    if not values:
+        raise _fail(path, f'{key}: an empty list')
+    if len(set(map(json.dumps, values))) != len(values):
+        raise _fail(path, f'{key}: a value appears twice in {values!r}')
+    return values
+
+
+def _uniform(raw) -> bool:
+    return isinstance(raw, dict) and set(raw) == {'uniform'}
+
+
+# ----- loading ----------------------------------------------------------------------------------
+def spec_path(name_or_path: str) -> Path:
+    p = Path(name_or_path)
+    if p.suffix in ('.yaml', '.yml') or p.exists():
+        if not p.is_file():
+            raise SweepSpecError(f'sweep spec {p} does not exist')
+        return p.resolve()
+    folder = paths.scenarios_dir() / 'sweeps'
+    cand = folder / f'{name_or_path}.yaml'
+    if not cand.is_file():
+        known = sorted(x.stem for x in folder.glob('*.yaml'))
+        raise SweepSpecError(f'unknown sweep spec {name_or_path!r}; known: {", ".join(known) or "none"} '
+                             f'(or give a path)')
+    return cand.resolve()
+
+
+def _load_base(path: Path, raw) -> dict:
+    if not isinstance(raw, str) or not raw:
+        raise _fail(path, f'base_scenario={raw!r} must be a scenario name or a path')
+    p = Path(raw)
+    target = str(p if p.is_absolute() else path.parent / p) if (p.suffix in ('.yaml', '.yml') or '/' in raw) else raw
+    try:
+        return scn.load_scenario(target)
+    except scn.ScenarioError as exc:
+        raise _fail(path, f'base_scenario: {exc}') from None
+
+
+def _check_node_overrides(path: Path, where: str, nodes) -> dict:
+    if nodes is None:
+        return {}
+    if not isinstance(nodes, dict) or set(nodes) - set(scn.NODE_NAMES):
+        raise _fail(path, f'{where}: nodes must map plant/controller/injector to parameter overrides')
+    for node, over in nodes.items():
+        if over is None:
+            continue
+        if not isinstance(over, dict):
+            raise _fail(path, f'{where}: nodes.{node} must be a mapping of parameters')
+        unknown = sorted(set(over) - set(scn.node_defaults(node)))
+        if unknown:
+            raise _fail(path, f'{where}: unknown {node} parameter(s) {unknown}')
+    return {n: dict(v or {}) for n, v in nodes.items()}
+
+
+def _load_profiles(path: Path, base: dict, raw) -> dict:
+    if not isinstance(raw, dict) or not raw:
+        raise _fail(path, 'plant_profiles must map names to {params_files, nodes} or {variant: NAME}')
+    base_variants = dict(scn.scenario_variants(base)) if base.get('variants') else {}
+    out = {}
+    for name, prof in raw.items():
+        prof = {} if prof is None else prof
+        if not isinstance(prof, dict) or set(prof) - PROFILE_KEYS:
+            raise _fail(path, f'plant_profiles.{name}: accepted keys {sorted(PROFILE_KEYS)}')
+        sc = copy.deepcopy({k: v for k, v in base.items() if k != 'variants'})
+        if 'variant' in prof:
+            if prof['variant'] not in base_variants:
+                raise _fail(path, f'plant_profiles.{name}: variant {prof["variant"]!r} is not one of the base '
+                                  f'scenario\'s ({", ".join(base_variants) or "it has none"})')
+            sc = copy.deepcopy(base_variants[prof['variant']])
+            sc.pop('variant_controllers', None)
+        if 'params_files' in prof:
+            try:
+                sc['params_files'] = scn._resolve_params_files(path, prof['params_files'])
+            except scn.ScenarioError as exc:
+                raise SweepSpecError(f'{exc} (plant_profiles.{name})') from None
+        for node, over in _check_node_overrides(path, f'plant_profiles.{name}', prof.get('nodes')).items():
+            sc['nodes'][node] = {**(sc['nodes'].get(node) or {}), **over}
+        # The profile files read once, here: their values become the lowest layer of the node overrides
+        # (defaults < profile files < overrides, as effective_parameters layers them), so building a
+        # case's parameters reads no file. (The one rule of run_overrides that asks whether a value came
+        # from a file, the real-time observer_regressor, does not apply: sweeps fly in lockstep.)
+        sc['profile_files'] = copy.deepcopy(sc.get('params_files', {}))
+        for node in scn.NODE_NAMES:
+            sc['nodes'][node] = {**scn.profile_parameters(sc, node), **(sc['nodes'].get(node) or {})}
+        sc['params_files'] = {}
+        sc['variant'] = name
+        out[name] = sc
+    return out
+
+
+def _load_controllers(path: Path, raw) -> dict:
+    if not isinstance(raw, dict) or not raw:
+        raise _fail(path, 'controllers must map names to controller parameter overrides, e.g. '
+                          '{iifc: {controller: iifc}, smc: {controller: smc}}')
+    known = set(scn.node_defaults('controller'))
+    out = {}
+    for name, over in raw.items():
+        if not isinstance(over, dict) or over.get('controller') not in scn.CONTROLLERS:
+            raise _fail(path, f'controllers.{name}: needs controller: {" | ".join(scn.CONTROLLERS)} '
+                              f'(got {over!r})')
+        unknown = sorted(set(over) - known)
+        if unknown:
+            raise _fail(path, f'controllers.{name}: unknown controller parameter(s) {unknown}')
+        out[str(name)] = dict(over)
+    return out
+
+
+def _load_fault(path: Path, key: str, raw, axes: tuple, random_mode: bool) -> dict:
+    if not isinstance(raw, dict):
+        raise _fail(path, f'{key} must be a mapping of {", ".join(axes)}')
+    unknown = sorted(set(raw) - set(axes) - set(FAULT_OPTIONS))
+    if unknown:
+        raise _fail(path, f'{key}: unknown key(s) {unknown}; accepted: {list(axes) + list(FAULT_OPTIONS)}')
+    timing = axes[-1]
+    for need in ('rotor', timing):
+        if need not in raw:
+            raise _fail(path, f'{key}: {need} is required')
+    out = {'pattern': grid_values(path, f'{key}.pattern', raw.get('pattern', 'loe'))}
+    for p in out['pattern']:
+        if p not in FAULT_PATTERNS:
+            raise _fail(path, f'{key}.pattern: {p!r} is not one of {", ".join(FAULT_PATTERNS)}')
+    out['rotor'] = [_integer(path, f'{key}.rotor', r, 1, 4) for r in grid_values(path, f'{key}.rotor', raw['rotor'])]
+    severity = any(p in SEVERITY_PATTERNS for p in out['pattern'])
+    if severity and 'lambda' not in raw:
+        raise _fail(path, f'{key}: lambda is required for the pattern(s) {out["pattern"]}')
+    if 'lambda' in raw:
+        if _uniform(raw['lambda']):
+            if not random_mode:
+                raise _fail(path, f'{key}.lambda: {{uniform: [lo, hi]}} needs sampling mode random')
+            lo_hi = raw['lambda']['uniform']
+            if not (isinstance(lo_hi, list) and len(lo_hi) == 2):
+                raise _fail(path, f'{key}.lambda.uniform must be [lo, hi]')
+            lo = _number(path, f'{key}.lambda.uniform[0]', lo_hi[0], lo=0.0, hi=1.0, lo_open=True)
+            hi = _number(path, f'{key}.lambda.uniform[1]', lo_hi[1], lo=0.0, hi=1.0, lo_open=True)
+            if hi < lo:
+                raise _fail(path, f'{key}.lambda.uniform: [{lo:g}, {hi:g}] is empty')
+            out['lambda'] = {'uniform': [lo, hi]}
+        else:
+            out['lambda'] = [_number(path, f'{key}.lambda', x, lo=0.0, hi=1.0, lo_open=True)
+                             for x in grid_values(path, f'{key}.lambda', raw['lambda'])]
+    out[timing] = [_number(path, f'{key}.{timing}', x, lo=0.0, lo_open=timing == 'after_s')
+                   for x in grid_values(path, f'{key}.{timing}', raw[timing])]
+    if 'loe_ramp' in out['pattern']:
+        out['ramp_s'] = _number(path, f'{key}.ramp_s', raw.get('ramp_s', 1.0), lo=0.0, lo_open=True)
+    if 'intermittent' in out['pattern']:
+        out['period_s'] = _number(path, f'{key}.period_s', raw.get('period_s', 0.5), lo=0.0, lo_open=True)
+        out['duty'] = _number(path, f'{key}.duty', raw.get('duty', 0.5), lo=0.0, hi=1.0, lo_open=True)
+    if 'hard_over' in out['pattern']:
+        if raw.get('level', 'max') not in ('max', 'min'):
+            raise _fail(path, f'{key}.level={raw.get("level")!r} must be max or min')
+        out['level'] = raw.get('level', 'max')
+    return out
+
+
+def _load_model(path: Path, raw) -> dict | None:
+    if raw is None:
+        return None
+    if not isinstance(raw, dict) or set(raw) - set(MODEL_AXES):
+        raise _fail(path, f'actuator_model: accepted keys {list(MODEL_AXES)}')
+    out = {'time_constant_factor': [_number(path, 'actuator_model.time_constant_factor', x, lo=0.0)
+                                    for x in grid_values(path, 'actuator_model.time_constant_factor',
+                                                         raw.get('time_constant_factor', 1.0))],
+           'shape': grid_values(path, 'actuator_model.shape', raw.get('shape', 'up_down')),
+           'delay_offset_steps': [_integer(path, 'actuator_model.delay_offset_steps', x, -100, 100)
+                                  for x in grid_values(path, 'actuator_model.delay_offset_steps',
+                                                       raw.get('delay_offset_steps', 0))]}
+    for s in out['shape']:
+        if s not in MODEL_SHAPES:
+            raise _fail(path, f'actuator_model.shape: {s!r} is not one of {", ".join(MODEL_SHAPES)}')
+    return out
+
+
+def _load_sampling(path: Path, raw) -> dict:
+    raw = {'mode': raw} if isinstance(raw, str) else (raw or {'mode': 'grid'})
+    if not isinstance(raw, dict) or raw.get('mode') not in ('grid', 'random'):
+        raise _fail(path, f'sampling: {{mode: grid}} or {{mode: random, cases: N, seed: S}}; got {raw!r}')
+    if raw['mode'] == 'grid':
+        if set(raw) != {'mode'}:
+            raise _fail(path, f'sampling: grid takes no other key (got {sorted(set(raw) - {"mode"})})')
+        return {'mode': 'grid'}
+    if set(raw) != {'mode', 'cases', 'seed'}:
+        raise _fail(path, 'sampling: random needs exactly cases and seed')
+    return {'mode': 'random', 'cases': _integer(path, 'sampling.cases', raw['cases'], 1, 10_000_000),
+            'seed': _integer(path, 'sampling.seed', raw['seed'], 0, None)}
+
+
+def load_spec(name_or_path: str) -> SweepSpec:
+    """Read and check a sweep spec; raises :class:`SweepSpecError` with one line naming what is wrong."""
+    path = spec_path(name_or_path)
+    text = path.read_text()
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, 'problem_mark', None)
+        where = f' at line {mark.line + 1}' if mark is not None else ''
+        raise _fail(path, f'invalid YAML{where}: {getattr(exc, "problem", None) or str(exc).splitlines()[0]}') from None
+    if not isinstance(doc, dict):
+        raise _fail(path, 'expected a mapping at the top level')
+    unknown = sorted(set(doc) - SPEC_KEYS)
+    if unknown:
+        raise _fail(path, f'unknown key(s) {unknown}; accepted: {sorted(SPEC_KEYS)}')
+    missing = [k for k in REQUIRED_KEYS if k not in doc]
+    if missing:
+        raise _fail(path, f'missing key(s) {missing}')
+    sampling = _load_sampling(path, doc.get('sampling'))
+    random_mode = sampling['mode'] == 'random'
+    base = _load_base(path, doc['base_scenario'])
+    dur = doc['duration']
+    if isinstance(dur, dict):
+        if set(dur) != {'after_last_fault'}:
+            raise _fail(path, f'duration: a number [s] or {{after_last_fault: s}}; got {dur!r}')
+        duration, after = None, _number(path, 'duration.after_last_fault', dur['after_last_fault'], lo=0.0, lo_open=True)
+    else:
+        duration, after = _number(path, 'duration', dur, lo=0.0, lo_open=True), None
+    success = dict(SUCCESS_DEFAULTS)
+    raw_success = doc.get('success') or {}
+    if not isinstance(raw_success, dict) or set(raw_success) - set(SUCCESS_DEFAULTS):
+        raise _fail(path, f'success: accepted keys {sorted(SUCCESS_DEFAULTS)}')
+    for k, v in raw_success.items():
+        success[k] = _number(path, f'success.{k}', v, lo=0.0, lo_open=k != 'recovery_within_s')
+    if after is not None and after < success['recovery_within_s']:
+        raise _fail(path, f'duration.after_last_fault={after:g} s is shorter than success.recovery_within_s='
+                          f'{success["recovery_within_s"]:g} s: recovery could not be judged')
+    metrics = doc.get('metrics', list(METRICS))
+    if not isinstance(metrics, list) or not metrics or set(metrics) - set(METRICS):
+        raise _fail(path, f'metrics: a non-empty list of {", ".join(METRICS)}; got {metrics!r}')
+    seeds = [_integer(path, 'seeds', s, 0, 2**32 - 1) for s in grid_values(path, 'seeds', doc['seeds'])]
+    controllers = _load_controllers(path, doc['controllers'])
+    compare = (doc.get('report') or {}).get('compare')
+    if doc.get('report') is not None and (not isinstance(doc['report'], dict) or set(doc['report']) - {'compare'}):
+        raise _fail(path, 'report: accepted key compare')
+    if compare is not None and (not isinstance(compare, list) or len(compare) != 2
+                                or set(compare) - set(controllers)):
+        raise _fail(path, f'report.compare: two of the controllers {sorted(controllers)}; got {compare!r}')
+    if compare is None and {'iifc', 'smc'} <= set(controllers):
+        compare = ['iifc', 'smc']
+    spec = SweepSpec(
+        name=path.stem, path=path, text=text, description=str(doc.get('description', '')), base=base,
+        duration=duration, after_last_fault_s=after,
+        profiles=_load_profiles(path, base, doc['plant_profiles']), controllers=controllers,
+        fault=_load_fault(path, 'fault', doc['fault'], FAULT_AXES, random_mode),
+        second_fault=(_load_fault(path, 'second_fault', doc['second_fault'], SECOND_FAULT_AXES, random_mode)
+                      if doc.get('second_fault') is not None else None),
+        actuator_model=_load_model(path, doc.get('actuator_model')), seeds=seeds, sampling=sampling,
+        metrics=list(metrics), success=success, compare=compare)
+    spec.columns = axis_columns(spec)
+    return spec
+
+
+# ----- cases ------------------------------------------------------------------------------------
+def axis_columns(spec: SweepSpec) -> list[str]:
+    cols = ['profile', 'controller', 'fault_pattern', 'fault_rotor', 'fault_lambda', 'fault_onset_s']
+    if spec.second_fault is not None:
+        cols += ['second_pattern', 'second_rotor', 'second_lambda', 'second_onset_s']
+    if spec.actuator_model is not None:
+        cols += ['model_time_constant_factor', 'model_shape', 'model_delay_offset_steps']
+    return cols + ['seed']
+
+
+def fault_entry(fault: dict, pattern: str, rotor: int, lam, onset: float) -> dict:
+    """One entry of a quad_ftc_fault schedule for this fault."""
+    entry = {'rotor': int(rotor), 'pattern': pattern, 'start': float(onset)}
+    if pattern in SEVERITY_PATTERNS:
+        entry['lambda'] = float(lam)
+    if pattern == 'loe_ramp':
+        entry['end'] = float(onset) + fault['ramp_s']
+    if pattern == 'intermittent':
+        entry['period'] = fault['period_s']
+        entry['duty'] = fault['duty']
+    if pattern == 'hard_over':
+        entry['level'] = fault['level']
+    return entry
+
+
+def is_seed_dependent(plant_params: dict) -> bool:
+    """True if the seed changes this plant's flights: some noise is on (Plant.measure draws its normals
+    every sample, but multiplies them by these and nothing else uses the generator)."""
+    return any(float(plant_params.get(k, 0.0)) > 0.0 for k in NOISE_PARAMETERS)
+
+
+def uses_actuator_model(controller_params: dict) -> bool:
+    """True if the controller's output depends on its actuator model: the observer runs (iifc) and its
+    regressor comes from the model."""
+    return (controller_params.get('controller') == 'iifc'
+            and controller_params.get('observer_regressor') == 'actuator_model')
+
+
+def actuator_model_overrides(plant_params: dict, factor: float, shape: str, delay_offset: int) -> dict:
+    """Controller parameters of an actuator model ``factor`` times the plant's motor lag (spin-down
+    scaled from the plant's for ``up_down``, equal to the model's spin-up for ``symmetric``), with the
+    plant's command delay plus ``delay_offset`` control periods."""
+    up = float(plant_params['motor_time_constant'])
+    down = float(plant_params['motor_time_constant_down'])
+    down = up if down < 0 else down
+    model_up = factor * up
+    # -1: the parameter's own "spin-down = spin-up" (also the only valid value when the model has no lag)
+    model_down = factor * down if shape == 'up_down' and model_up > 0 else -1.0
+    return {'observer_regressor': 'actuator_model',
+            'actuator_time_constant': model_up,
+            'actuator_time_constant_down': model_down,
+            'actuator_delay_steps': int(plant_params['command_delay_steps']) + int(delay_offset)}
+
+
+def _fault_values(fault: dict, timing: str) -> list[tuple]:
+    """(pattern, rotor, lambda, timing) of a grid over one fault; lambda None where it does not apply."""
+    out = []
+    for pattern in fault['pattern']:
+        lams = fault['lambda'] if pattern in SEVERITY_PATTERNS else [None]
+        out += list(itertools.product([pattern], fault['rotor'], lams, fault[timing]))
+    return out
+
+
+def _draw_fault(rng: np.random.Generator, fault: dict, timing: str) -> tuple:
+    pattern = fault['pattern'][rng.integers(len(fault['pattern']))]
+    rotor = fault['rotor'][rng.integers(len(fault['rotor']))]
+    lam = None
+    if pattern in SEVERITY_PATTERNS:
+        lams = fault['lambda']
+        # drawn values rounded to 1e-4 so that a row's lambda is the one flown, printed in full
+        lam = (round(float(rng.uniform(*lams['uniform'])), 4) if isinstance(lams, dict)
+               else lams[rng.integers(len(lams))])
+    return pattern, rotor, lam, fault[timing][rng.integers(len(fault[timing]))]
+
+
+def _axis_tuples(spec: SweepSpec) -> list[tuple]:
+    """(profile, controller, first fault, second fault or None, model or None, seed) per case, before
+    the rules that drop what does not apply."""
+    model_grid = ([None] if spec.actuator_model is None else
+                  list(itertools.product(*(spec.actuator_model[k] for k in MODEL_AXES))))
+    if spec.sampling['mode'] == 'grid':
+        firsts = _fault_values(spec.fault, 'onset_s')
+        seconds = [None] if spec.second_fault is None else _fault_values(spec.second_fault, 'after_s')
+        return list(itertools.product(spec.profiles, spec.controllers, firsts, seconds, model_grid, spec.seeds))
+    rng = np.random.default_rng(spec.sampling['seed'])
+    out = []
+    for _ in range(spec.sampling['cases']):
+        profile = list(spec.profiles)[rng.integers(len(spec.profiles))]
+        ctl = list(spec.controllers)[rng.integers(len(spec.controllers))]
+        first = _draw_fault(rng, spec.fault, 'onset_s')
+        second = None if spec.second_fault is None else _draw_fault(rng, spec.second_fault, 'after_s')
+        model = model_grid[rng.integers(len(model_grid))]
+        out.append((profile, ctl, first, second, model, spec.seeds[rng.integers(len(spec.seeds))]))
+    return out
+
+
+def case_id(case: dict) -> str:
+    """Hash of everything that determines the case's row (16 hex digits)."""
+    body = {k: v for k, v in case.items() if k != 'case_id'}
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def generate_cases(spec: SweepSpec) -> list[dict]:
+    """The spec's cases, in a fixed order, each with its effective parameters and ``case_id``; duplicates
+    (axes that do not apply, collapsed) appear once."""
+    cases, seen = [], set()
+    for profile, ctl_name, first, second, model, seed in _axis_tuples(spec):
+        pattern, rotor, lam, onset = first
+        faults = [fault_entry(spec.fault, pattern, rotor, lam, onset)]
+        axes = {'profile': profile, 'controller': ctl_name, 'fault_pattern': pattern, 'fault_rotor': rotor,
+                'fault_lambda': lam, 'fault_onset_s': onset}
+        if spec.second_fault is not None:
+            p2, r2, l2, after = second
+            faults.append(fault_entry(spec.second_fault, p2, r2, l2, onset + after))
+            axes.update({'second_pattern': p2, 'second_rotor': r2, 'second_lambda': l2,
+                         'second_onset_s': onset + after})
+        last_onset = max(f['start'] for f in faults)
+        duration = spec.duration if spec.duration is not None else last_onset + spec.after_last_fault_s
+        if duration < last_onset + spec.success['recovery_within_s'] - 1e-9:
+            raise SweepSpecError(f'{spec.path}: duration {duration:g} s ends less than success.recovery_within_s '
+                                 f'after the fault at {last_onset:g} s')
+        sc = copy.deepcopy(spec.profiles[profile])
+        sc['duration'] = float(duration)
+        sc['fault_schedule'] = {'faults': sorted(faults, key=lambda f: f['start'])}
+        sc['nodes']['controller'] = {**(sc['nodes'].get('controller') or {}), **spec.controllers[ctl_name]}
+        sc['seed'] = int(seed)
+        law = spec.controllers[ctl_name]['controller']
+        params = scn.effective_parameters(sc, law, realtime=False, recording=False)
+        seed_dependent = is_seed_dependent(params['plant'])
+        if not seed_dependent:                         # the same flight for every seed: fly it once
+            sc['seed'] = axes_seed = int(spec.seeds[0])
+            params = scn.effective_parameters(sc, law, realtime=False, recording=False)
+        else:
+            axes_seed = int(seed)
+        if spec.actuator_model is not None:
+            keys = ('model_time_constant_factor', 'model_shape', 'model_delay_offset_steps')
+            if uses_actuator_model(params['controller']):
+                factor, shape, offset = model
+                over = actuator_model_overrides(params['plant'], factor, shape, offset)
+                if over['actuator_delay_steps'] < 0:
+                    raise SweepSpecError(f'{spec.path}: actuator_model.delay_offset_steps={offset} gives a model '
+                                         f'delay of {over["actuator_delay_steps"]} steps on profile {profile} '
+                                         f'(plant command_delay_steps {params["plant"]["command_delay_steps"]})')
+                sc['nodes']['controller'].update(over)
+                params = scn.effective_parameters(sc, law, realtime=False, recording=False)
+                axes.update(dict(zip(keys, (factor, shape, offset))))
+            else:
+                axes.update(dict.fromkeys(keys))
+        axes['seed'] = axes_seed
+        case = {'spec': spec.name, 'axes': axes, 'law': law, 'seed_dependent': seed_dependent,
+                'duration_s': float(duration), 'fault_schedule': sc['fault_schedule'],
+                'parameters': params, 'success': dict(spec.success), 'metrics': list(spec.metrics)}
+        case['case_id'] = case_id(case)
+        if case['case_id'] in seen:
+            continue
+        seen.add(case['case_id'])
+        cases.append(case)
+    return cases
+
+
+def ros_scenario(case: dict, spec_name: str = 'sweep', spec_path: str = '') -> dict:
+    """A scenario dict for ``launcher.run_one`` that gives the nodes this case's effective parameters:
+    every parameter as a node override, no profile files (so a worker reads no file of the checkout)."""
+    text = json.dumps({k: case[k] for k in ('axes', 'duration_s', 'fault_schedule')}, sort_keys=True)
+    return {'name': f'sweep-{spec_name}', 'path': spec_path, 'text': text, 'variant': case['case_id'],
+            'description': f'sweep case {case["case_id"]}', 'duration': case['duration_s'],
+            'seed': int(case['parameters']['plant']['seed']), 'controllers': [case['law']], 'record': True,
+            'startup_timeout': float(case['parameters']['plant'].get('startup_timeout_s', 60.0)),
+            'fault_schedule': copy.deepcopy(case['fault_schedule']), 'params_files': {},
+            'nodes': copy.deepcopy(case['parameters'])}

@@ -1,0 +1,177 @@
+"""A sweep case's metrics, the report's statistics and the table's journal, against numbers known by
+construction (quad_ftc_experiment.sweep_case, sweep_report, sweep_table). Pure: no Dask, no ROS."""
+import math
+
+import numpy as np
+import pytest
+
+from quad_ftc_control.attitude import attitude_error_wxyz
+from quad_ftc_experiment.metrics import quat_from_euler_zyx_deg
+from quad_ftc_experiment.sweep_case import flight_metrics, quat_conj_multiply_wxyz
+from quad_ftc_experiment.sweep_report import lambda_star, lambda_star_table, wilson_interval
+from quad_ftc_experiment.sweep_table import Journal, TableError, read_rows, write_parquet
+
+pytestmark = pytest.mark.unit
+
+SUCCESS = {'max_error_deg': 10.0, 'recovery_band_deg': 1.0, 'recovery_within_s': 10.0, 'divergence_deg': 90.0}
+ALL = ['max_error_deg', 'recovery_time_s', 'saturated_fraction', 'pre_fault_error_deg', 'final_error_deg', 'table1']
+
+
+def rotate_about_x_deg(angle_deg):
+    h = np.radians(np.asarray(angle_deg, dtype=float)) / 2.0
+    return np.stack([np.cos(h), np.sin(h), np.zeros_like(h), np.zeros_like(h)], axis=-1)
+
+
+def hamilton(a, b):
+    a0, av, b0, bv = a[..., :1], a[..., 1:], b[..., :1], b[..., 1:]
+    return np.concatenate([a0 * b0 - np.sum(av * bv, axis=-1, keepdims=True),
+                           a0 * bv + b0 * av + np.cross(av, bv)], axis=-1)
+
+
+def test_the_error_quaternion_is_eq_12_of_the_controller():
+    rng = np.random.default_rng(4)
+    q = rng.normal(size=(200, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    qd = rng.normal(size=4)
+    qd /= np.linalg.norm(qd)
+    got = quat_conj_multiply_wxyz(qd, q)
+    want = np.array([attitude_error_wxyz(x, qd) for x in q])
+    np.testing.assert_allclose(got, want, atol=1e-15)
+
+
+def decaying_flight(amplitude=6.0, rate=2.0, t_fault=2.0, q_d=(1.0, 0.0, 0.0, 0.0), duration=14.0):
+    """The error angle is 0 before t_fault, then amplitude * exp(-rate (t - t_fault)) about x, seen from
+    q_d: its max is the amplitude, it is inside 1 deg from ln(amplitude / 1) / rate on."""
+    t = np.arange(0.0, duration + 1e-9, 0.002)
+    angle = np.where(t >= t_fault, amplitude * np.exp(-rate * np.clip(t - t_fault, 0.0, None)), 0.0)
+    q_true = hamilton(np.broadcast_to(np.asarray(q_d, dtype=float), (len(t), 4)), rotate_about_x_deg(angle))
+    return t, q_true, angle
+
+
+def test_metrics_of_a_decaying_error_are_its_amplitude_and_its_time_into_the_band():
+    q_d = quat_from_euler_zyx_deg(10.0, -20.0, 30.0)            # metrics are relative to q_d
+    t, q_true, angle = decaying_flight(q_d=q_d)
+    thrust = np.full((len(t), 4), 3.0)
+    sat = (t >= 3.0) & (t < 4.0)                                  # 1 s of the 12 s after the fault
+    thrust[sat, 2] = 8.0                                          # rotor 3 at its upper limit
+    thrust[(t >= 5.0) & (t < 5.5), 0] = 0.0                       # rotor 1 at its lower limit 0.5 s
+    row = flight_metrics(t, q_true, q_d, t, thrust, (0.0, 8.0), [2.0], SUCCESS, ALL)
+    assert row['max_error_deg'] == pytest.approx(6.0, rel=1e-9)
+    assert row['recovery_time_s'] == pytest.approx(math.log(6.0) / 2.0, abs=1e-4)
+    assert row['saturated_fraction'] == pytest.approx(1.5 / 12.0, abs=2 / len(t))
+    assert row['pre_fault_error_deg'] == pytest.approx(0.0, abs=1e-6)
+    assert row['final_error_deg'] == pytest.approx(6.0 * math.exp(-24.0), abs=1e-6)
+    # Table 1: a rotation about x is pure roll, so the MAX offset is the error angle's max
+    assert row['max_offset_1_deg'] == pytest.approx(6.0, rel=1e-6)
+    assert row['regulating_time_1_s'] == pytest.approx(math.log(6.0) / 2.0, abs=1e-4)
+    # RMS of 6 exp(-2 s) over s in [5, 12]: sqrt of the mean of 36 exp(-4 s)
+    s = t[(t >= 7.0) & (t <= 14.0)] - 2.0
+    assert row['rms_1_deg'] == pytest.approx(math.sqrt(np.mean(36.0 * np.exp(-4.0 * s))), rel=1e-6)
+    assert row['status'] == 'ok' and row['success'] is True and row['message'] == ''
+
+
+@pytest.mark.parametrize('amplitude, rate, success', [(12.0, 2.0, False),   # over the 10 deg transient limit
+                                                      (6.0, 0.1, False),    # back in 1 deg only after 17.9 s
+                                                      (9.0, 1.0, True)])
+def test_success_is_the_transient_limit_and_the_recovery_deadline(amplitude, rate, success):
+    t, q_true, _ = decaying_flight(amplitude, rate, duration=30.0)
+    row = flight_metrics(t, q_true, (1, 0, 0, 0), t, np.full((len(t), 4), 3.0), (0.0, 8.0), [2.0], SUCCESS,
+                         ['max_error_deg'])
+    assert row['success'] is success and row['status'] == 'ok'
+    assert list(row) == ['max_error_deg', 'status', 'message', 'success']     # only what the spec keeps
+
+
+def test_an_error_that_never_settles_has_an_infinite_recovery_time():
+    t = np.arange(0.0, 14.0, 0.002)
+    q_true = rotate_about_x_deg(np.where(t >= 2.0, 3.0, 0.0))    # a 3 deg steady offset after the fault
+    row = flight_metrics(t, q_true, (1, 0, 0, 0), t, np.full((len(t), 4), 3.0), (0.0, 8.0), [2.0], SUCCESS, ALL)
+    assert math.isinf(row['recovery_time_s']) and math.isinf(row['regulating_time_1_s'])
+    assert row['max_error_deg'] == pytest.approx(3.0) and row['success'] is False and row['status'] == 'ok'
+
+
+def test_divergence_is_an_error_angle_beyond_the_limit_or_a_non_finite_state():
+    t = np.arange(0.0, 4.0, 0.002)
+    q_true = rotate_about_x_deg(np.where(t >= 2.0, 120.0 * (t - 2.0), 0.0))   # reaches 240 deg -> 180
+    thrust = np.full((len(t), 4), 3.0)
+    row = flight_metrics(t, q_true, (1, 0, 0, 0), t, thrust, (0.0, 8.0), [2.0], SUCCESS, ALL)
+    assert row['status'] == 'diverged' and row['success'] is False and 'error angle reached' in row['message']
+    q_nan = rotate_about_x_deg(np.zeros_like(t))
+    q_nan[-5:] = np.nan
+    row = flight_metrics(t, q_nan, (1, 0, 0, 0), t, thrust, (0.0, 8.0), [2.0], SUCCESS, ALL)
+    assert row['status'] == 'diverged' and row['message'] == 'non-finite state'
+
+
+def test_the_wilson_interval_solves_its_defining_equation_and_matches_known_values():
+    z = 1.959963984540054
+    for k, n in [(8, 10), (0, 5), (5, 5), (37, 120), (1, 2)]:
+        lo, hi = wilson_interval(k, n)
+        p_hat = k / n
+        for p in (lo, hi):   # the bounds are where |p_hat - p| = z sqrt(p (1 - p) / n)
+            if 0.0 < p < 1.0:
+                assert abs(p_hat - p) == pytest.approx(z * math.sqrt(p * (1 - p) / n), rel=1e-9)
+        assert lo <= p_hat <= hi
+    assert wilson_interval(8, 10) == pytest.approx((0.4901625, 0.9433178), abs=1e-6)
+    assert wilson_interval(0, 5)[0] == 0.0 and wilson_interval(5, 5)[1] == 1.0
+    assert all(math.isnan(x) for x in wilson_interval(0, 0))
+
+
+def test_lambda_star_is_the_last_success_walking_down_from_the_mildest_fault():
+    assert lambda_star({1.0: True, 0.9: True, 0.8: False, 0.5: True}) == 0.9     # the late success does not count
+    assert lambda_star({1.0: True, 0.5: True, 0.2: True}) == 0.2
+    assert lambda_star({1.0: False, 0.5: True}) is None
+    rows = [{'profile': 'p', 'controller': 'c', 'fault_rotor': 1, 'fault_onset_s': 1.0, 'seed': s,
+             'fault_lambda': lam, 'success': lam >= limit}
+            for s, limit in ((1, 0.7), (2, 0.5), (3, 0.9)) for lam in (1.0, 0.9, 0.7, 0.5, 0.3)]
+    (entry,) = lambda_star_table(rows, ['profile', 'controller', 'fault_rotor', 'fault_lambda', 'fault_onset_s', 'seed'])
+    assert (entry['min'], entry['median'], entry['max'], entry['groups']) == (0.5, 0.7, 0.9, 3)
+
+
+COLUMNS = ['case_id', 'profile', 'fault_rotor', 'fault_lambda', 'model_shape', 'seed_dependent', 'status',
+           'success', 'max_error_deg', 'recovery_time_s', 'wall_s', 'message']
+
+
+def row(i, **kw):
+    base = {'case_id': f'c{i}', 'profile': 'rig', 'fault_rotor': 3, 'fault_lambda': 0.1 * i + 1e-17,
+            'model_shape': None, 'seed_dependent': True, 'status': 'ok', 'success': i % 2 == 0,
+            'max_error_deg': 1.0 / 3.0 * i, 'recovery_time_s': math.inf, 'wall_s': 0.5, 'message': ''}
+    return {**base, **kw}
+
+
+def test_the_journal_reads_back_every_value_as_written(tmp_path):
+    j = Journal(tmp_path / 'cases.csv', COLUMNS, resume=False)
+    rows = [row(1), row(2, status='error', max_error_deg=math.nan, message='ValueError: a, "b"\nsecond line'),
+            row(3, model_shape='symmetric')]
+    for r in rows:
+        j.append(r)
+    j.close()
+    cols, back = read_rows(tmp_path / 'cases.csv')
+    assert cols == COLUMNS
+    assert back[0] == rows[0] and back[2] == rows[2]
+    assert math.isnan(back[1]['max_error_deg']) and back[1]['message'] == 'ValueError: a, "b" | second line'
+    import pyarrow.parquet as pq
+    table = pq.read_table(write_parquet(COLUMNS, back, tmp_path / 'cases.parquet')).to_pylist()
+    assert table[0] == rows[0] and table[2]['model_shape'] == 'symmetric' and table[0]['model_shape'] is None
+
+
+def test_a_row_torn_by_a_kill_is_cut_off_and_its_case_flown_again(tmp_path):
+    path = tmp_path / 'cases.csv'
+    j = Journal(path, COLUMNS, resume=False)
+    j.append(row(1))
+    j.append(row(2))
+    j.close()
+    text = path.read_text()
+    path.write_text(text[:-15])                   # the second row half written
+    j = Journal(path, COLUMNS, resume=True)
+    assert j.done == {'c1'}
+    j.append(row(2))
+    j.close()
+    assert [r['case_id'] for r in read_rows(path)[1]] == ['c1', 'c2']
+
+
+def test_a_journal_is_continued_only_with_resume_and_the_same_columns(tmp_path):
+    path = tmp_path / 'cases.csv'
+    Journal(path, COLUMNS, resume=False).close()
+    with pytest.raises(TableError, match='--resume'):
+        Journal(path, COLUMNS, resume=False)
+    with pytest.raises(TableError, match='other columns'):
+        Journal(path, COLUMNS[:-2] + ['message'], resume=True)
