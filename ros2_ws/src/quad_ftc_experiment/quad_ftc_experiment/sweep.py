@@ -328,10 +328,17 @@ def _signal_group(proc: subprocess.Popen, sig: int) -> None:
 
 
 # ----- bench ------------------------------------------------------------------------------------
+def _worker_cpu_s() -> float:
+    """CPU time [s] this (worker) process has used, user + system."""
+    t = os.times()
+    return t.user + t.system
+
+
 def _bench_one(label: str, cases: list, columns: list, workdir: Path, workers: int | None = None,
                external: int = 0) -> dict:
     """Fly ``cases`` on one engine; cases per minute from the first submission to the last row (the
-    engine's start and stop are timed apart)."""
+    engine's start and stop are timed apart), and the share of a core each worker got meanwhile (its CPU
+    time over the wall time: below 1 when other processes of the machine competed for the cores)."""
     out = workdir / label
     journal = Journal(out / 'cases.csv', columns, resume=False)
     t_start = time.monotonic()
@@ -341,14 +348,17 @@ def _bench_one(label: str, cases: list, columns: list, workdir: Path, workers: i
             address = stack.enter_context(ExternalCluster(external, out / 'cluster')).address
         client, description = stack.enter_context(engine(workers, address))
         t_ready = time.monotonic()
+        cpu0 = client.run(_worker_cpu_s)
         fly(client, cases, journal)
         t_done = time.monotonic()
+        cpu1 = client.run(_worker_cpu_s)
     t_stopped = time.monotonic()
     journal.close()
     flying = t_done - t_ready
+    share = [round((cpu1[w] - cpu0[w]) / flying, 2) for w in sorted(cpu0) if w in cpu1]
     return {'label': label, 'engine': description, 'cases': len(cases), 'flying_s': round(flying, 2),
             'cases_per_min': round(60.0 * len(cases) / flying, 1), 'start_s': round(t_ready - t_start, 2),
-            'stop_s': round(t_stopped - t_done, 2), 'rows': journal.rows,
+            'stop_s': round(t_stopped - t_done, 2), 'worker_core_share': share, 'rows': journal.rows,
             'errors': sum(r['status'] == 'error' for r in journal.rows)}
 
 
@@ -372,7 +382,8 @@ def bench(args) -> int:
                               ('external-2', {'external': 2})):
                 r = _bench_one(label, cases, columns, Path(tmp), **kw)
                 _say(f'{label}: {r["cases_per_min"]} cases/min ({r["engine"]}; {r["flying_s"]} s flying, '
-                     f'start {r["start_s"]} s, stop {r["stop_s"]} s, {r["errors"]} errors)')
+                     f'start {r["start_s"]} s, stop {r["stop_s"]} s, core share per worker '
+                     f'{r["worker_core_share"]}, {r["errors"]} errors)')
                 results.append(r)
         except (KeyboardInterrupt, _Terminated):
             _say('bench interrupted; every worker and scheduler it started is stopped')
@@ -381,15 +392,19 @@ def bench(args) -> int:
     scaling = results[1]['cases_per_min'] / results[0]['cases_per_min']
     m = machine()
     report = {'date': _dt.datetime.now().isoformat(timespec='minutes'), 'machine': m,
-              'load_average_at_start': [round(x, 2) for x in load0], 'spec': spec.name, 'cases': len(cases),
+              'load_average_at_start': [round(x, 2) for x in load0],
+              'load_average_at_end': [round(x, 2) for x in os.getloadavg()], 'spec': spec.name, 'cases': len(cases),
               'sim_s': sim, 'results': [{k: v for k, v in r.items() if k != 'rows'} for r in results],
               'scaling_1_to_2_workers': round(scaling, 2), 'identical_tables': same}
-    print(f'\n| engine | cases/min | flying [s] | engine start / stop [s] |\n|---|---|---|---|')
+    print(f'\n| engine | cases/min | flying [s] | engine start / stop [s] | core share per worker |\n'
+          f'|---|---|---|---|---|')
     for r in results:
-        print(f'| {r["engine"]} | {r["cases_per_min"]} | {r["flying_s"]} | {r["start_s"]} / {r["stop_s"]} |')
+        print(f'| {r["engine"]} | {r["cases_per_min"]} | {r["flying_s"]} | {r["start_s"]} / {r["stop_s"]} | '
+              f'{", ".join(map(str, r["worker_core_share"]))} |')
     print(f'\nscaling 1 -> 2 LocalCluster workers: {scaling:.2f}x; the three tables are '
           f'{"identical" if same else "NOT identical"} (wall time aside)')
-    print(f'machine: {m}; load average at start {report["load_average_at_start"]}')
+    print(f'machine: {m["cpu"]}, {m["cores"]} cores, Python {m["python"]}, kernel {m["kernel"]}; load average '
+          f'(1, 5, 15 min) at start {report["load_average_at_start"]}, at end {report["load_average_at_end"]}')
     path = Path(args.out) if args.out else paths.runs_dir() / f'sweep-bench-{_dt.datetime.now():%Y%m%d-%H%M%S}.json'
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(report, indent=1))

@@ -140,7 +140,8 @@ def _integer(path: Path, key: str, value, lo: int | None = None, hi: int | None 
     if isinstance(value, bool) or not isinstance(value, int):
         raise _fail(path, f'{key}={value!r} is not an integer')
     if (lo is not None and value < lo) or (hi is not None and value > hi):
-        raise _fail(path, f'{key}={value!r} must be an integer in [{lo}, {hi}]'.replace('None', '...'))
+        accepted = f'>= {lo}' if hi is None else f'in [{lo}, {hi}]'
+        raise _fail(path, f'{key}={value!r} must be an integer {accepted}')
     return value
 
 
