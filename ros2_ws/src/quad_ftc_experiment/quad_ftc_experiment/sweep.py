@@ -37,6 +37,11 @@ from quad_ftc_experiment.sweep_table import Journal, TableError, columns_for, wr
 
 BENCH_CASES = 60           # cases per bench configuration (a few seconds of sim each)
 STOP_GRACE_S = 5.0         # external processes: SIGTERM, then SIGKILL after this
+WORKER_WAIT_S = 600.0      # --scheduler without workers yet: wait this long for the first one
+
+
+class EngineError(RuntimeError):
+    """The Dask cluster cannot fly cases; the message says why and what to do."""
 
 
 class _Terminated(Exception):
@@ -48,6 +53,12 @@ def _on_sigterm(signum, frame):
 
 
 # ----- engine -----------------------------------------------------------------------------------
+def _worker_cpu_s() -> float:
+    """CPU time [s] this (worker) process has used, user + system."""
+    t = os.times()
+    return t.user + t.system
+
+
 def _quiet_interrupt_plugin():
     """A worker plugin that gives a LocalCluster's worker processes a no-op SIGINT handler.
 
@@ -79,7 +90,19 @@ def engine(workers: int | None = None, scheduler: str | None = None):
     from distributed import Client, LocalCluster
     if scheduler:
         with Client(scheduler, timeout='30s') as client:
+            if not client.nthreads():       # e.g. batch jobs still queued: wait for the first worker
+                _say(f'waiting (at most {WORKER_WAIT_S:g} s) for a worker to join {scheduler}')
+                try:
+                    client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+                except TimeoutError:
+                    raise EngineError(f'no worker joined {scheduler} in {WORKER_WAIT_S:g} s (start dask workers: '
+                                      f'docs/sweeps.md)') from None
             n = len(client.nthreads())
+            try:        # unpickling a function of this package on every worker imports the package there
+                client.run(_worker_cpu_s)
+            except Exception as exc:  # noqa: BLE001 - whatever the worker says, it cannot fly cases
+                raise EngineError(f'the workers of {scheduler} cannot import quad_ftc_experiment ({type(exc).__name__}: '
+                                  f'{exc}); start them in this project\'s environment (docs/sweeps.md)') from None
             yield client, f'external scheduler {scheduler} ({n} workers)'
         return
     n = workers or os.cpu_count() or 1
@@ -232,7 +255,9 @@ def main(argv=None) -> int:
         _say(f'interrupted: {len(journal.rows)} of {len(cases)} cases are in {out / "cases.csv"}; the workers '
              f'are stopped; continue with --resume --out {out}')
         code = 130
-    except OSError as exc:          # e.g. no scheduler at --scheduler
+    except (OSError, EngineError) as exc:          # e.g. no scheduler at --scheduler, or no usable worker
+        if progress is not None:
+            progress.close()
         _say(f'error: {exc}')
         code = 1
     finally:
@@ -328,12 +353,6 @@ def _signal_group(proc: subprocess.Popen, sig: int) -> None:
 
 
 # ----- bench ------------------------------------------------------------------------------------
-def _worker_cpu_s() -> float:
-    """CPU time [s] this (worker) process has used, user + system."""
-    t = os.times()
-    return t.user + t.system
-
-
 def _bench_one(label: str, cases: list, columns: list, workdir: Path, workers: int | None = None,
                external: int = 0) -> dict:
     """Fly ``cases`` on one engine; cases per minute from the first submission to the last row (the

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from quad_ftc_experiment.sweep_spec import SEVERITY_PATTERNS
+from quad_ftc_experiment.sweep_spec import MODEL_SHAPES, SEVERITY_PATTERNS
 
 Z95 = 1.959963984540054        # two-sided 95 % standard-normal quantile
 NOMINAL_MODEL = (1.0, 'up_down', 0)   # (time constant factor, shape, delay offset): the model = the plant
@@ -344,7 +344,7 @@ def figure_mismatch(table, references, out: Path) -> list[str]:
     names = []
     for profile, ctl in sorted({(e['profile'], e['controller']) for e in table}):
         es = [e for e in table if (e['profile'], e['controller']) == (profile, ctl)]
-        shapes = sorted({e['shape'] for e in es})
+        shapes = [x for x in MODEL_SHAPES if any(e['shape'] == x for e in es)]
         factors = sorted({e['factor'] for e in es})
         offsets = sorted({e['delay_offset'] for e in es})
         refs = sorted({c for e in es for c in e['wins']})
