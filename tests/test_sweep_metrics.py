@@ -175,3 +175,35 @@ def test_a_journal_is_continued_only_with_resume_and_the_same_columns(tmp_path):
         Journal(path, COLUMNS, resume=False)
     with pytest.raises(TableError, match='other columns'):
         Journal(path, COLUMNS[:-2] + ['message'], resume=True)
+
+
+REPORT_COLUMNS = ['profile', 'controller', 'fault_pattern', 'fault_rotor', 'fault_lambda', 'fault_onset_s',
+                  'model_time_constant_factor', 'model_shape', 'model_delay_offset_steps', 'seed']
+
+
+def report_row(controller, lam, seed, max_error, model=(None, None, None), success=True):
+    return {'profile': 'rig', 'controller': controller, 'fault_pattern': 'loe', 'fault_rotor': 3, 'fault_lambda': lam,
+            'fault_onset_s': 1.0, 'model_time_constant_factor': model[0], 'model_shape': model[1],
+            'model_delay_offset_steps': model[2], 'seed': seed, 'status': 'ok', 'success': success,
+            'max_error_deg': max_error}
+
+
+def test_the_difference_map_pairs_the_same_experiment_and_takes_the_median():
+    from quad_ftc_experiment.sweep_report import difference_map
+    rows = [report_row('smc', 0.5, s, 10.0 + s) for s in (1, 2, 3)]
+    rows += [report_row('iifc', 0.5, s, e, model=(1.0, 'up_down', 0)) for s, e in ((1, 1.0), (2, 5.0), (3, 2.0))]
+    rows.append(report_row('iifc', 0.5, 4, 0.0, model=(1.0, 'up_down', 0)))      # no smc partner: not paired
+    # differences 1-11, 5-12, 2-13 = -10, -7, -11: median -10
+    assert difference_map(rows, 'rig', ['iifc', 'smc'], REPORT_COLUMNS) == {(3, 0.5): -10.0}
+
+
+def test_the_mismatch_table_counts_the_pairs_each_model_wins_and_says_where_it_wins_all():
+    from quad_ftc_experiment.sweep_report import beats_ranges, mismatch_table
+    rows = [report_row('smc', 0.5, s, 5.0) for s in (1, 2)]
+    for factor, errors in ((0.5, (9.0, 4.0)), (1.0, (1.0, 2.0)), (2.0, (1.5, 1.6))):
+        rows += [report_row('iifc', 0.5, s, e, model=(factor, 'up_down', 0)) for s, e in zip((1, 2), errors)]
+    table = mismatch_table(rows, REPORT_COLUMNS)
+    assert [(e['factor'], e['wins']['smc'], e['median_max_error_deg']) for e in table] == [
+        (0.5, (1, 2), 6.5), (1.0, (2, 2), 1.5), (2.0, (2, 2), 1.55)]
+    (line,) = beats_ranges(table, 'smc')
+    assert 'beats smc in every pair at factors 1, 2 (of 0.5, 1, 2)' in line

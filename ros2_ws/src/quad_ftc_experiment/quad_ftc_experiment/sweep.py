@@ -35,7 +35,8 @@ from quad_ftc_experiment.sweep_case import column_names, run_case
 from quad_ftc_experiment.sweep_spec import SweepSpecError, generate_cases, load_spec
 from quad_ftc_experiment.sweep_table import Journal, TableError, columns_for, write_parquet
 
-BENCH_CASES = 60           # cases per bench configuration (a few seconds of sim each)
+BENCH_CASES = 60           # cases per bench configuration (about 10 s of sim each)
+BENCH_ROUNDS = 3           # the engines alternate this many times
 STOP_GRACE_S = 5.0         # external processes: SIGTERM, then SIGKILL after this
 WORKER_WAIT_S = 600.0      # --scheduler without workers yet: wait this long for the first one
 
@@ -194,8 +195,10 @@ def parse_args(argv):
     ap.add_argument('--bench', action='store_true',
                     help=f'measure cases per minute with 1 and 2 LocalCluster workers and with an external '
                          f'scheduler + 2 workers on localhost (SPEC default loe_severity, its first '
-                         f'--bench-cases noisy-profile cases)')
+                         f'--bench-cases noisy-profile cases), --bench-rounds times')
     ap.add_argument('--bench-cases', type=int, default=BENCH_CASES, metavar='N')
+    ap.add_argument('--bench-rounds', type=int, default=BENCH_ROUNDS, metavar='N',
+                    help=f'rounds of the three engines (default {BENCH_ROUNDS})')
     return ap.parse_args(argv)
 
 
@@ -374,14 +377,24 @@ def _bench_one(label: str, cases: list, columns: list, workdir: Path, workers: i
     t_stopped = time.monotonic()
     journal.close()
     flying = t_done - t_ready
-    share = [round((cpu1[w] - cpu0[w]) / flying, 2) for w in sorted(cpu0) if w in cpu1]
+    used = [cpu1[w] - cpu0[w] for w in sorted(cpu0) if w in cpu1]
+    share = [round(u / flying, 2) for u in used]
     return {'label': label, 'engine': description, 'cases': len(cases), 'flying_s': round(flying, 2),
             'cases_per_min': round(60.0 * len(cases) / flying, 1), 'start_s': round(t_ready - t_start, 2),
-            'stop_s': round(t_stopped - t_done, 2), 'worker_core_share': share, 'rows': journal.rows,
+            'stop_s': round(t_stopped - t_done, 2), 'worker_core_share': share,
+            'cpu_s_per_case': round(sum(used) / len(cases), 3), 'rows': journal.rows,
             'errors': sum(r['status'] == 'error' for r in journal.rows)}
 
 
+BENCH_ENGINES = (('local-1', {'workers': 1}), ('local-2', {'workers': 2}), ('external-2', {'external': 2}))
+
+
 def bench(args) -> int:
+    """``--bench``: the same cases on each engine, in ``--bench-rounds`` rounds (the engines alternate, so
+    a slow minute of a shared machine does not fall on one engine only); the scaling is local-2 over
+    local-1 of the same round, its median over the rounds is the figure."""
+    import statistics
+
     from quad_ftc_experiment.bench import machine
     from quad_ftc_experiment.sweep_table import result_key
     try:
@@ -392,35 +405,43 @@ def bench(args) -> int:
         return 2
     columns = columns_for(spec.columns, column_names(spec.metrics, 2 if spec.second_fault else 1))
     sim = sum(c['duration_s'] for c in cases)
-    _say(f'bench: {len(cases)} cases of {spec.name} ({sim:.0f} s of sim time), three engines')
-    results = []
+    _say(f'bench: {len(cases)} cases of {spec.name} ({sim:.0f} s of sim time), {len(BENCH_ENGINES)} engines, '
+         f'{args.bench_rounds} rounds')
+    runs = []
     load0 = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix='quad_ftc_sweep_bench-') as tmp:
         try:
-            for label, kw in (('local-1', {'workers': 1}), ('local-2', {'workers': 2}),
-                              ('external-2', {'external': 2})):
-                r = _bench_one(label, cases, columns, Path(tmp), **kw)
-                _say(f'{label}: {r["cases_per_min"]} cases/min ({r["engine"]}; {r["flying_s"]} s flying, '
-                     f'start {r["start_s"]} s, stop {r["stop_s"]} s, core share per worker '
-                     f'{r["worker_core_share"]}, {r["errors"]} errors)')
-                results.append(r)
+            for k in range(1, args.bench_rounds + 1):
+                for label, kw in BENCH_ENGINES:
+                    r = _bench_one(f'{label}-{k}', cases, columns, Path(tmp), **kw)
+                    r.update(round=k, engine_label=label)
+                    _say(f'round {k}, {label}: {r["cases_per_min"]} cases/min ({r["engine"]}; {r["flying_s"]} s '
+                         f'flying, start {r["start_s"]} s, stop {r["stop_s"]} s, core share per worker '
+                         f'{r["worker_core_share"]}, {r["cpu_s_per_case"]} CPU s per case, {r["errors"]} errors)')
+                    runs.append(r)
         except (KeyboardInterrupt, _Terminated):
             _say('bench interrupted; every worker and scheduler it started is stopped')
             return 130
-    same = len({frozenset(map(result_key, r['rows'])) for r in results}) == 1
-    scaling = results[1]['cases_per_min'] / results[0]['cases_per_min']
+    same = len({frozenset(map(result_key, r['rows'])) for r in runs}) == 1
+    by = {(r['round'], r['engine_label']): r for r in runs}
+    rounds = range(1, args.bench_rounds + 1)
+    scalings = [by[(k, 'local-2')]['cases_per_min'] / by[(k, 'local-1')]['cases_per_min'] for k in rounds]
+    summary = {label: statistics.median(by[(k, label)]['cases_per_min'] for k in rounds) for label, _ in BENCH_ENGINES}
     m = machine()
     report = {'date': _dt.datetime.now().isoformat(timespec='minutes'), 'machine': m,
               'load_average_at_start': [round(x, 2) for x in load0],
               'load_average_at_end': [round(x, 2) for x in os.getloadavg()], 'spec': spec.name, 'cases': len(cases),
-              'sim_s': sim, 'results': [{k: v for k, v in r.items() if k != 'rows'} for r in results],
-              'scaling_1_to_2_workers': round(scaling, 2), 'identical_tables': same}
-    print(f'\n| engine | cases/min | flying [s] | engine start / stop [s] | core share per worker |\n'
-          f'|---|---|---|---|---|')
-    for r in results:
-        print(f'| {r["engine"]} | {r["cases_per_min"]} | {r["flying_s"]} | {r["start_s"]} / {r["stop_s"]} | '
-              f'{", ".join(map(str, r["worker_core_share"]))} |')
-    print(f'\nscaling 1 -> 2 LocalCluster workers: {scaling:.2f}x; the three tables are '
+              'sim_s': sim, 'runs': [{k: v for k, v in r.items() if k != 'rows'} for r in runs],
+              'median_cases_per_min': summary, 'scaling_per_round': [round(x, 2) for x in scalings],
+              'scaling_1_to_2_workers': round(statistics.median(scalings), 2), 'identical_tables': same}
+    print('\n| round | engine | cases/min | flying [s] | engine start / stop [s] | core share per worker | '
+          'CPU s per case |\n|---|---|---|---|---|---|---|')
+    for r in runs:
+        print(f'| {r["round"]} | {r["engine"]} | {r["cases_per_min"]} | {r["flying_s"]} | {r["start_s"]} / '
+              f'{r["stop_s"]} | {", ".join(map(str, r["worker_core_share"]))} | {r["cpu_s_per_case"]} |')
+    print(f'\nmedian cases/min: ' + ', '.join(f'{label} {v:g}' for label, v in summary.items()))
+    print(f'scaling 1 -> 2 LocalCluster workers per round: {", ".join(f"{x:.2f}" for x in scalings)}; median '
+          f'{report["scaling_1_to_2_workers"]:.2f}x; the {len(runs)} tables are '
           f'{"identical" if same else "NOT identical"} (wall time aside)')
     print(f'machine: {m["cpu"]}, {m["cores"]} cores, Python {m["python"]}, kernel {m["kernel"]}; load average '
           f'(1, 5, 15 min) at start {report["load_average_at_start"]}, at end {report["load_average_at_end"]}')
@@ -428,4 +449,4 @@ def bench(args) -> int:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(report, indent=1))
     _say(f'wrote {path}')
-    return 0 if same and not any(r['errors'] for r in results) else 1
+    return 0 if same and not any(r['errors'] for r in runs) else 1
