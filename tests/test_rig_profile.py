@@ -45,7 +45,8 @@ def test_rig_iifc_with_the_shipped_remedy_recovers_both_faults_within_1_deg():
     ('rig settings but commanded regressor', RIG_CTRL, {'observer_regressor': 'commanded'}),
 ])
 def test_rig_iifc_without_the_remedy_limit_cycles(label, files, overrides):
-    """The paper's observer as printed (regressor from the commanded thrust): it reads the motor lag as
+    """The held-thrust observer with the commanded thrust in its regressor (controller.yaml's setting,
+    exact on the ideal plant) on the rig, with no actuator model: it reads the motor lag as
     lost effectiveness and the loop limit-cycles, rotors hitting their limits, the error degrees large.
     The second case keeps the rig's boundary layer (with which the SMC alone is stable): the observer
     regressor alone is enough to break the loop."""

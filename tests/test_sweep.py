@@ -1,7 +1,7 @@
 """``scripts/sweep.py`` on Dask (headless cases): the same table from 1 and from 2 LocalCluster workers and
 from an external scheduler with its workers (started and stopped here), each equal to the cases flown one
 by one in this process without Dask; resume after a Ctrl-C that leaves no worker behind; a case that
-raises is recorded and the others finish. Worker processes, no DDS: tier ``node``."""
+raises is recorded and the others finish. Worker processes, no DDS: tier ``integration``."""
 import os
 import signal
 import subprocess
@@ -17,7 +17,7 @@ from quad_ftc_experiment.sweep_case import run_case
 from quad_ftc_experiment.sweep_spec import generate_cases, load_spec
 from quad_ftc_experiment.sweep_table import read_rows, result_key
 
-pytestmark = pytest.mark.node
+pytestmark = pytest.mark.integration
 
 SWEEP = ROOT / 'scripts' / 'sweep.py'
 

@@ -1,8 +1,8 @@
 # The proposed controller's actuator model against the rig's motors: the model's lag from 0.5x to 2x
 # the plant's (plant_rig.yaml: 12.5 ms spin-up, 25 ms spin-down, 1 step of command delay), the model's
 # spin-down scaled with it (up_down) or equal to its spin-up (symmetric), the model's delay one step
-# short, right, or one step long; against the standard SMC (no model) and the observer as printed
-# (the commanded thrust in the regressor: no model at all), on the rig, under a single LOE on rotor 3
+# short, right, or one step long; against the standard SMC (no model) and the held-thrust observer
+# with the commanded thrust in its regressor (no actuator model at all), on the rig, under a single LOE on rotor 3
 # (the paper's first faulty rotor) of three severities, 5 seeds.
 #   scripts/sweep.py model_mismatch        (results: docs/sweep_results.md)
 # Shortened around the fault as loe_severity: onset 2 s, 8 s after it.
@@ -14,7 +14,7 @@ plant_profiles:
     params_files: {plant: [plant.yaml, plant_rig.yaml], controller: [controller.yaml, controller_rig.yaml]}
 controllers:
   iifc: {controller: iifc}                                            # the model of the axes below
-  iifc_commanded: {controller: iifc, observer_regressor: commanded}   # the paper's regressor, no model
+  iifc_commanded: {controller: iifc, observer_regressor: commanded}   # commanded thrust, no model
   smc: {controller: smc}
 fault:
   pattern: loe
@@ -22,7 +22,7 @@ fault:
   lambda: [0.9, 0.7, 0.5]
   onset_s: 2.0
 actuator_model:
-  time_constant_factor: [0.5, 0.59, 0.71, 0.84, 1.0, 1.19, 1.41, 1.68, 2.0]   # 2^(k/4), k = -4..4
+  time_constant_factor: [0.5, 0.625, 0.75, 0.875, 1.0, 1.25, 1.5, 1.75, 2.0]   # 0.5x..2x, 0.75x and 1.5x included
   shape: [up_down, symmetric]
   delay_offset_steps: [-1, 0, 1]
 seeds: [1, 2, 3, 4, 5]

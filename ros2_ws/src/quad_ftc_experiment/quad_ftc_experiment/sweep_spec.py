@@ -45,7 +45,7 @@ Rules that keep the table honest:
 
 * The actuator-model axis applies to controller variants that use a model (``controller: iifc`` with
   ``observer_regressor: actuator_model`` in their effective parameters); for the others (the SMC, the
-  observer as printed) its columns are empty and the case is flown once, not once per model.
+  observer with the commanded thrust in its regressor) its columns are empty and the case is flown once, not once per model.
 * The seed axis applies to noisy plant profiles only (``gyro_noise_density`` or ``attitude_noise_std``
   > 0: the plant draws its noise, and nothing else, from the seed). A noise-free profile flies the same
   flight for every seed (``tests/test_sweep_spec.py`` checks it), so its cases are flown once with the
