@@ -11,12 +11,16 @@ from pathlib import Path
 
 import bootstrap
 
-bootstrap.bootstrap(__file__)
 
-import pytest  # noqa: E402  (only importable inside .venv)
+def main() -> int:
+    bootstrap.bootstrap(__file__)
+    import pytest  # only importable inside .venv
+    os.chdir(bootstrap.ROOT)
+    args = sys.argv[1:]
+    if not any(not a.startswith('-') and Path(a.split('::')[0]).exists() for a in args):
+        args = ['tests', *args]
+    return pytest.main(args)
 
-os.chdir(bootstrap.ROOT)
-args = sys.argv[1:]
-if not any(not a.startswith('-') and Path(a.split('::')[0]).exists() for a in args):
-    args = ['tests', *args]
-sys.exit(pytest.main(args))
+
+if __name__ == '__main__':   # guarded: process pools that spawn re-import the main module
+    sys.exit(main())

@@ -101,7 +101,7 @@ def scenario_path(name_or_path: str) -> Path:
     return cand
 
 
-def _resolve_params_files(path: Path, params_files) -> dict:
+def resolve_params_files(path: Path, params_files) -> dict:
     """``{node: [file, ...]}`` with each name resolved to an absolute path (the scenario's folder, then
     the package's installed ``config/``)."""
     if not isinstance(params_files, dict) or set(params_files) - set(NODE_NAMES):
@@ -158,7 +158,7 @@ def load_scenario(name_or_path: str) -> dict:
     bad = [c for c in doc['controllers'] if c not in known]
     if bad:
         raise ScenarioError(f'{path}: unknown controller(s) {bad}; accepted: {", ".join(known)}')
-    doc['params_files'] = _resolve_params_files(path, doc.get('params_files', {}))
+    doc['params_files'] = resolve_params_files(path, doc.get('params_files', {}))
     variants = doc.get('variants')
     if variants is not None:
         if not isinstance(variants, dict) or not variants:
@@ -174,7 +174,7 @@ def load_scenario(name_or_path: str) -> dict:
                 raise ScenarioError(f'{path}: variant {vname!r}: controllers must be a non-empty list of '
                                     f'{", ".join(known)}; got {v["controllers"]!r}')
             if 'params_files' in v:
-                v['params_files'] = _resolve_params_files(path, v['params_files'])
+                v['params_files'] = resolve_params_files(path, v['params_files'])
             variants[vname] = v
     if 'fault_schedule_file' in doc:
         f = Path(doc['fault_schedule_file'])

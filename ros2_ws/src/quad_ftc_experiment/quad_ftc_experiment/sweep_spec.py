@@ -230,7 +230,7 @@ def _load_profiles(path: Path, base: dict, raw) -> dict:
             sc.pop('variant_controllers', None)
         if 'params_files' in prof:
             try:
-                sc['params_files'] = scn._resolve_params_files(path, prof['params_files'])
+                sc['params_files'] = scn.resolve_params_files(path, prof['params_files'])
             except scn.ScenarioError as exc:
                 raise SweepSpecError(f'{exc} (plant_profiles.{name})') from None
         for node, over in _check_node_overrides(path, f'plant_profiles.{name}', prof.get('nodes')).items():
