@@ -225,6 +225,110 @@ def test_ground_truth_cdr_fast_path_equals_the_message(ns, q, w):
     assert list(got.pose.covariance) == [0.0] * 36 and got.pose.pose.position.z == 0.0
 
 
+# ----- the hot-path CDR fast paths, tied to their message forms ----------------------------------------
+any_float = st.floats(width=64)                                   # NaN, inf, -0.0, subnormals included
+ros_text = st.characters(blacklist_characters='\x00', blacklist_categories=('Cs',))   # a ROS string
+frames = st.text(ros_text, max_size=12)
+
+
+def same(a, b) -> bool:
+    """Equal messages, float for float (repr: -0.0 differs from 0.0, NaN equals NaN)."""
+    return repr(a) == repr(b)
+
+
+def packed(cdr, ns, *groups):
+    from rclpy.serialization import deserialize_message
+    data = cdr.pack(ns, *groups)
+    assert cdr.ok and isinstance(data, bytes)
+    return deserialize_message(data, type(cdr.template))
+
+
+def reference(make, fill, ns, *groups):
+    """What the message path publishes: the reference fill on a fresh template, as received."""
+    return wire(fill(make(), ns, *groups))
+
+
+def by_ns(fill):
+    return lambda m, ns, *g: fill(m, conv.stamp_from_ns(ns), *g)
+
+
+@SETTINGS
+@given(ns=stamps_ns, f=st.lists(any_float, min_size=4, max_size=4), v=st.lists(any_float, min_size=3, max_size=3),
+       q=st.lists(any_float, min_size=4, max_size=4), frame=frames)
+def test_controller_cdr_fast_paths_equal_the_messages(ns, f, v, q, frame):
+    """Command and telemetry as the controller packs them = the messages its fill functions build."""
+    js, v3 = conv.make_joint_state, lambda: conv.make_vector3_stamped(frame)
+    qs = lambda: conv.make_quaternion_stamped(frame)   # noqa: E731
+    assert same(packed(conv.EffortCdr(js()), ns, f), reference(js, by_ns(conv.fill_effort), ns, f))
+    assert same(packed(conv.PositionCdr(js()), ns, f), reference(js, by_ns(conv.fill_position), ns, f))
+    assert same(packed(conv.PositionCdr(js(['r']), 1), ns, f[:1]),
+                reference(lambda: js(['r']), by_ns(conv.fill_position), ns, f[:1]))
+    assert same(packed(conv.Vector3Cdr(v3()), ns, v), reference(v3, by_ns(conv.fill_vector3), ns, v))
+    assert same(packed(conv.QuaternionCdr(qs()), ns, q), reference(qs, by_ns(conv.fill_quaternion_wxyz), ns, q))
+
+
+@SETTINGS
+@given(ns=stamps_ns, q=st.lists(any_float, min_size=4, max_size=4), w=st.lists(any_float, min_size=3, max_size=3),
+       e=st.lists(any_float, min_size=4, max_size=4), frame=frames)
+def test_plant_cdr_fast_paths_equal_the_messages(ns, q, w, e, frame):
+    make_imu = lambda: conv.make_imu(frame, [0.1, 0.2, 0.3], [0.4, 0.5, 0.6])   # noqa: E731
+    assert same(packed(conv.ImuCdr(make_imu()), ns, q, w), reference(make_imu, conv.fill_imu, ns, q, w))
+    js = conv.make_joint_state
+    assert same(packed(conv.JointStateCdr(js()), ns, q, e), reference(js, conv.fill_rotor_state, ns, q, e))
+    odo = lambda: conv.make_odometry('world', frame)   # noqa: E731
+    assert same(packed(conv.OdometryCdr(odo()), ns, q, w), reference(odo, conv.fill_odometry, ns, q, w))
+
+
+@SETTINGS
+@given(sec=st.integers(-2**31, 2**31 - 1), nanosec=st.integers(0, 2**32 - 1), frame=frames,
+       q=st.lists(any_float, min_size=4, max_size=4), w=st.lists(any_float, min_size=3, max_size=3),
+       cov=st.lists(any_float, min_size=9, max_size=9))
+def test_controller_reads_the_imu_from_cdr_as_the_deserialiser_does(sec, nanosec, frame, q, w, cov):
+    """imu_values_from_cdr on rclpy's bytes and on cdr_bytes' = the deserialised message's numbers."""
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import Imu
+    m = Imu()
+    m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id = sec, nanosec, frame
+    m.orientation.w, m.orientation.x, m.orientation.y, m.orientation.z = q
+    m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z = w
+    m.orientation_covariance = cov
+    ref = wire(m)
+    o, av = ref.orientation, ref.angular_velocity
+    want = (ref.header.stamp.sec, ref.header.stamp.nanosec, [o.w, o.x, o.y, o.z], [av.x, av.y, av.z])
+    for data in (serialize_message(m), conv.cdr_bytes(m)):
+        assert repr(conv.imu_values_from_cdr(data)) == repr(want)
+    assert conv.imu_values_from_cdr(conv.cdr_bytes(m)[:100]) is None    # truncated: the caller deserialises
+
+
+@SETTINGS
+@given(sec=st.integers(-2**31, 2**31 - 1), nanosec=st.integers(0, 2**32 - 1), frame=frames,
+       names=st.lists(st.text(ros_text, max_size=9), max_size=5),
+       arrays=st.lists(st.lists(any_float, max_size=5), min_size=3, max_size=3))
+def test_plant_reads_the_thrust_cmd_from_cdr_as_the_deserialiser_does(sec, nanosec, frame, names, arrays):
+    """joint_state_from_cdr on rclpy's bytes and on cdr_bytes' = the deserialised message's fields."""
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+    m = JointState()
+    m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id = sec, nanosec, frame
+    m.name = names
+    m.position, m.velocity, m.effort = arrays
+    ref = wire(m)
+    want = (sec, nanosec, list(ref.name), list(ref.position), list(ref.velocity), list(ref.effort))
+    for data in (serialize_message(m), conv.cdr_bytes(m)):
+        assert repr(conv.joint_state_from_cdr(data)) == repr(want)
+    assert conv.joint_state_from_cdr(conv.cdr_bytes(m)[:-1]) is None    # truncated: the caller deserialises
+    # and the plant's reading of it is the message path's
+    try:
+        expect = conv.thrust_list_from_joint_state(ref)
+    except ValueError:
+        expect = 'rejected'
+    try:
+        got = conv.thrust_list(want[2], want[5])
+    except ValueError:
+        got = 'rejected'
+    assert repr(got) == repr(expect)
+
+
 # ----- fault package ----------------------------------------------------------------------------------
 @SETTINGS
 @given(ns=stamps_ns, lam=st.lists(st.floats(0.0, 1.0, exclude_min=True), min_size=4, max_size=4))

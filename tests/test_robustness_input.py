@@ -241,14 +241,16 @@ def test_no_safe_output_before_the_first_imu(ros_context):
 
 # ----- point 4: no NaN ever reaches a published message --------------------------------------------
 class Capture:
-    """Stands in for a publisher: keeps a copy of every message published."""
+    """Stands in for a publisher of ``msg_type``: keeps what a subscriber would get of every message
+    published (a message or its CDR bytes, as the controller's fast path publishes)."""
 
-    def __init__(self, sink):
-        self.sink = sink
+    def __init__(self, sink, msg_type):
+        self.sink, self.msg_type = sink, msg_type
 
     def publish(self, msg):
         from rclpy.serialization import deserialize_message, serialize_message
-        self.sink.append(deserialize_message(serialize_message(msg), type(msg)))
+        data = msg if isinstance(msg, bytes) else serialize_message(msg)
+        self.sink.append(deserialize_message(data, self.msg_type))
 
 
 def numbers_in(msg):
@@ -280,7 +282,7 @@ def captured_controller(context, **params):
     ctl = ControllerNode(context=context, parameter_overrides=[P(k, v) for k, v in params.items()])
     sent = []
     for name in [a for a in vars(ctl) if a.startswith('_pub_')]:
-        setattr(ctl, name, Capture(sent))
+        setattr(ctl, name, Capture(sent, getattr(ctl, name).msg_type))
     return ctl, sent
 
 

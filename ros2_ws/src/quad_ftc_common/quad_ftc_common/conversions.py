@@ -8,9 +8,12 @@ stamp with the stamp of the command answering it is exact). Where a time in seco
 :func:`sec_from_stamp` / :func:`sec_from_ns` compute it the one way every node and the offline tools
 use, ``sec + nanosec * 1e-9``, so an offline re-run sees the very floats the node saw.
 
-The hot paths (the plant's IMU publish, the controller's IMU read and command publish) work on plain
-floats; :class:`ImuCdr` and :class:`JointStateCdr` pack a message's bytes into a template serialised
-once, which skips rclpy's Python -> C message conversion, and check their layout by a round trip.
+The hot paths work on plain floats and CDR bytes: every message the plant and the controller publish
+per control step is packed into a template serialised once (:class:`CdrTemplate`: ``ImuCdr``,
+``EffortCdr``, ...), and the two messages each takes per step are read in place
+(:func:`imu_values_from_cdr`, :func:`joint_state_from_cdr`), which skips rclpy's Python <-> C message
+conversion (tens of us per message). Each fast path is checked against its message form: at
+construction by a round trip, and in tests/test_robustness_conversions.py.
 """
 from __future__ import annotations
 
@@ -136,56 +139,200 @@ def imu_values_checked(sec: int, nanosec: int, q: list, w: list, norm_tolerance:
 
 
 _STAMP = struct.Struct('<iI')
+_U32 = struct.Struct('<I')
 _QUAT_XYZW = struct.Struct('<4d')
 _VEC3 = struct.Struct('<3d')
-_VEC4 = struct.Struct('<4d')
+_F64 = struct.Struct('<d')
 
 
-def cdr_packer(cls, template):
-    """``cls(template)`` (ImuCdr, JointStateCdr, OdometryCdr) if its layout check holds, else None
-    (the caller then publishes messages)."""
-    packer = cls(template)
-    return packer if packer.ok else None
+class CdrTemplate:
+    """A stamped message as CDR bytes, for ``Publisher.publish(bytes)`` on a node's hot path.
 
-
-class ImuCdr:
-    """An Imu sample as CDR bytes, for ``Publisher.publish(bytes)`` on the plant's hot path.
-
-    The constant parts (encapsulation, frame_id, the covariances, the absent linear acceleration)
-    are serialised once from ``template`` (a message made by :func:`make_imu`); per sample only the
-    stamp, the orientation and the body rate are packed. The layout is checked at construction by a
-    round trip through rclpy's deserialiser; ``ok`` is False if it does not hold (then publish
-    messages).
+    ``fill(msg, t_ns, *groups)`` is the reference: the function that writes a sample into a message
+    (e.g. :func:`fill_imu`); ``sizes`` the length of each value group it takes. The template is filled
+    once with sentinel values and serialised (:func:`cdr_bytes`); the sentinels locate the stamp and
+    every value, so per sample only those bytes are packed, which skips rclpy's Python -> C message
+    conversion (tens of us per message). The layout is checked at construction by a round trip through
+    rclpy's deserialiser against the reference. ``ok`` is False if any of that fails; :meth:`pack` then
+    fills and returns ``template`` itself, so the caller publishes whatever :meth:`pack` returns.
+    ``template`` is modified (it holds a probe sample afterwards).
     """
 
-    def __init__(self, template: Imu):
-        from rclpy.serialization import deserialize_message, serialize_message
-        data = serialize_message(template)
-        n = len(template.header.frame_id.encode()) + 1                 # string length incl. NUL
-        o = 4 + ((12 + n + 7) // 8) * 8                                # orientation: 8-aligned
-        w = o + 32 + 72                                                # angular_velocity
-        self._head, self._frame = data[:4], data[12:o]
-        self._cov_o, self._rest = data[o + 32:w], data[w + 24:]
-        probe = self.pack(1_234_567_890_123, [0.5, -0.5, 0.25, -0.625], [0.1, -0.2, 0.3])
+    _SEC, _NSEC = 1_234_567_891, 987_654_321          # sentinel stamp
+
+    def __init__(self, fill, template, sizes: Sequence[int]):
+        self.fill, self.template = fill, template
+        self._groups = tuple(sizes)
+        self.ok = False
         try:
-            m = deserialize_message(probe, Imu)
-            self.ok = (len(probe) == len(data) and m.header.frame_id == template.header.frame_id
-                       and (m.header.stamp.sec, m.header.stamp.nanosec) == (1234, 567_890_123)
-                       and [m.orientation.w, m.orientation.x, m.orientation.y, m.orientation.z]
-                       == [0.5, -0.5, 0.25, -0.625]
-                       and [m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z] == [0.1, -0.2, 0.3]
-                       and list(m.orientation_covariance) == list(template.orientation_covariance)
-                       and list(m.angular_velocity_covariance) == list(template.angular_velocity_covariance)
-                       and list(m.linear_acceleration_covariance) == list(template.linear_acceleration_covariance))
-        except Exception:  # noqa: BLE001 - any mismatch: not usable
+            self.ok = self._layout(sum(sizes))
+        except Exception:  # noqa: BLE001 - any mismatch (a type cdr_bytes does not write): messages
             self.ok = False
 
-    def pack(self, t_ns: int, q_wxyz: Sequence[float], omega: Sequence[float]) -> bytes:
-        """CDR of the template with stamp ``t_ns``, orientation ``q_wxyz`` (stored xyzw) and rate."""
+    def _layout(self, n: int) -> bool:
+        from rclpy.serialization import deserialize_message, serialize_message
+        msg_type = type(self.template)
+        sentinels = [(k + 1) * 2.0 ** -1000 for k in range(n)]     # exact, distinct, never real data
+        self.fill(self.template, self._SEC * NS_PER_S + self._NSEC, *self._split(sentinels))
+        data = cdr_bytes(self.template)
+        stamp = _find_once(data, _STAMP.pack(self._SEC, self._NSEC))
+        offsets = [_find_once(data, _F64.pack(v)) for v in sentinels]
+        if stamp < 0 or min(offsets, default=0) < 0:
+            return False
+        runs, k = [], 0           # values contiguous in the bytes and in the order of the arguments
+        while k < n:
+            j = k + 1
+            while j < n and offsets[j] == offsets[j - 1] + 8:
+                j += 1
+            runs.append((offsets[k], struct.Struct(f'<{j - k}d'), k, j))
+            k = j
+        self._data, self._stamp_at, self._runs = data, stamp, tuple(runs)
+        probe = [0.5 + 0.25 * k - 0.0625 * (k % 3) for k in range(n)]
+        got = deserialize_message(self._pack_bytes(5_000_000_011, probe), msg_type)
+        self.fill(self.template, 5_000_000_011, *self._split(probe))
+        return repr(got) == repr(deserialize_message(serialize_message(self.template), msg_type))
+
+    def _split(self, flat: list) -> list:
+        out, k = [], 0
+        for size in self._groups:
+            out.append(flat[k:k + size])
+            k += size
+        return out
+
+    def _pack_bytes(self, t_ns: int, flat: list) -> bytes:
+        buf = bytearray(self._data)
         sec, nsec = divmod(int(t_ns), NS_PER_S)
-        w, x, y, z = q_wxyz
-        return b''.join((self._head, _STAMP.pack(sec, nsec), self._frame, _QUAT_XYZW.pack(x, y, z, w),
-                         self._cov_o, _VEC3.pack(*omega), self._rest))
+        _STAMP.pack_into(buf, self._stamp_at, sec, nsec)
+        for offset, st, a, b in self._runs:
+            st.pack_into(buf, offset, *flat[a:b])
+        return bytes(buf)
+
+    def pack(self, t_ns: int, *groups: Sequence[float]):
+        """The sample (stamp ``t_ns``, one sequence of floats per group) as CDR bytes; the filled
+        template message if ``ok`` is False."""
+        if not self.ok:
+            return self.fill(self.template, t_ns, *groups)
+        flat = []
+        for g in groups:
+            flat.extend(g)
+        return self._pack_bytes(t_ns, flat)
+
+
+def _find_once(data, pattern: bytes) -> int:
+    """Offset of the only occurrence of ``pattern`` in ``data`` (-1 if absent or not unique)."""
+    at = data.find(pattern)
+    return at if at >= 0 and data.find(pattern, at + 1) < 0 else -1
+
+
+_CDR_BASIC = {'double': 'd', 'float': 'f', 'int8': 'b', 'uint8': 'B', 'int16': 'h', 'uint16': 'H',
+              'int32': 'i', 'uint32': 'I', 'int64': 'q', 'uint64': 'Q', 'boolean': '?'}
+
+
+def cdr_bytes(msg) -> bytes:
+    """Little-endian CDR of ``msg`` (encapsulation header first), written from the message's own type
+    description (``SLOT_TYPES``): the exact length, padding zeroed. rclpy's ``serialize_message`` gives
+    the same values, but its buffer can be longer than the message and its padding is uninitialised.
+    Numbers, strings, nested messages, arrays and sequences of them; TypeError for other field types."""
+    out = bytearray(b'\x00\x01\x00\x00')
+    _cdr_message(out, msg)
+    return bytes(out)
+
+
+def _cdr_message(out: bytearray, msg) -> None:
+    for name, t in zip(msg.get_fields_and_field_types(), msg.SLOT_TYPES):
+        _cdr_value(out, t, getattr(msg, name))
+
+
+def _cdr_align(out: bytearray, size: int) -> None:
+    out.extend(bytes(-(len(out) - 4) % size))
+
+
+def _cdr_value(out: bytearray, t, v) -> None:
+    from rosidl_parser import definition as d
+    if isinstance(t, d.BasicType) and t.typename in _CDR_BASIC:
+        fmt = '<' + _CDR_BASIC[t.typename]
+        _cdr_align(out, struct.calcsize(fmt))
+        out.extend(struct.pack(fmt, v))
+    elif isinstance(t, (d.UnboundedString, d.BoundedString)):
+        b = v.encode() + b'\x00'
+        _cdr_align(out, 4)
+        out.extend(_U32.pack(len(b)) + b)
+    elif isinstance(t, d.NamespacedType):
+        _cdr_message(out, v)
+    elif isinstance(t, d.Array):
+        for x in v:
+            _cdr_value(out, t.value_type, x)
+    elif isinstance(t, d.AbstractSequence):
+        _cdr_align(out, 4)
+        out.extend(_U32.pack(len(v)))
+        for x in v:
+            _cdr_value(out, t.value_type, x)
+    else:
+        raise TypeError(f'cdr_bytes: field type {t!r} not handled')
+
+
+def ImuCdr(template: Imu) -> CdrTemplate:   # noqa: N802 - named like the message it packs
+    """The plant's IMU sample: ``pack(t_ns, q_wxyz, omega)`` (:func:`fill_imu`); the constant parts
+    (frame_id, covariances, the absent linear acceleration) come from ``template`` (:func:`make_imu`)."""
+    return CdrTemplate(fill_imu, template, (4, 3))
+
+
+# ----- reading the hot-path messages from CDR (raw subscriptions) ------------------------------------
+def imu_values_from_cdr(data: bytes):
+    """``(sec, nanosec, [w, x, y, z], [wx, wy, wz])`` of a serialised sensor_msgs/Imu, read in place
+    (the same floats rclpy's deserialiser gives); None if it is not little-endian CDR of that layout
+    (the caller then deserialises). The controller's raw ``imu`` subscription uses this."""
+    if len(data) < 16 or data[1] != 1:
+        return None
+    sec, nsec = _STAMP.unpack_from(data, 4)
+    o = 16 + _U32.unpack_from(data, 12)[0]               # end of frame_id
+    o = 4 + ((o - 4 + 7) & ~7)                           # orientation: 8-aligned (CDR origin at 4)
+    if o + 128 > len(data):                              # orientation, its covariance, angular_velocity
+        return None
+    x, y, z, w = _QUAT_XYZW.unpack_from(data, o)
+    return sec, nsec, [w, x, y, z], list(_VEC3.unpack_from(data, o + 104))
+
+
+def joint_state_from_cdr(data: bytes):
+    """``(sec, nanosec, names, position, velocity, effort)`` of a serialised sensor_msgs/JointState
+    (lists; the same values rclpy's deserialiser gives); None if it is not little-endian CDR that
+    parses completely (the caller then deserialises). The plant's raw ``rotors/thrust_cmd``
+    subscription uses this."""
+    try:
+        if data[1] != 1:
+            return None
+        sec, nsec = _STAMP.unpack_from(data, 4)
+        end = len(data)
+        o = 16 + _U32.unpack_from(data, 12)[0]           # past frame_id
+        o = (o + 3) & ~3
+        count = _U32.unpack_from(data, o)[0]
+        o += 4
+        if count > end:
+            return None
+        names = []
+        for _ in range(count):
+            o = 4 + ((o - 4 + 3) & ~3)
+            n = _U32.unpack_from(data, o)[0]
+            if n < 1 or o + 4 + n > end or data[o + 3 + n] != 0:
+                return None
+            names.append(data[o + 4:o + 3 + n].decode())
+            o += 4 + n
+        arrays = []
+        for _ in range(3):                               # position, velocity, effort
+            o = 4 + ((o - 4 + 3) & ~3)
+            count = _U32.unpack_from(data, o)[0]
+            o += 4
+            if count:
+                o = 4 + ((o - 4 + 7) & ~7)
+                if o + 8 * count > end:
+                    return None
+                arrays.append(list(struct.unpack_from(f'<{count}d', data, o)))
+                o += 8 * count
+            else:
+                arrays.append([])
+        return (sec, nsec, names, *arrays)
+    except (struct.error, IndexError, UnicodeDecodeError):
+        return None
 
 
 # ----- per-rotor vectors: sensor_msgs/JointState -------------------------------------------------
@@ -219,69 +366,67 @@ def fill_rotor_state(msg: JointState, t_ns: int, speed: Sequence[float],
     return msg
 
 
-class JointStateCdr:
-    """A JointState with the rotor names, 4 velocities and 4 efforts as CDR bytes, packed per sample
-    into a template serialised once (see :class:`ImuCdr`); ``ok`` False if the layout check fails."""
+def JointStateCdr(template: JointState) -> CdrTemplate:   # noqa: N802
+    """rotors/state: ``pack(t_ns, speed, thrust)`` (:func:`fill_rotor_state`), names from ``template``."""
+    return CdrTemplate(fill_rotor_state, template, (4, 4))
 
-    _V = (1.0e-300, 2.0e-300, 3.0e-300, 4.0e-300)     # sentinels that locate the arrays
-    _E = (5.0e-300, 6.0e-300, 7.0e-300, 8.0e-300)
 
-    def __init__(self, template: JointState):
-        from rclpy.serialization import deserialize_message, serialize_message
-        msg = JointState()
-        msg.header.frame_id = template.header.frame_id
-        msg.name = list(template.name)
-        msg.velocity, msg.effort = list(self._V), list(self._E)
-        data = serialize_message(msg)
-        v, e = data.find(_VEC4.pack(*self._V)), data.find(_VEC4.pack(*self._E))
-        self.ok = False
-        if 8 <= v < e:
-            self._head, self._mid, self._tail = data[:4], data[12:v], data[v + 32:e]
-            self._end = data[e + 32:]
-            probe = self.pack(3_000_000_007, [1.0, 2.0, 3.0, 4.0], [5.0, 6.0, 7.5, 8.0])
-            try:
-                m = deserialize_message(probe, JointState)
-                self.ok = (len(probe) == len(data) and list(m.name) == list(msg.name)
-                           and (m.header.stamp.sec, m.header.stamp.nanosec) == (3, 7) and len(m.position) == 0
-                           and list(m.velocity) == [1.0, 2.0, 3.0, 4.0] and list(m.effort) == [5.0, 6.0, 7.5, 8.0])
-            except Exception:  # noqa: BLE001 - any mismatch: not usable
-                self.ok = False
+def EffortCdr(template: JointState, n: int = 4) -> CdrTemplate:   # noqa: N802
+    """A JointState with ``n`` efforts (rotors/thrust_cmd): ``pack(t_ns, values)`` (:func:`fill_effort`)."""
+    return CdrTemplate(_by_ns(fill_effort), template, (n,))
 
-    def pack(self, t_ns: int, velocity: Sequence[float], effort: Sequence[float]) -> bytes:
-        sec, nsec = divmod(int(t_ns), NS_PER_S)
-        return b''.join((self._head, _STAMP.pack(sec, nsec), self._mid, _VEC4.pack(*velocity), self._tail,
-                         _VEC4.pack(*effort), self._end))
+
+def PositionCdr(template: JointState, n: int = 4) -> CdrTemplate:   # noqa: N802
+    """A JointState with ``n`` positions (lambda-hat, r): ``pack(t_ns, values)`` (:func:`fill_position`)."""
+    return CdrTemplate(_by_ns(fill_position), template, (n,))
+
+
+def _by_ns(fill):
+    """``fill(msg, stamp, values)`` as ``fill(msg, t_ns, values)`` (the form CdrTemplate takes)."""
+    def filled(msg, t_ns: int, values):
+        return fill(msg, stamp_from_ns(t_ns), values)
+    return filled
 
 
 _ROTOR_NAME_LIST = list(ROTOR_NAMES)
 
 
 def thrust_list_from_joint_state(msg: JointState) -> list:
-    """rotors/thrust_cmd -> thrust [N] as a list of 4 floats ordered rotor_1..rotor_4.
+    """rotors/thrust_cmd -> thrust [N] as a list of 4 floats ordered rotor_1..rotor_4
+    (:func:`thrust_list`)."""
+    return thrust_list(msg.name, msg.effort)
+
+
+def thrust_list(names: Sequence[str], effort: Sequence[float]) -> list:
+    """Thrust [N] as a list of 4 floats ordered rotor_1..rotor_4, from a JointState's ``name`` and
+    ``effort`` (a message's or :func:`joint_state_from_cdr`'s).
 
     The hot path of the plant node: plain floats, no numpy, when the message is in the usual
     layout (four efforts, names absent or exactly rotor_1..rotor_4); anything else goes through
     :func:`thrust_from_joint_state` (any name order, ValueError on a malformed message).
     """
-    effort = msg.effort
-    names = msg.name
-    if len(effort) == 4 and (not names or names == _ROTOR_NAME_LIST):
+    if len(effort) == 4 and (not names or list(names) == _ROTOR_NAME_LIST):
         return [float(effort[0]), float(effort[1]), float(effort[2]), float(effort[3])]
-    return thrust_from_joint_state(msg).tolist()
+    return thrust_from_names(names, effort).tolist()
 
 
 def thrust_from_joint_state(msg: JointState) -> np.ndarray:
-    """rotors/thrust_cmd -> thrust [N] ordered rotor_1..rotor_4.
+    """rotors/thrust_cmd -> thrust [N] ordered rotor_1..rotor_4 (:func:`thrust_from_names`)."""
+    return thrust_from_names(msg.name, msg.effort)
+
+
+def thrust_from_names(names: Sequence[str], effort: Sequence[float]) -> np.ndarray:
+    """Thrust [N] ordered rotor_1..rotor_4 from a JointState's ``name`` and ``effort``.
 
     Names, when given, must be exactly the four rotor names (any order); without names the
     effort array is taken in rotor order. Raises ValueError on a malformed message.
     """
-    effort = np.asarray(msg.effort, dtype=float)
+    effort = np.asarray(effort, dtype=float)
     if effort.shape != (4,):
         raise ValueError(f'thrust_cmd effort has {effort.size} entries, expected 4')
-    if len(msg.name) == 0:
+    if len(names) == 0:
         return effort
-    names = list(msg.name)
+    names = list(names)
     if sorted(names) != sorted(ROTOR_NAMES) or len(names) != 4:
         raise ValueError(f'thrust_cmd names {names}, expected {list(ROTOR_NAMES)}')
     if names == list(ROTOR_NAMES):
@@ -309,45 +454,9 @@ def fill_odometry(msg, t_ns: int, q_wxyz: Sequence[float], omega: Sequence[float
     return msg
 
 
-class OdometryCdr:
-    """A ground-truth Odometry as CDR bytes packed into a template serialised once (see
-    :class:`ImuCdr`): per sample the stamp, the orientation and the body rate. ``ok`` False if the
-    layout check fails (then publish messages)."""
-
-    _Q = (1.0e-300, 2.0e-300, 3.0e-300, 4.0e-300)    # sentinels that locate the fields (xyzw)
-    _W = (5.0e-300, 6.0e-300, 7.0e-300)
-
-    def __init__(self, template):
-        from nav_msgs.msg import Odometry
-        from rclpy.serialization import deserialize_message, serialize_message
-        msg = Odometry()
-        msg.header.frame_id, msg.child_frame_id = template.header.frame_id, template.child_frame_id
-        o = msg.pose.pose.orientation
-        o.x, o.y, o.z, o.w = self._Q
-        a = msg.twist.twist.angular
-        a.x, a.y, a.z = self._W
-        data = serialize_message(msg)
-        q, w = data.find(_VEC4.pack(*self._Q)), data.find(_VEC3.pack(*self._W))
-        self.ok = False
-        if 8 <= q < w:
-            self._head, self._mid, self._between, self._end = data[:4], data[12:q], data[q + 32:w], data[w + 24:]
-            probe = self.pack(5_000_000_011, [0.5, -0.5, 0.25, -0.625], [0.1, -0.2, 0.3])
-            try:
-                m = deserialize_message(probe, Odometry)
-                self.ok = (len(probe) == len(data) and m.child_frame_id == template.child_frame_id
-                           and m.header.frame_id == template.header.frame_id
-                           and (m.header.stamp.sec, m.header.stamp.nanosec) == (5, 11)
-                           and quat_wxyz_from_msg(m.pose.pose.orientation).tolist() == [0.5, -0.5, 0.25, -0.625]
-                           and [m.twist.twist.angular.x, m.twist.twist.angular.y, m.twist.twist.angular.z]
-                           == [0.1, -0.2, 0.3] and m.pose.pose.position.x == 0.0)
-            except Exception:  # noqa: BLE001 - any mismatch: not usable
-                self.ok = False
-
-    def pack(self, t_ns: int, q_wxyz: Sequence[float], omega: Sequence[float]) -> bytes:
-        sec, nsec = divmod(int(t_ns), NS_PER_S)
-        w, x, y, z = q_wxyz
-        return b''.join((self._head, _STAMP.pack(sec, nsec), self._mid, _QUAT_XYZW.pack(x, y, z, w),
-                         self._between, _VEC3.pack(*omega), self._end))
+def OdometryCdr(template) -> CdrTemplate:   # noqa: N802
+    """ground_truth/odometry: ``pack(t_ns, q_wxyz, omega)`` (:func:`fill_odometry`)."""
+    return CdrTemplate(fill_odometry, template, (4, 3))
 
 
 # ----- geometry_msgs --------------------------------------------------------------------------
@@ -376,6 +485,16 @@ def fill_quaternion_wxyz(msg: QuaternionStamped, stamp: Time,
     msg.header.stamp = stamp
     quat_msg_from_wxyz(q_wxyz, msg.quaternion)
     return msg
+
+
+def Vector3Cdr(template: Vector3Stamped) -> CdrTemplate:   # noqa: N802
+    """A Vector3Stamped: ``pack(t_ns, v)`` (:func:`fill_vector3`)."""
+    return CdrTemplate(_by_ns(fill_vector3), template, (3,))
+
+
+def QuaternionCdr(template: QuaternionStamped) -> CdrTemplate:   # noqa: N802
+    """A QuaternionStamped: ``pack(t_ns, q_wxyz)`` (:func:`fill_quaternion_wxyz`)."""
+    return CdrTemplate(_by_ns(fill_quaternion_wxyz), template, (4,))
 
 
 # ----- diagnostic_msgs ------------------------------------------------------------------------

@@ -61,20 +61,19 @@ class ControllerNode(Node):
         self._pub_r = pub('observer/scaling')
         self._pub_ft = pub('observer/fault_torque')
         self._pub_diag = pub('diagnostics')
-        self._sub_imu = qos.subscription(self, 'imu', self._on_imu)
+        self._sub_imu = qos.subscription(self, 'imu', self._on_imu_cdr, raw=True)
 
+        # every message of a step is packed as CDR bytes (the messages if a layout check fails)
         frame = s.frame_id
-        self._m_cmd = conv.make_joint_state()
-        self._m_eq = conv.make_quaternion_stamped(frame)
-        self._m_wt = conv.make_vector3_stamped(frame)
-        self._m_s = conv.make_vector3_stamped(frame)
-        self._m_tau = conv.make_vector3_stamped(frame)
-        self._m_lam = conv.make_joint_state()
-        self._m_ew = conv.make_vector3_stamped(frame)
-        self._m_r = conv.make_joint_state(['r'])
-        self._m_ft = conv.make_vector3_stamped(frame)
-        self._m_safe_cmd = conv.make_joint_state()            # safe output: its own messages, so a
-        self._m_safe_tau = conv.make_vector3_stamped(frame)   # re-send still gets _m_cmd
+        vec = lambda: conv.Vector3Cdr(conv.make_vector3_stamped(frame))   # noqa: E731
+        self._cmd = conv.EffortCdr(conv.make_joint_state())
+        self._m_cmd = None                                    # the last answer (what a re-send gets)
+        self._eq = conv.QuaternionCdr(conv.make_quaternion_stamped(frame))
+        self._wt, self._s, self._tau, self._ew, self._ft = vec(), vec(), vec(), vec(), vec()
+        self._lam = conv.PositionCdr(conv.make_joint_state())
+        self._r = conv.PositionCdr(conv.make_joint_state(['r']), 1)
+        self._safe_cmd = conv.EffortCdr(conv.make_joint_state())   # safe output: its own templates
+        self._safe_tau = vec()
         self.safe_thrust = [0.25 * self.params.collective_thrust] * 4   # equal thrusts: zero torque
 
         self._last_ns: int | None = None        # stamp of the last answered sample
@@ -99,9 +98,24 @@ class ControllerNode(Node):
         return self.watchdog.stale
 
     # ----- input ------------------------------------------------------------------------------
+    def _on_imu_cdr(self, data: bytes) -> None:
+        """The imu subscription (raw): the sample's numbers read in place."""
+        v = conv.imu_values_from_cdr(data)
+        if v is None:                             # not the layout imu_values_from_cdr reads
+            from rclpy.serialization import deserialize_message
+            from sensor_msgs.msg import Imu
+            self._on_imu(deserialize_message(data, Imu))
+        else:
+            self._on_sample(*v)
+
     def _on_imu(self, msg) -> None:
+        """One sensor_msgs/Imu message (the message form of the subscription)."""
+        st, o, av = msg.header.stamp, msg.orientation, msg.angular_velocity
+        self._on_sample(st.sec, st.nanosec, [o.w, o.x, o.y, o.z], [av.x, av.y, av.z])
+
+    def _on_sample(self, sec: int, nanosec: int, q: list, w: list) -> None:
         try:
-            ns, t, q, w = conv.imu_checked(msg, QUATERNION_NORM_TOLERANCE, self.max_rate)
+            ns, t, q, w = conv.imu_values_checked(sec, nanosec, q, w, QUATERNION_NORM_TOLERANCE, self.max_rate)
         except conv.InputRejected as exc:
             self._reject(exc.reason, str(exc))
             return
@@ -124,26 +138,26 @@ class ControllerNode(Node):
         except ValueError as exc:                 # the core's own checks (not expected after ours)
             self._reject('invalid', str(exc))
             return
-        stamp = msg.header.stamp
         self._alive()
         self._last_ns = ns
         if not _output_finite(out):
-            self._output_fault(stamp, t)
+            self._output_fault(ns, t)
             return
         self.last_output = out
-        self._pub_cmd.publish(conv.fill_effort(self._m_cmd, stamp, out.thrust))
+        self._m_cmd = self._cmd.pack(ns, out.thrust.tolist())
+        self._pub_cmd.publish(self._m_cmd)          # the answer first: the plant waits for it
         self.counters['answered'] += 1
         if (self.counters['answered'] - 1) % self.telemetry_every:
             return
-        self._pub_eq.publish(conv.fill_quaternion_wxyz(self._m_eq, stamp, out.e_q_wxyz))
-        self._pub_wt.publish(conv.fill_vector3(self._m_wt, stamp, out.omega_tilde))
-        self._pub_s.publish(conv.fill_vector3(self._m_s, stamp, out.s))
-        self._pub_tau.publish(conv.fill_vector3(self._m_tau, stamp, out.torque))
+        self._pub_eq.publish(self._eq.pack(ns, out.e_q_wxyz.tolist()))
+        self._pub_wt.publish(self._wt.pack(ns, out.omega_tilde.tolist()))
+        self._pub_s.publish(self._s.pack(ns, out.s.tolist()))
+        self._pub_tau.publish(self._tau.pack(ns, out.torque.tolist()))
         if self.iifc:
-            self._pub_lam.publish(conv.fill_position(self._m_lam, stamp, out.lambda_hat))
-            self._pub_ew.publish(conv.fill_vector3(self._m_ew, stamp, out.e_omega))
-            self._pub_r.publish(conv.fill_position(self._m_r, stamp, [out.r]))
-            self._pub_ft.publish(conv.fill_vector3(self._m_ft, stamp, out.fault_torque))
+            self._pub_lam.publish(self._lam.pack(ns, out.lambda_hat.tolist()))
+            self._pub_ew.publish(self._ew.pack(ns, out.e_omega.tolist()))
+            self._pub_r.publish(self._r.pack(ns, [out.r]))
+            self._pub_ft.publish(self._ft.pack(ns, out.fault_torque.tolist()))
 
     def _reject(self, reason: str, text: str) -> None:
         """Count a rejected sample; warn at most once per WARN_PERIOD_S per reason."""
@@ -154,14 +168,14 @@ class ControllerNode(Node):
             extra = f' ({suppressed} more {reason} rejections since the last warning)' if suppressed else ''
             self.get_logger().warning(f'rejected imu sample ({reason}): {text}{extra}')
 
-    def _output_fault(self, stamp, t: float) -> None:
+    def _output_fault(self, ns: int, t: float) -> None:
         """The core produced a non-finite output: publish the safe output instead, start afresh."""
         self.health['nonfinite_output'] += 1
         self.get_logger().error(f'non-finite control output at t={t:.6f} s: safe output published instead; '
                                 f'controller re-initialised', throttle_duration_sec=WARN_PERIOD_S)
         self.controller = AttitudeController(self.params)   # the next sample initialises it
-        self._publish_safe(stamp)
-        conv.fill_effort(self._m_cmd, stamp, self.safe_thrust)   # what a re-send gets
+        self._publish_safe(ns)
+        self._m_cmd = self._cmd.pack(ns, self.safe_thrust)       # what a re-send gets
         self.publish_diagnostics()
 
     # ----- stale imu --------------------------------------------------------------------------
@@ -186,14 +200,14 @@ class ControllerNode(Node):
         if self.watchdog.stale:
             now = self.get_clock().now()
             if safe_output_allowed(now.nanoseconds, self._last_ns):
-                self._publish_safe(now.to_msg())
+                self._publish_safe(now.nanoseconds)
             else:                                 # node clock stopped: see the module docstring
                 self.health['safe_outputs_withheld'] += 1
 
-    def _publish_safe(self, stamp) -> None:
+    def _publish_safe(self, ns: int) -> None:
         self.health['safe_outputs'] += 1
-        self._pub_cmd.publish(conv.fill_effort(self._m_safe_cmd, stamp, self.safe_thrust))
-        self._pub_tau.publish(conv.fill_vector3(self._m_safe_tau, stamp, (0.0, 0.0, 0.0)))
+        self._pub_cmd.publish(self._safe_cmd.pack(ns, self.safe_thrust))
+        self._pub_tau.publish(self._safe_tau.pack(ns, (0.0, 0.0, 0.0)))
 
     # ----- reporting --------------------------------------------------------------------------
     def publish_diagnostics(self) -> None:

@@ -53,16 +53,15 @@ class PlantNode(Node):
         self._pub_state = qos.publisher(self, 'rotors/state')
         self._pub_truth = qos.publisher(self, 'ground_truth/odometry')
         self._pub_diag = qos.publisher(self, 'diagnostics')
-        self._sub_cmd = qos.subscription(self, 'rotors/thrust_cmd', self._on_cmd)
+        self._sub_cmd = qos.subscription(self, 'rotors/thrust_cmd', self._on_cmd_cdr, raw=True)
         self._sub_schedule = qos.subscription(self, 'fault/schedule', self._on_schedule)
 
         gyro_var = (p.gyro_noise_density ** 2) * s.control_rate   # per-sample variance [(rad/s)^2]
-        self._imu = conv.make_imu(s.frame_id, [p.attitude_noise_std ** 2] * 3, [gyro_var] * 3)
-        self._imu_cdr = conv.cdr_packer(conv.ImuCdr, self._imu)    # then _imu holds CDR bytes
-        self._state = conv.make_joint_state()
-        self._state_cdr = conv.cdr_packer(conv.JointStateCdr, self._state)
-        self._truth = conv.make_odometry(WORLD_FRAME, s.frame_id)
-        self._truth_cdr = conv.cdr_packer(conv.OdometryCdr, self._truth)
+        # what goes out per step is packed as CDR bytes (the messages if a layout check fails)
+        self._imu_cdr = conv.ImuCdr(conv.make_imu(s.frame_id, [p.attitude_noise_std ** 2] * 3, [gyro_var] * 3))
+        self._imu = None                                           # the prepared sample
+        self._state_cdr = conv.JointStateCdr(conv.make_joint_state())
+        self._truth_cdr = conv.OdometryCdr(conv.make_odometry(WORLD_FRAME, s.frame_id))
         self._clock_msg = Clock()
 
         self.gate = CommandGate(p.thrust_min, p.thrust_max, p.initial_rotor_thrust)
@@ -108,18 +107,30 @@ class PlantNode(Node):
         self.get_logger().info(f'fault schedule received: {len(schedule.entries)} entries, '
                                f'transitions at {schedule.transition_times()} s')
 
+    def _on_cmd_cdr(self, data: bytes) -> None:
+        # the hot path of both modes (a raw subscription): plain floats, nothing beyond the checks
+        v = conv.joint_state_from_cdr(data)
+        if v is None:                         # not the layout joint_state_from_cdr reads
+            from rclpy.serialization import deserialize_message
+            from sensor_msgs.msg import JointState
+            self._on_cmd(deserialize_message(data, JointState))
+        else:
+            self._offer(v[0] * 1_000_000_000 + v[1], v[2], v[5])
+
     def _on_cmd(self, msg) -> None:
-        # the hot path of both modes: plain floats, nothing beyond the checks
         stamp = msg.header.stamp
+        self._offer(stamp.sec * 1_000_000_000 + stamp.nanosec, msg.name, msg.effort)
+
+    def _offer(self, ns: int, names, effort) -> None:
         try:
-            cmd = conv.thrust_list_from_joint_state(msg)
+            cmd = conv.thrust_list(names, effort)
         except ValueError as exc:
             self._warn(self.gate.reject(f'rejected thrust_cmd: {exc}'))
             return
         if not finite4(cmd):
             self._warn(self.gate.reject('rejected thrust_cmd: non-finite thrust'))
             return
-        warning = self.gate.offer(stamp.sec * 1_000_000_000 + stamp.nanosec, cmd)
+        warning = self.gate.offer(ns, cmd)
         if warning is not None:
             self._warn(warning)
 
@@ -222,10 +233,7 @@ class _Transport:
         """Measure sample ``t_ns`` into the node's message (CDR bytes on the fast path)."""
         node = self.node
         sample = self.plant.measure(node.control_period)
-        if node._imu_cdr is not None:
-            node._imu = node._imu_cdr.pack(t_ns, sample.q_wxyz.tolist(), sample.omega.tolist())
-        else:
-            conv.fill_imu(node._imu, t_ns, sample.q_wxyz, sample.omega)
+        node._imu = node._imu_cdr.pack(t_ns, sample.q_wxyz.tolist(), sample.omega.tolist())
 
     def publish_imu(self, t_ns: int | None = None) -> None:
         """With a stamp: measure and publish sample ``t_ns``; without: publish the prepared one."""
@@ -241,17 +249,10 @@ class _Transport:
             conv.stamp_from_ns(t_ns, node._clock_msg.clock)
             node._pub_clock.publish(node._clock_msg)
         if k % self.state_every == 0:      # rotors/state and the ground truth at t_k
-            if node._state_cdr is not None:
-                node._pub_state.publish(node._state_cdr.pack(t_ns, plant.rotor_speed.tolist(),
-                                                             plant.rotor_thrust.tolist()))
-            else:
-                node._pub_state.publish(conv.fill_rotor_state(node._state, t_ns, plant.rotor_speed,
-                                                              plant.rotor_thrust))
+            node._pub_state.publish(node._state_cdr.pack(t_ns, plant.rotor_speed.tolist(),
+                                                         plant.rotor_thrust.tolist()))
             y = plant.true_state
-            if node._truth_cdr is not None:
-                node._pub_truth.publish(node._truth_cdr.pack(t_ns, y[0:4], y[4:7]))
-            else:
-                node._pub_truth.publish(conv.fill_odometry(node._truth, t_ns, y[0:4], y[4:7]))
+            node._pub_truth.publish(node._truth_cdr.pack(t_ns, y[0:4], y[4:7]))
 
     def wait_command(self) -> None:
         if self.waiter is not None:
