@@ -11,11 +11,16 @@
     runs it; plant and controller SCHED_FIFO when permitted): achieved plant, IMU and control
     rates, control-period jitter (command inter-arrival at the plant minus 2 ms, and the plant's
     wake-up lateness), IMU-to-command latency (IMU stamp -> the command's reception by the
-    plant), missed control deadlines, final attitude error;
+    plant), missed control deadlines, final attitude error; command gaps over 20 ms and each node's
+    major page faults while stepping. ``--realtime-repeats N`` runs (b) N times in a row. Stall check:
+    a command gap that the platform floor (f) of the same bench does not explain (f woke less late)
+    is flagged, and the bench exits 3;
 (c) headless run of the same scenario through the same cores (no ROS): RTF;
 (d) controller step compute time per call (smc, iifc);
 (e) floor: one-way latency of an rclpy ping-pong between two processes (through the executor,
-    and through a wait set as the lockstep nodes take their messages);
+    and through a wait set as the lockstep nodes take their messages); the wait-set floor is measured
+    again right before and after every (a)/(b) run (SCHED_FIFO like the part's nodes), and each run is
+    read against its own adjacent floors (the floor moves by 2x within minutes on a shared machine);
 (f) the platform's own scheduling floor: a compiled SCHED_FIFO 1 kHz loop (bench/cyclictest.c of this package,
     built with the machine's cc; skipped, and said so, without one), wake-up lateness over 60 s: what
     it shows late, no node can be on time for (the real-time target's floor).
@@ -106,16 +111,24 @@ def bench_controller_step(n: int) -> dict:
     return out
 
 
-def bench_pingpong(n: int, mode: str = 'executor') -> dict:
+def bench_pingpong(n: int, mode: str = 'executor', rt_priority: int = 0) -> dict:
+    """Part (e): ``n`` pings; ``rt_priority`` > 0: both processes SCHED_FIFO (the floor of (a3))."""
     from quad_ftc_experiment import domains
     domain = domains.allocate(*domains.SWEEP_RANGE)
     script = [sys.executable, '-m', 'quad_ftc_experiment.pingpong']
     child_env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+
+    def fifo():
+        if rt_priority > 0:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
+            except OSError:
+                pass
     pong = subprocess.Popen([*script, 'pong', mode], env=child_env, start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=fifo)
     try:
         res = subprocess.run([*script, 'ping', str(n), mode], env=child_env, capture_output=True,
-                             text=True, timeout=120, start_new_session=True)
+                             text=True, timeout=120, start_new_session=True, preexec_fn=fifo)
         lat = json.loads(res.stdout.strip().splitlines()[-1])['one_way_us']
     finally:
         _kill_group(pong)
@@ -189,6 +202,9 @@ def run_launcher(scenario: Path, out: Path, duration: float, extra: list) -> dic
             r['wait_us_per_step'], r['plant_us_per_step'] = round(us['waiting']), round(us['in_plant'])
         if 'realtime' in st:
             r['realtime'] = st['realtime']
+        stop = out / ctl / 'logs' / 'stop.json'
+        if stop.is_file():     # the launcher's per-child page faults while stepping (procstat)
+            r['page_faults'] = json.loads(stop.read_text()).get('page_faults_during_run')
         rec = out / ctl / 'logs' / 'recorder.log'
         if rec.is_file():
             lines = [ln for ln in rec.read_text().splitlines() if 'recorder: wrote' in ln]
@@ -199,18 +215,54 @@ def run_launcher(scenario: Path, out: Path, duration: float, extra: list) -> dic
             'fifo': 'SCHED_FIFO priority' in res.stdout}
 
 
-def bench_lockstep(scenario: Path, tmp: Path, duration: float, record: bool, rt_priority: int = 0) -> dict:
-    extra = ['--controller', 'iifc,smc', '--rt-priority', str(rt_priority)] + ([] if record else ['--no-record'])
-    name = ('a2_recorded' if record else 'a1_plumbing') + (f'_fifo{rt_priority}' if rt_priority else '')
-    out = run_launcher(scenario, tmp / name, duration, extra)
+FLOOR_SAMPLES = 2000      # pings per adjacent floor (about 1 s of pinging, 3 s with process start)
+STALL_MARGIN_MS = 4.0     # a command gap is the platform's if (f) woke at least this much less late
+
+
+def measure_floor(results: dict, label: str, rt_priority: int = 0, n: int = FLOOR_SAMPLES) -> dict:
+    """The two-hop floor now: a wait-set ping-pong (part (e)'s; SCHED_FIFO when the part's nodes are),
+    kept in ``results['floors']``."""
+    f = bench_pingpong(n, 'waitset', rt_priority)
+    f.update(label=label, at_s=round(time.monotonic() - results['_t0'], 1), load=os.getloadavg()[0],
+             rt_priority=rt_priority)
+    results['floors'].append(f)
+    return f
+
+
+def bench_bracketed(results: dict, key: str, scenario: Path, tmp: Path, duration: float, extra: list,
+                    rt_priority: int = 0, controllers=('iifc', 'smc')) -> dict:
+    """One launcher run per controller, each between two floor measurements (the floor after one run
+    is the floor before the next): every (a)/(b) number is read against the floor of its own minutes."""
+    out = {'runs': {}, 'launcher_wall_s': 0.0}
+    s0 = cpu_ticks()
+    before = measure_floor(results, f'{key} before {controllers[0]}', rt_priority)
+    for i, ctl in enumerate(controllers):
+        part = run_launcher(scenario, tmp / key / ctl, duration, ['--controller', ctl, *extra])
+        after = measure_floor(results, f'{key} after {ctl}', rt_priority)
+        x = part['runs'][ctl]
+        x['floors_us'] = [before['p50_us'], after['p50_us']]
+        out['runs'][ctl] = x
+        out['launcher_wall_s'] += part['launcher_wall_s']
+        out['fifo'] = part['fifo']
+        before = after
+    s1 = cpu_ticks()
+    out['steal_pct'] = 100.0 * (s1[0] - s0[0]) / max(1, s1[1] - s0[1])
+    return out
+
+
+def bench_lockstep(results: dict, key: str, scenario: Path, tmp: Path, duration: float, record: bool,
+                   rt_priority: int = 0) -> dict:
+    extra = ['--rt-priority', str(rt_priority)] + ([] if record else ['--no-record'])
+    out = bench_bracketed(results, key, scenario, tmp, duration, extra, rt_priority)
     out['recording'] = record
     out['rt_priority'] = rt_priority
     return out
 
 
-def bench_realtime(scenario: Path, tmp: Path, duration: float, record: bool) -> dict:
-    extra = ['--controller', 'iifc,smc', '--realtime'] + ([] if record else ['--no-record'])
-    out = run_launcher(scenario, tmp / 'b_realtime', duration, extra)
+def bench_realtime(results: dict, key: str, scenario: Path, tmp: Path, duration: float, record: bool) -> dict:
+    from quad_ftc_experiment.launcher import RT_PRIORITY
+    extra = ['--realtime'] + ([] if record else ['--no-record'])
+    out = bench_bracketed(results, key, scenario, tmp, duration, extra, RT_PRIORITY)
     out['recording'] = record
     return out
 
@@ -218,21 +270,28 @@ def bench_realtime(scenario: Path, tmp: Path, duration: float, record: bool) -> 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='bench', description=__doc__.splitlines()[0])
     ap.add_argument('--quick', action='store_true', help='shorter runs (for a smoke check)')
+    ap.add_argument('--realtime-repeats', type=int, default=1, metavar='N',
+                    help='run part (b) N times in a row, in its place in the sequence (the stall check)')
     ap.add_argument('--out', default=str(paths.project_root() / 'bench.json'))
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     duration = 20.0 if args.quick else 170.0
     t_start = time.monotonic()
-    results = {'machine': machine(), 'quick': args.quick,
-               'command': 'scripts/bench.py' + (' --quick' if args.quick else '')}
+    results = {'machine': machine(), 'quick': args.quick, 'floors': [], '_t0': t_start,
+               'command': 'scripts/bench.py' + (' --quick' if args.quick else '')
+               + (f' --realtime-repeats {args.realtime_repeats}' if args.realtime_repeats != 1 else '')}
     m = results['machine']
     print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, kernel {m['kernel']}, "
           f"load average at start {m['load_at_start'][0]:.2f}", flush=True)
+
+    def save():
+        Path(args.out).write_text(json.dumps({k: v for k, v in results.items() if not k.startswith('_')},
+                                             indent=2))
 
     def part(key, label, fn, *a):
         t0 = time.monotonic()
         results[key] = fn(*a)
         print(f'{label} done ({time.monotonic() - t0:.0f} s, {time.monotonic() - t_start:.0f} s in all)', flush=True)
-        Path(args.out).write_text(json.dumps(results, indent=2))
+        save()
 
     part('e_pingpong', '(e) executor ping-pong', bench_pingpong, 500 if args.quick else 3000, 'executor')
     part('e_pingpong_waitset', '(e) wait-set ping-pong', bench_pingpong, 500 if args.quick else 3000, 'waitset')
@@ -241,18 +300,46 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix='quad_ftc_bench-') as tmp:
         tmp = Path(tmp)
         scenario = paper_scenario(tmp)
-        part('a1_lockstep', '(a1) lockstep, no recorder', bench_lockstep, scenario, tmp, duration, False)
-        part('a2_lockstep_recorded', '(a2) lockstep with recorder', bench_lockstep, scenario, tmp,
-             10.0 if args.quick else 40.0, True)
-        part('a3_lockstep_fifo', '(a3) lockstep, no recorder, SCHED_FIFO', bench_lockstep, scenario, tmp,
-             10.0 if args.quick else 40.0, False, 10)
-        part('b_realtime', '(b) real time', bench_realtime, scenario, tmp, 5.0 if args.quick else 60.0, True)
+        part('a1_lockstep', '(a1) lockstep, no recorder', bench_lockstep, results, 'a1', scenario, tmp,
+             duration, False)
+        part('a2_lockstep_recorded', '(a2) lockstep with recorder', bench_lockstep, results, 'a2', scenario,
+             tmp, 10.0 if args.quick else 40.0, True)
+        part('a3_lockstep_fifo', '(a3) lockstep, no recorder, SCHED_FIFO', bench_lockstep, results, 'a3',
+             scenario, tmp, 10.0 if args.quick else 40.0, False, 10)
+        for i in range(max(1, args.realtime_repeats)):
+            key = 'b_realtime' + (f'_{i + 1}' if i else '')
+            part(key, f'(b) real time{f" #{i + 1}" if args.realtime_repeats > 1 else ""}', bench_realtime,
+                 results, key, scenario, tmp, 5.0 if args.quick else 60.0, True)
         part('f_cyclictest', '(f) platform floor, compiled FIFO loop', bench_cyclictest,
              5.0 if args.quick else 60.0, tmp)
+    results['stall_check'] = stall_check(results)
     results['bench_wall_s'] = time.monotonic() - t_start
-    Path(args.out).write_text(json.dumps(results, indent=2))
+    save()
     print_table(results)
-    return 0
+    flagged = [g for g in results['stall_check'] if not g['explained']]
+    for g in flagged:
+        print(f"bench: FLAG: unexplained stall in {g['part']} `{g['controller']}`: commands stopped for "
+              f"{g['gap_ms']:.0f} ms at t = {g['at_s']:.3f} s; the platform floor (f) woke at most "
+              f"{g['platform_max_ms']:.1f} ms late", flush=True)
+    return 3 if flagged else 0
+
+
+def stall_check(r: dict) -> list[dict]:
+    """Every real-time command gap over the plant's threshold (20 ms), with whether the platform
+    floor (f) of the same bench explains it: (f) saw a wake-up at least that late, within
+    STALL_MARGIN_MS (the command's pipeline adds up to two control periods to a stall)."""
+    f = r.get('f_cyclictest') or {}
+    platform_ms = f.get('max_us', 0.0) / 1e3 if 'max_us' in f else None
+    out = []
+    for key, b in r.items():
+        if not key.startswith('b_realtime') or not isinstance(b, dict):
+            continue
+        for ctl, x in b['runs'].items():
+            gaps = (x.get('realtime') or {}).get('command_gaps') or {}
+            for at, gap in gaps.get('first', []):
+                out.append({'part': key, 'controller': ctl, 'at_s': at, 'gap_ms': gap, 'platform_max_ms': platform_ms,
+                            'explained': platform_ms is not None and gap <= platform_ms + STALL_MARGIN_MS})
+    return out
 
 
 def _pcts(d, unit='us', scale=1.0) -> str:
@@ -269,14 +356,32 @@ def _missed_at(times) -> str:
     return f"; missed at t = {shown}{', ...' if len(times) > 6 else ''} s"
 
 
+def _ratio(x: dict, period_us: float = 2000.0) -> str:
+    """RTF over the bound of the two adjacent floors: mid (of their mean), low-high, the floors."""
+    h = x.get('floors_us')
+    if not h or not x.get('rtf'):
+        return 'n/a'
+    r = [x['rtf'] * 2 * v / period_us for v in h]
+    return (f"{x['rtf'] * (h[0] + h[1]) / period_us:.2f} ({min(r):.2f}-{max(r):.2f}; bound "
+            f"{period_us / (h[0] + h[1]):.2f}, one-way p50 {h[0]:.0f} us before / {h[1]:.0f} us after)")
+
+
+def _faults(pf: dict | None) -> str:
+    if not pf:
+        return 'n/a'
+    return ', '.join(f"{n} {v['major']}" for n, v in sorted(pf.items()))
+
+
+LOCKSTEP_PARTS = (('a1_lockstep', '(a1) lockstep, 3 node processes'), ('a2_lockstep_recorded', '(a2) lockstep + recorder'),
+                  ('a3_lockstep_fifo', '(a3) lockstep, plant + controller SCHED_FIFO'))
+
+
 def print_table(r: dict) -> None:
     m = r['machine']
     print(f"\nmachine: {m['cpu']}, {m['cores']} cores, load average at start {m['load_at_start'][0]:.2f}; "
           f"bench {r.get('bench_wall_s', 0):.0f} s")
     print('\n| part | measurement | value |\n|---|---|---|')
-    for key, label in (('a1_lockstep', '(a1) lockstep, 3 node processes'),
-                       ('a2_lockstep_recorded', '(a2) lockstep + recorder'),
-                       ('a3_lockstep_fifo', '(a3) lockstep, plant + controller SCHED_FIFO')):
+    for key, label in LOCKSTEP_PARTS:
         a = r.get(key)
         if not a:
             continue
@@ -285,25 +390,33 @@ def print_table(r: dict) -> None:
                      if 'wait_us_per_step' in x else '')
             print(f"| {label} | `{ctl}` {x['sim_s']:.0f} s sim | RTF {x['rtf']:.2f} ({x['wall_s']:.1f} s wall, "
                   f"{x['steps_per_s']} steps/s{split}) |")
+            print(f"| {label} | `{ctl}` RTF / RTF bound of the adjacent floors | {_ratio(x)} |")
         print(f"| {label} | steal time, launcher wall (incl. start/stop) | {a['steal_pct']:.1f} %, "
               f"{a['launcher_wall_s']:.0f} s |")
-    b = r.get('b_realtime')
-    if b:
+    for key in sorted(k for k in r if k.startswith('b_realtime')):
+        b = r[key]
+        tag = '(b)' if key == 'b_realtime' else f"(b#{key.rsplit('_', 1)[1]})"
         for ctl, x in b['runs'].items():
             s = x.get('realtime') or {}
             hz = f"{s.get('plant_rate_hz', 0):.1f} / {s.get('imu_rate_hz', 0):.1f} / {s.get('control_rate_hz') or 0:.1f} Hz"
-            print(f"| (b) real time `{ctl}` {x['sim_s']:.0f} s | plant / IMU / control rate | {hz} |")
-            print(f"| (b) real time `{ctl}` | control-period jitter p50 / p99 / max (command inter-arrival - 2 ms) | "
+            print(f"| {tag} real time `{ctl}` {x['sim_s']:.0f} s | plant / IMU / control rate | {hz} |")
+            print(f"| {tag} real time `{ctl}` | control-period jitter p50 / p99 / max (command inter-arrival - 2 ms) | "
                   f"{_pcts(s.get('command_period_jitter_us'))} |")
-            print(f"| (b) real time `{ctl}` | plant wake-up lateness p50 / p99 / max | {_pcts(s.get('tick_lateness_us'))} |")
+            print(f"| {tag} real time `{ctl}` | plant wake-up lateness p50 / p99 / max | {_pcts(s.get('tick_lateness_us'))} |")
             at = s.get('max_latency_at_s')
-            print(f"| (b) real time `{ctl}` | IMU-to-command latency p50 / p99 / max | "
+            print(f"| {tag} real time `{ctl}` | IMU-to-command latency p50 / p99 / max | "
                   f"{_pcts(s.get('imu_to_command_latency_us'))}" + (f" (max at t = {at:.3f} s)" if at is not None else '')
                   + " |")
-            print(f"| (b) real time `{ctl}` | missed control deadlines / late ticks / final error | "
+            print(f"| {tag} real time `{ctl}` | missed control deadlines / late ticks / final error | "
                   f"{s.get('missed_deadlines')} of {s.get('steps')} / {s.get('late_ticks')} / "
                   f"{x['final_attitude_error_deg']:.4f} deg" + _missed_at(s.get('missed_at_s')) + " |")
-        print(f"| (b) real time | SCHED_FIFO, recorder, steal time | {'yes' if b['fifo'] else 'no'}, "
+            gaps = s.get('command_gaps') or {}
+            shown = ', '.join(f'{g:.0f} ms at t = {t:g} s' for t, g in gaps.get('first', [])[:4])
+            print(f"| {tag} real time `{ctl}` | command gaps > {gaps.get('threshold_ms', 20):g} ms | "
+                  f"{gaps.get('count', 'n/a')}{': ' + shown if shown else ''} |")
+            print(f"| {tag} real time `{ctl}` | major page faults while stepping, per process | "
+                  f"{_faults(x.get('page_faults'))} |")
+        print(f"| {tag} real time | SCHED_FIFO, recorder, steal time | {'yes' if b['fifo'] else 'no'}, "
               f"{'yes' if b['recording'] else 'no'}, {b['steal_pct']:.1f} % |")
     for name, c in r['c_headless'].items():
         print(f"| (c) headless | `{name}` {c['sim_s']:.0f} s scenario | RTF {c['rtf']:.1f} ({c['wall_s']:.1f} s wall) |")
@@ -327,31 +440,39 @@ def print_table(r: dict) -> None:
 
 
 def floor_ratios(r: dict) -> list[str]:
-    """Table rows that read (a) and (b) against the floor (e): a lockstep step is two hops (IMU out,
-    command back) plus the Python on the path, so 2 ms / (2 x one-way p50) is the RTF this transport
-    allows with no computation at all; a real-time command is one hop after the IMU one."""
+    """Table rows that read (a) and (b) against the floor: a lockstep step is two hops (IMU out, command
+    back) plus the Python on the path, so 2 ms / (2 x one-way p50) is the RTF this transport allows with
+    no computation at all (the per-run ratios above use the floors measured right before and after each
+    run); a real-time command is one hop after the IMU one. Also how much the floor moved."""
+    rows = []
+    floors = [f['p50_us'] for f in r.get('floors', [])]
+    if floors:
+        rows.append(f"| floor (e) | adjacent floors: {len(floors)} measurements over the bench, one-way p50 min / "
+                    f"median / max | {min(floors):.0f} / {float(np.median(floors)):.0f} / {max(floors):.0f} us "
+                    f"(max / min {max(floors) / min(floors):.2f}) |")
     e = r.get('e_pingpong_waitset')
-    if not e or not e.get('p50_us'):
-        return []
-    hop = e['p50_us']
-    period_us = 2000.0
-    rows = [f"| floor (e) | RTF bound of two wait-set hops per 2 ms step, no computation | "
-            f"{period_us / (2 * hop):.2f} |"]
+    if e and e.get('p50_us'):
+        rows.append(f"| floor (e) | RTF bound of two wait-set hops per 2 ms step, no computation (the start's (e)) | "
+                    f"{2000.0 / (2 * e['p50_us']):.2f} |")
+    for key in sorted(k for k in r if k.startswith('b_realtime')):
+        for ctl, x in r[key]['runs'].items():
+            lat = (x.get('realtime') or {}).get('imu_to_command_latency_us')
+            h = x.get('floors_us')
+            if lat and h:
+                hop = 0.5 * (h[0] + h[1])
+                rows.append(f"| floor (e) | ({key.replace('b_realtime', 'b')}) `{ctl}` IMU-to-command latency p50 / p99 "
+                            f"over the adjacent two-hop round trip | {lat['p50'] / (2 * hop):.2f} / {lat['p99'] / (2 * hop):.2f} |")
     a = r.get('a1_lockstep')
-    for ctl, x in ((a or {}).get('runs') or {}).items():
-        step_us = period_us / x['rtf'] if x.get('rtf') else float('nan')
-        rows.append(f"| floor (e) | (a1) `{ctl}` step time / two hops | {step_us:.0f} us / {2 * hop:.0f} us = "
-                    f"{step_us / (2 * hop):.2f} |")
-    b = r.get('b_realtime')
-    for ctl, x in ((b or {}).get('runs') or {}).items():
-        lat = (x.get('realtime') or {}).get('imu_to_command_latency_us')
-        if lat:
-            rows.append(f"| floor (e) | (b) `{ctl}` IMU-to-command latency p50 / p99 over a two-hop round trip | "
-                        f"{lat['p50'] / (2 * hop):.2f} / {lat['p99'] / (2 * hop):.2f} |")
     c = r.get('c_headless') or {}
     for ctl, x in ((a or {}).get('runs') or {}).items():
         if ctl in c and x.get('rtf'):
             rows.append(f"| ratio | (c) headless RTF / (a1) lockstep RTF, `{ctl}` | {c[ctl]['rtf'] / x['rtf']:.1f} |")
+    for g in r.get('stall_check', []):
+        verdict = 'explained by the platform' if g['explained'] else 'NOT explained: FLAGGED'
+        rows.append(f"| stall check | ({g['part'].replace('b_realtime', 'b')}) `{g['controller']}` command gap "
+                    f"{g['gap_ms']:.0f} ms at t = {g['at_s']:g} s, (f) max {g['platform_max_ms'] or 0:.1f} ms | {verdict} |")
+    if 'stall_check' in r and not r['stall_check']:
+        rows.append('| stall check | real-time command gaps > 20 ms in every (b) run | none |')
     return rows
 
 

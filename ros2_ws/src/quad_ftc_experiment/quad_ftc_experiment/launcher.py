@@ -37,7 +37,7 @@ from pathlib import Path
 
 from quad_ftc_common.quaternion import angle_between_deg
 from quad_ftc_common.status import read_status
-from quad_ftc_experiment import domains, fastdds_profile, paths
+from quad_ftc_experiment import domains, fastdds_profile, paths, procstat
 from quad_ftc_experiment.scenario import (CONTROLLERS, NODES, ScenarioError, effective_parameters,
                                           load_scenario, scenario_variants, variant_controllers,
                                           write_params_file)
@@ -284,6 +284,7 @@ def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, reco
                         float(scenario['duration']), stream)
     wall0 = time.monotonic()
     done = None
+    faults0 = faults1 = None               # page faults per child: stepping start, end (procstat)
     plant = next(c for c in children if c.name == 'plant')
     try:
         for c in children:
@@ -296,6 +297,8 @@ def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, reco
         while done is None:
             time.sleep(STATUS_POLL_S)
             status = read_status(status_path)
+            if faults0 is None and status is not None and status['phase'] in ('running', 'done'):
+                faults0 = procstat.snapshot(children)
             if status is not None and status['phase'] == 'running' and status.get('t', 0.0) > 0.0:
                 progress.update(status)        # (t = 0: peers ready, not stepping yet)
             elif status is not None and status['phase'] == 'done':
@@ -310,6 +313,7 @@ def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, reco
                     done = status          # exited right after writing it
                     break
                 raise LaunchError(_death_message(c, code))
+        faults1 = procstat.snapshot(children)
         progress.update(done, force=True)
         progress.finish()
         try:                                   # let the plant exit by itself (it is done)
@@ -337,7 +341,8 @@ def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, reco
             stream.write(f'run_experiment: warning: had to escalate to stop: {forced}\n')
         (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
         (run_dir / 'logs' / 'stop.json').write_text(json.dumps(
-            {'stop_wall_s': round(time.monotonic() - t_stop, 2), 'children': ended}, indent=2))
+            {'stop_wall_s': round(time.monotonic() - t_stop, 2), 'children': ended,
+             'page_faults_during_run': procstat.during(faults0, faults1 or {})}, indent=2))
     rec = next((c for c in children if c.name == 'recorder'), None)
     if rec is not None and rec.proc.returncode not in (0, None):
         raise LaunchError(_death_message(rec, rec.proc.returncode, 'failed while closing the bag'))

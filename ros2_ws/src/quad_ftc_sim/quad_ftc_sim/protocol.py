@@ -29,6 +29,7 @@ from quad_ftc_common.node_main import StartupError
 from quad_ftc_common.params import require
 
 TIME_MODES = ('lockstep', 'realtime')
+COMMAND_GAP_S = 0.020    # real time: an inter-arrival of commands longer than this is reported as a gap
 
 
 @dataclass(frozen=True)
@@ -210,8 +211,20 @@ class RealtimeStats:
             'imu_to_command_latency_us': stats(lat),     # stamp (plant time) -> reception
             'max_latency_at_s': self.latency_stamps[int(lat.argmax())] * 1e-9 if lat.size else None,
             'missed_at_s': self.missed_at,               # the first ones, plant time of the sample
+            'command_gaps': self.gaps(COMMAND_GAP_S),
             'missed_steps': self.missed_steps,           # all of them (quad_ftc_sim.closed_loop replays them)
         }
+
+
+    def gaps(self, threshold_s: float, shown: int = 20) -> dict:
+        """Inter-arrivals of commands longer than ``threshold_s``: how many, the longest [ms] and the
+        first ``shown`` as [plant time of the command before the gap [s], gap [ms]]."""
+        wall = np.asarray(self.cmd_wall)
+        d = np.diff(wall)
+        at = np.flatnonzero(d > threshold_s)
+        return {'threshold_ms': threshold_s * 1e3, 'count': int(at.size),
+                'max_ms': float(d.max() * 1e3) if d.size else None,
+                'first': [[round(float(wall[i] - self.t0), 3), round(float(d[i] * 1e3), 1)] for i in at[:shown]]}
 
 
 class RealtimeLatch:
