@@ -83,3 +83,18 @@ def test_bad_yaml_is_a_clear_error():
         FaultSchedule.from_yaml_text('faults: [ {rotor: 1, ')
     with pytest.raises(FaultScheduleError, match='unknown top-level'):
         FaultSchedule.from_yaml_text('fault: []')
+
+
+def test_sim_time_ticker_fires_once_per_period_like_an_rcl_timer():
+    """The injector's publishing rule: the first tick at or after each multiple of the period fires,
+    a tick that skips periods fires once, a clock that goes back starts again."""
+    from quad_ftc_fault.faults import SimTimeTicker
+    ms = 1_000_000
+    t = SimTimeTicker(20 * ms)
+    fired = [k * 10 * ms for k in range(0, 21) if t.due(k * 10 * ms)]        # 100 Hz clock, 50 Hz task
+    assert fired == [k * 20 * ms for k in range(1, 11)]
+    t = SimTimeTicker(20 * ms)
+    assert [t.due(ns * ms) for ns in (5, 19, 21, 39, 95, 99, 100, 101)] == [
+        False, False, True, False, True, False, True, False]
+    assert t.due(10_000 * ms) and not t.due(10_001 * ms)                       # a long jump: once
+    assert not t.due(0) and t.due(20 * ms)                                     # back to 0: a new run

@@ -78,3 +78,32 @@ def lock_memory() -> bool:
         return libc.mlockall(1 | 2) == 0
     except (OSError, AttributeError):
         return False
+
+
+def lower_dds_event_threads(nice: int = 19) -> int:
+    """Give this process's Fast DDS timed-event threads (``dds.ev.*``) the lowest CPU weight, unless the
+    process runs SCHED_FIFO (real time: there they keep the node's priority). Returns how many.
+
+    Why: with a matched reliable reader every write wakes the writer's event thread two or three times
+    (its heartbeat timer is armed and disarmed, and it contends for the writer's mutex), and at normal
+    weight that thread preempts the node's own thread in the middle of a step. At nice 19 it runs
+    when the node waits for its next message; it only keeps timers of 50 ms and more.
+    """
+    import os
+    try:
+        if os.sched_getscheduler(0) == os.SCHED_FIFO:
+            return 0
+        tasks = os.listdir('/proc/self/task')
+    except (OSError, AttributeError):
+        return 0
+    done = 0
+    for tid in tasks:
+        try:
+            with open(f'/proc/self/task/{tid}/comm') as f:
+                if not f.read().startswith('dds.ev'):
+                    continue
+            os.setpriority(os.PRIO_PROCESS, int(tid), nice)
+            done += 1
+        except (OSError, ValueError):
+            pass
+    return done

@@ -24,7 +24,7 @@ from rclpy.node import Node
 
 from quad_ftc_common import conversions as conv
 from quad_ftc_common import qos
-from quad_ftc_common.node_main import freeze_startup_objects, run_node
+from quad_ftc_common.node_main import freeze_startup_objects, lower_dds_event_threads, run_node
 from quad_ftc_common.params import declare_and_load
 from quad_ftc_common.quaternion import error_angle_deg
 from quad_ftc_common.waitset import waiter_for
@@ -268,6 +268,7 @@ def spin_fast(node: ControllerNode, executor, service_period: float = SERVICE_PE
         return
     context = node.context
     freeze_startup_objects()
+    lower_dds_event_threads()
     next_service = time.monotonic()
     try:
         while context.ok():

@@ -63,6 +63,24 @@ class InjectorSettings:
         require(self.publish_rate > 0, 'injector', 'publish_rate', self.publish_rate, 'a number > 0 [Hz]')
 
 
+class SimTimeTicker:
+    """When a periodic task on sim time is due, from the clock's ticks: at the first tick at or after
+    each multiple of ``period_ns`` (a tick that skips several periods fires once), as an rcl timer on
+    ROS time does; a clock that goes back by more than a period starts the count again."""
+
+    def __init__(self, period_ns: int):
+        self.period_ns = int(period_ns)
+        self.next_ns = self.period_ns
+
+    def due(self, now_ns: int) -> bool:
+        if now_ns < self.next_ns - 2 * self.period_ns:          # the clock went back (a new run)
+            self.next_ns = (now_ns // self.period_ns + 1) * self.period_ns
+        if now_ns < self.next_ns:
+            return False
+        self.next_ns += self.period_ns * ((now_ns - self.next_ns) // self.period_ns + 1)
+        return True
+
+
 class FaultScheduleError(ValueError):
     """A fault schedule entry is invalid; the message names the entry and what is accepted."""
 

@@ -9,13 +9,19 @@ applies the faults itself from the schedule, so the flight does not depend on th
 Parameters: :class:`~quad_ftc_fault.faults.InjectorSettings` (``schedule_yaml`` inline text wins when
 non-empty; ``schedule_file`` empty = the installed ``share/quad_ftc_fault/config/eq63_schedule.yaml``,
 the paper's eq. (63)). An invalid parameter, params file or schedule is a one-line error and exit code
-2. The node subscribes to nothing, so it has no runtime input to reject; its ``diagnostics`` run on the
-wall clock (they go on when sim time stops).
+2. Under ``use_sim_time`` the publishing follows the clock's ticks through a reliable ``/clock``
+subscription of its own (:class:`~quad_ftc_fault.faults.SimTimeTicker`: one message at the first tick
+of every period, none skipped however loaded the machine is; rclpy's own clock subscription is best
+effort with depth 1), taken on a wait set (``spin_fast``) instead of a full executor cycle per tick;
+without sim time a wall-clock timer. Nothing else is subscribed, so there is no runtime input to
+reject; its ``diagnostics`` run on the wall clock (they go on when sim time stops).
 """
 from __future__ import annotations
 
 import os
+import struct
 import sys
+import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -24,9 +30,12 @@ from rclpy.node import Node
 
 from quad_ftc_common import conversions as conv
 from quad_ftc_common import qos
-from quad_ftc_common.node_main import StartupError, run_node
+from quad_ftc_common.node_main import StartupError, freeze_startup_objects, lower_dds_event_threads, run_node
 from quad_ftc_common.params import declare_and_load
-from quad_ftc_fault.faults import FaultSchedule, FaultScheduleError, InjectorSettings
+from quad_ftc_common.waitset import waiter_for
+from quad_ftc_fault.faults import FaultSchedule, FaultScheduleError, InjectorSettings, SimTimeTicker
+
+SERVICE_PERIOD_S = 0.1    # how often spin_fast lets the executor run the diagnostics timer and services
 
 DEFAULT_SCHEDULE = 'eq63_schedule.yaml'
 
@@ -67,7 +76,13 @@ class InjectorNode(Node):
         self._pub_schedule.publish(String(data=self.schedule.to_json()))
         self._lambda_msg = conv.make_joint_state()
         self.ticks = 0
-        self._timer = self.create_timer(1.0 / self.settings.publish_rate, self._on_timer)
+        period_ns = int(round(1e9 / self.settings.publish_rate))
+        if self.get_parameter('use_sim_time').value:
+            self.ticker = SimTimeTicker(period_ns)
+            self._clock_sub = qos.subscription(self, '/clock', self._on_clock, raw=True)
+        else:
+            self.ticker = self._clock_sub = None
+            self._timer = self.create_timer(period_ns * 1e-9, self._on_timer)
         self._diag_timer = self.create_timer(1.0, self.publish_diagnostics,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'fault schedule from {self.source}: {len(self.schedule.entries)} entries, '
@@ -83,10 +98,20 @@ class InjectorNode(Node):
         except FaultScheduleError as exc:
             raise StartupError(f'injector: {exc}') from None
 
+    def _on_clock(self, data: bytes) -> None:
+        """A /clock tick (CDR: header, int32 sec, uint32 nanosec): publish if a period is due."""
+        if len(data) >= 12:
+            sec, nsec = struct.unpack_from('<iI' if data[1] == 1 else '>iI', data, 4)
+            ns = sec * 1_000_000_000 + nsec
+            if self.ticker.due(ns):
+                self._publish(ns)
+
     def _on_timer(self) -> None:
-        now = self.get_clock().now()
-        t = now.nanoseconds * 1e-9
-        stamp = now.to_msg()
+        self._publish(self.get_clock().now().nanoseconds)
+
+    def _publish(self, ns: int) -> None:
+        t = ns * 1e-9
+        stamp = conv.stamp_from_ns(ns)
         self._pub_lambda.publish(conv.fill_position(self._lambda_msg, stamp, self.schedule.lambda_truth(t)))
         self._pub_state.publish(fault_state_msg(stamp, self.schedule.describe(t)))
         self.ticks += 1
@@ -105,12 +130,31 @@ class InjectorNode(Node):
         self._pub_diag.publish(msg)
 
 
-def _spin(node, executor) -> None:
-    executor.spin()
+def spin_fast(node: InjectorNode, executor) -> None:
+    """Take /clock ticks on a wait set; the executor runs the rest every SERVICE_PERIOD_S (wall).
+    Without sim time (or the binding), ``executor.spin()``."""
+    waiter = waiter_for(node, node._clock_sub) if node._clock_sub is not None else None
+    if waiter is None:
+        executor.spin()
+        return
+    context = node.context
+    freeze_startup_objects()
+    lower_dds_event_threads()
+    next_service = time.monotonic()
+    try:
+        while context.ok():
+            waiter.wait_and_take(int(SERVICE_PERIOD_S * 1e9))
+            now = time.monotonic()
+            if now >= next_service:
+                executor.spin_once(timeout_sec=0)
+                next_service = now + SERVICE_PERIOD_S
+    except Exception:  # noqa: BLE001 - the wait set fails once the context is shut down (SIGINT)
+        if context.ok():
+            raise
 
 
 def main(args=None) -> int:
-    return run_node('injector_node', 'injector', InjectorNode, _spin, args)
+    return run_node('injector_node', 'injector', InjectorNode, spin_fast, args)
 
 
 if __name__ == '__main__':

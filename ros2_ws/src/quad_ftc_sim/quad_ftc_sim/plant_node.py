@@ -17,7 +17,8 @@ from rosgraph_msgs.msg import Clock
 
 from quad_ftc_common import conversions as conv
 from quad_ftc_common import qos
-from quad_ftc_common.node_main import StartupError, freeze_startup_objects, lock_memory, run_node
+from quad_ftc_common.node_main import (StartupError, freeze_startup_objects, lock_memory, lower_dds_event_threads,
+                                      run_node)
 from quad_ftc_common.params import declare_and_load
 from quad_ftc_common.status import StatusFile
 from quad_ftc_common.topics import WORLD_FRAME
@@ -287,6 +288,7 @@ def run(node: PlantNode, executor) -> int:
             node.get_logger().info('mlockall not permitted: pages may be faulted in during the run')
         fast = list(executor.get_nodes()) == [node]
         if s.time_mode == 'lockstep':
+            lower_dds_event_threads()
             node.run_lockstep(executor, fast=fast)
         else:
             node.run_realtime(executor, fast=fast)
