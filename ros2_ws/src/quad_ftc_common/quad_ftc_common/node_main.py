@@ -70,12 +70,24 @@ def freeze_startup_objects() -> None:
 
 
 def lock_memory() -> bool:
-    """mlockall(MCL_CURRENT | MCL_FUTURE), as a real-time task does: no page fault (swap, reclaim)
-    inside the loop. True if it worked (root or CAP_IPC_LOCK with a large enough RLIMIT_MEMLOCK)."""
+    """mlockall(MCL_CURRENT | MCL_FUTURE), as a real-time task does: every page mapped now or later stays
+    in RAM, so no page fault inside the loop has to wait for the disk. Needed on a machine that pages
+    out idle file-backed memory (a DAMON ``pageout`` scheme, memory pressure): a shared-library page a
+    node has not touched for a while is dropped, and the next call into it blocks on the read.
+    True if it worked (root, or CAP_IPC_LOCK with a large enough RLIMIT_MEMLOCK)."""
     try:
         import ctypes
         libc = ctypes.CDLL(None, use_errno=True)
         return libc.mlockall(1 | 2) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def running_fifo() -> bool:
+    """Whether this process runs SCHED_FIFO (the launcher starts real-time nodes so)."""
+    import os
+    try:
+        return os.sched_getscheduler(0) == os.SCHED_FIFO
     except (OSError, AttributeError):
         return False
 
@@ -90,9 +102,9 @@ def lower_dds_event_threads(nice: int = 19) -> int:
     when the node waits for its next message; it only keeps timers of 50 ms and more.
     """
     import os
+    if running_fifo():
+        return 0
     try:
-        if os.sched_getscheduler(0) == os.SCHED_FIFO:
-            return 0
         tasks = os.listdir('/proc/self/task')
     except (OSError, AttributeError):
         return 0

@@ -31,3 +31,27 @@ def subscription(node, name: str, callback, raw: bool = False):
     from quad_ftc_common.topics import message_class
     s = spec(name)
     return node.create_subscription(message_class(s.msgtype), name, callback, profile(s.qos), raw=raw)
+
+
+class ListenerCheck:
+    """Whether any of ``publishers`` has a matched subscriber, asked again at most every ``period_s``
+    of wall time (a call costs one clock read otherwise).
+
+    For messages that nobody may be listening to (telemetry, the plant's rotor state and ground truth
+    without a recorder): a DDS write costs tens of us even with no reader, and a lockstep node makes
+    several per step. A subscriber that matches mid-run gets them at most ``period_s`` later than it
+    would otherwise; the recorder has matched before the plant's first step (its readiness contract).
+    """
+
+    def __init__(self, publishers, period_s: float = 0.1):
+        import time
+        self.publishers, self.period_s, self._clock = list(publishers), period_s, time.monotonic
+        self._next = 0.0
+        self._on = True
+
+    def __call__(self) -> bool:
+        now = self._clock()
+        if now >= self._next:
+            self._next = now + self.period_s
+            self._on = any(p.get_subscription_count() > 0 for p in self.publishers)
+        return self._on

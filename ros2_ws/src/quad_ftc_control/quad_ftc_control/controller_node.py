@@ -24,7 +24,8 @@ from rclpy.node import Node
 
 from quad_ftc_common import conversions as conv
 from quad_ftc_common import qos
-from quad_ftc_common.node_main import freeze_startup_objects, lower_dds_event_threads, run_node
+from quad_ftc_common.node_main import (freeze_startup_objects, lock_memory, lower_dds_event_threads, run_node,
+                                      running_fifo)
 from quad_ftc_common.params import declare_and_load
 from quad_ftc_common.quaternion import error_angle_deg
 from quad_ftc_common.waitset import waiter_for
@@ -61,6 +62,8 @@ class ControllerNode(Node):
         self._pub_r = pub('observer/scaling')
         self._pub_ft = pub('observer/fault_torque')
         self._pub_diag = pub('diagnostics')
+        self._telemetry_heard = qos.ListenerCheck([self._pub_eq, self._pub_wt, self._pub_s, self._pub_tau,
+                                                   self._pub_lam, self._pub_ew, self._pub_r, self._pub_ft])
         self._sub_imu = qos.subscription(self, 'imu', self._on_imu_cdr, raw=True)
 
         # every message of a step is packed as CDR bytes (the messages if a layout check fails)
@@ -147,7 +150,7 @@ class ControllerNode(Node):
         self._m_cmd = self._cmd.pack(ns, out.thrust.tolist())
         self._pub_cmd.publish(self._m_cmd)          # the answer first: the plant waits for it
         self.counters['answered'] += 1
-        if (self.counters['answered'] - 1) % self.telemetry_every:
+        if (self.counters['answered'] - 1) % self.telemetry_every or not self._telemetry_heard():
             return
         self._pub_eq.publish(self._eq.pack(ns, out.e_q_wxyz.tolist()))
         self._pub_wt.publish(self._wt.pack(ns, out.omega_tilde.tolist()))
@@ -283,6 +286,8 @@ def spin_fast(node: ControllerNode, executor, service_period: float = SERVICE_PE
 
 
 def main(args=None) -> int:
+    if running_fifo() and not lock_memory():   # a real-time run (the launcher's SCHED_FIFO): see lock_memory
+        print('controller_node: mlockall not permitted: pages may be faulted in during the run', file=sys.stderr)
     return run_node('controller_node', 'controller', ControllerNode, spin_fast, args)
 
 

@@ -229,6 +229,7 @@ class _Transport:
         self.publish_now = node._pub_imu.publish
         self.progress = node._progress
         self.clock_every, self.state_every = node.settings.clock_every, node.settings.state_every
+        self.state_heard = qos.ListenerCheck([node._pub_state, node._pub_truth])
 
     def prepare_imu(self, t_ns: int) -> None:
         """Measure sample ``t_ns`` into the node's message (CDR bytes on the fast path)."""
@@ -249,7 +250,7 @@ class _Transport:
         if k % self.clock_every == 0:
             conv.stamp_from_ns(t_ns, node._clock_msg.clock)
             node._pub_clock.publish(node._clock_msg)
-        if k % self.state_every == 0:      # rotors/state and the ground truth at t_k
+        if k % self.state_every == 0 and self.state_heard():   # rotors/state and the ground truth at t_k
             node._pub_state.publish(node._state_cdr.pack(t_ns, plant.rotor_speed.tolist(),
                                                          plant.rotor_thrust.tolist()))
             y = plant.true_state
