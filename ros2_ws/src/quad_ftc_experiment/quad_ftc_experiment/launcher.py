@@ -27,6 +27,7 @@ import datetime as _dt
 import json
 import math
 import os
+import resource
 import signal
 import subprocess
 import sys
@@ -91,6 +92,10 @@ class Child:
                     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
                 except (OSError, AttributeError):
                     pass   # not permitted: normal scheduling; the launcher reports it
+                try:   # real-time nodes lock their memory (node_main.lock_memory)
+                    resource.setrlimit(resource.RLIMIT_MEMLOCK, (resource.RLIM_INFINITY, resource.RLIM_INFINITY))
+                except (OSError, ValueError):
+                    pass   # not permitted: mlockall may fail, and the node says so
         self.proc = subprocess.Popen(self.cmd, env=env, cwd=cwd, stdin=subprocess.DEVNULL,
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                      bufsize=1, start_new_session=True, errors='replace',
@@ -259,7 +264,8 @@ def build_children(run_dir: Path, params: dict, realtime: bool, recording: bool,
 
 
 def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, record: bool,
-            domain_id: int, stream=sys.stdout, rt_priority: int = 0) -> RunResult:
+            domain_id: int, stream=sys.stdout, rt_priority: int = 0, stop=None) -> RunResult:
+    """One run; ``stop`` (a threading.Event, --jobs): when set, the run is stopped with a LaunchError."""
     recording = bool(record)
     status_path = run_dir / 'status' / 'plant.json'
     params = effective_parameters(scenario, controller, realtime, recording,
@@ -304,6 +310,8 @@ def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, reco
             elif status is not None and status['phase'] == 'done':
                 done = status
                 break
+            if stop is not None and stop.is_set():
+                raise LaunchError(f'{controller}: stopped (another run of the experiment failed or was interrupted)')
             for c in children:
                 code = c.proc.poll()
                 if code is None:
@@ -419,6 +427,9 @@ def parse_args(argv):
     ap.add_argument('--duration', type=float, help='sim time [s] (overrides the scenario)')
     ap.add_argument('--no-record', action='store_true', help='do not start the recorder')
     ap.add_argument('--no-report', action='store_true', help='do not write the report at the end')
+    ap.add_argument('--jobs', type=int, default=1, metavar='N',
+                    help='run up to N of the runs at the same time, each on a ROS domain of its own (lockstep '
+                         'flights are the same; every bag is checked for sequence gaps); default 1')
     return ap.parse_args(argv)
 
 
@@ -440,6 +451,53 @@ def write_report(out: Path) -> int:
         print(f'run_experiment: error: the analysis exited {code}', file=sys.stderr, flush=True)
         return 1
     return 0
+
+
+def run_plan_concurrently(plan: list, args, record: bool, first_domain: int, rt_priority: int) -> list:
+    """``--jobs N``: the plan's runs, up to N at once (quad_ftc_experiment.parallel), each on its own
+    domain (the first on the launcher's); summaries in plan order. A bag with sequence gaps fails."""
+    import threading
+
+    from quad_ftc_experiment import parallel
+    lock = threading.Lock()
+    stream = parallel.LineStream(sys.stdout, lock)
+    free = [first_domain]
+    summaries = []
+
+    def run(job, stop):
+        variant, sc, ctl, run_dir = job
+        with lock:
+            domain = free.pop() if free else domains.allocate(*domains.LAUNCHER_RANGE)
+        stream.write(f'run_experiment: {variant + ": " if variant else ""}{ctl} on ROS_DOMAIN_ID={domain}\n')
+        try:
+            return run_one(sc, ctl, run_dir, args.realtime, record, domain, stream=stream,
+                           rt_priority=rt_priority, stop=stop)
+        finally:
+            with lock:
+                free.append(domain)
+
+    def done(i, result):
+        import io
+        gaps = bag_sequence_gaps(result)
+        text = io.StringIO()
+        summaries.append(summarize(result, plan[i][1], stream=text))
+        stream.write(text.getvalue())
+        if gaps:
+            raise LaunchError(f'{result.out}: the bag lost messages (sequence gaps {gaps})')
+
+    parallel.run_concurrently(plan, args.jobs, run, done)
+    return summaries
+
+
+def bag_sequence_gaps(result: RunResult) -> dict:
+    """Topics whose recorder log reports sequence gaps (``{topic: n}``; empty = a complete bag)."""
+    out = {}
+    for line in result.recorder_lines:
+        if line.startswith('recorder: /') and ', sequence gaps ' in line:
+            n = line.split(', sequence gaps ', 1)[1].split(',')[0].strip()
+            if n.isdigit() and int(n):
+                out[line.split()[1]] = int(n)
+    return out
 
 
 def main(argv=None) -> int:
@@ -476,14 +534,19 @@ def main(argv=None) -> int:
     summaries = []
     code = 0
     try:
+        plan = []
         for variant, sc in scenario_variants(scenario):
             if args.seed is not None:
                 sc['seed'] = args.seed
             for ctl in variant_controllers(sc, controllers, from_command_line=bool(args.controller)):
+                plan.append((variant, sc, ctl, out / variant / ctl if variant else out / ctl))
+        if args.jobs > 1 and len(plan) > 1:
+            summaries = run_plan_concurrently(plan, args, record, domain, rt_priority)
+        else:
+            for variant, sc, ctl, run_dir in plan:
                 if variant is not None:
                     print(f'run_experiment: variant {variant}: {ctl}', flush=True)
-                result = run_one(sc, ctl, out / variant / ctl if variant else out / ctl, args.realtime,
-                                 record, domain, rt_priority=rt_priority)
+                result = run_one(sc, ctl, run_dir, args.realtime, record, domain, rt_priority=rt_priority)
                 summaries.append(summarize(result, sc))
                 sys.stdout.flush()
     except (LaunchError, ScenarioError) as exc:
