@@ -415,3 +415,36 @@ def test_replay_republishes_every_message_with_recorded_timing(ctx, tmp_path, ch
     assert span >= 0.4975 - 1e-3, span
     # and the order of reception is the recorded order
     assert all(a[1] < b[1] for a, b in zip(got['imu'], got['imu'][1:]))
+
+
+def test_the_direct_mcap_reader_loads_what_anyreader_loads(tmp_path):
+    """load_run's direct chunk reader = rosbags' AnyReader (the reference), array for array, on a bag
+    of every decoded topic with varying layouts, diagnostics and the latched schedule."""
+    from quad_ftc_experiment.bag_io import load_run, write_bag
+    from sensor_msgs.msg import JointState
+
+    import json
+
+    from std_msgs.msg import String
+    from table_stream import SCHEDULE
+    msgs = [('fault/schedule', 0, String(data=json.dumps(SCHEDULE)))]
+    for i, t in enumerate(np.arange(0, 0.4, 0.002)):
+        step = make_messages(i, float(t))
+        for name, m in step.items():
+            msgs.append((name, int(t * 1e9), m))
+        if i % 50 == 7:                      # a differently laid out command: the slow decode path
+            odd = JointState()
+            odd.header.stamp = step['rotors/thrust_cmd'].header.stamp
+            odd.name = ['rotor_2', 'rotor_1', 'rotor_3', 'rotor_4']
+            odd.effort = [1.0, 2.0, 3.0, 4.0]
+            msgs.append(('rotors/thrust_cmd', int(t * 1e9) + 1, odd))
+    write_bag(tmp_path / 'bag', msgs, namespace='ns')
+    a, b = load_run(tmp_path / 'bag', reader='anyreader'), load_run(tmp_path / 'bag')
+    assert (a.counts, a.types, a.fault_schedule, a.diagnostics) == (b.counts, b.types, b.fault_schedule, b.diagnostics)
+    assert set(a.series) == set(b.series) and len(a.series) >= 10
+    for k, sa in a.series.items():
+        sb = b.series[k]
+        assert np.array_equal(sa.t, sb.t) and np.array_equal(sa.log_t, sb.log_t), k
+        assert sa.fields.keys() == sb.fields.keys()
+        for f in sa.fields:
+            assert np.array_equal(sa.fields[f], sb.fields[f], equal_nan=True), (k, f)

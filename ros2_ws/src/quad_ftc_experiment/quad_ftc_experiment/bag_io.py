@@ -1,6 +1,7 @@
 """One loader for recorded runs: ``load_run(bag_path) -> Run`` with numpy arrays by topic.
 
-Reads rosbag2 directories (``metadata.yaml`` + ``.mcap``) with rosbags' ``AnyReader``. A bag whose
+Reads rosbag2 directories (``metadata.yaml`` + ``.mcap``): the MCAP chunks directly, or with rosbags'
+``AnyReader`` (the reference, and the fallback for what the direct reader does not handle). A bag whose
 recorder was killed (no ``metadata.yaml``, MCAP without summary/footer) is read with mcap's linear
 reader instead, up to the last complete record; :func:`repair_bag` rewrites such a bag into a
 complete one that every tool opens.
@@ -155,9 +156,9 @@ def _decode_fast(msgtype: str, raws: list) -> dict | None:
         return None
     fields, structure = lay
     length = len(raws[0])
-    if any(len(r) != length for r in raws):
+    if len(set(map(len, raws))) != 1:
         return None
-    arr = np.frombuffer(b''.join(bytes(r) for r in raws), dtype=np.uint8).reshape(len(raws), length)
+    arr = np.frombuffer(b''.join(raws), dtype=np.uint8).reshape(len(raws), length)
     if np.any(arr[:, 1] != 1):
         return None
     for a, b in structure:
@@ -423,6 +424,20 @@ class _Accumulator:
                 for d in _diag_to_dicts(m):
                     self.diag_last[(name, d['hardware_id'], d['name'])] = dict(d, topic=name)
 
+    def add_many(self, topic: str, msgtype: str, log_ns: list, raws: list) -> None:
+        """Messages of one topic, in order (what :meth:`add` does for each)."""
+        name = self._names.get(topic)
+        if name is None:
+            name = self._names[topic] = relative(topic, self.namespace)
+        if name not in DECODED_TOPICS:
+            for t, raw in zip(log_ns, raws):
+                self.add(topic, msgtype, t, raw)
+            return
+        self.counts[name] = self.counts.get(name, 0) + len(raws)
+        self.types[name] = msgtype
+        self.raws.setdefault(name, []).extend(raws)
+        self.log_ns.setdefault(name, []).extend(log_ns)
+
     def series(self) -> dict[str, Series]:
         out = {}
         for name in DECODED_TOPICS:
@@ -449,6 +464,81 @@ def _read_metadata(bag_dir: Path) -> dict:
     from ruamel.yaml import YAML
     doc = YAML(typ='safe').load(meta.read_text())
     return (doc or {}).get('rosbag2_bagfile_information', {}) or {}
+
+
+_MCAP_MAGIC = b'\x89MCAP0\r\n'
+
+
+class _NotPlainMcap(Exception):
+    """The file uses something _load_mcap_chunks does not read (the caller uses rosbags instead)."""
+
+
+def _load_mcap_chunks(mcap_path: Path, acc: _Accumulator) -> None:
+    """Every message of a complete MCAP file into ``acc``, reading its chunk records directly (zstd or
+    uncompressed): the messages of one topic in file order, which is the recorder's write order (the
+    order AnyReader gives them, which merges topics by log time; the loader sorts by stamp anyway).
+    About 5x faster than AnyReader's message iterator on the rig's bags (1.2 M messages for a 170 s
+    run). Raises _NotPlainMcap for anything else (another compression, an unexpected record)."""
+    import struct
+    u16, u32, u64 = struct.Struct('<H'), struct.Struct('<I'), struct.Struct('<Q')
+    head = struct.Struct('<BQ')
+    msg_head = struct.Struct('<HIQQ')          # channel id, sequence, log time, publish time
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[str, str]] = {}
+    per_channel: dict[int, tuple[list, list]] = {}
+
+    def string(buf, p):
+        n = u32.unpack_from(buf, p)[0]
+        return bytes(buf[p + 4:p + 4 + n]).decode(), p + 4 + n
+
+    def records(buf, top: bool):
+        mv = memoryview(buf)
+        p, end = (8, len(buf) - 8) if top else (0, len(buf))
+        while p < end:
+            op, ln = head.unpack_from(buf, p)
+            c = p + 9
+            if op == 0x05:                                      # Message
+                ch, _seq, log_ns, _pub = msg_head.unpack_from(buf, c)
+                lists = per_channel.get(ch)
+                if lists is None:
+                    lists = per_channel[ch] = ([], [])
+                lists[0].append(log_ns)
+                lists[1].append(mv[c + 22:c + ln])
+            elif op == 0x06:                                    # Chunk
+                q = c + 24 + 4                                  # start, end, uncompressed size, crc
+                size = u64.unpack_from(buf, c + 16)[0]
+                compression, q = string(buf, q)
+                n = u64.unpack_from(buf, q)[0]
+                data = buf[q + 8:q + 8 + n]
+                if compression == 'zstd':
+                    import zstandard
+                    data = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+                elif compression != '':
+                    raise _NotPlainMcap(f'chunk compression {compression!r}')
+                records(data, False)
+            elif op == 0x03:                                    # Schema
+                sid = u16.unpack_from(buf, c)[0]
+                schemas[sid], _ = string(buf, c + 2)
+            elif op == 0x04:                                    # Channel
+                cid, sid = u16.unpack_from(buf, c)[0], u16.unpack_from(buf, c + 2)[0]
+                topic, _ = string(buf, c + 4)
+                channels[cid] = (topic, schemas.get(sid, ''))
+            elif op == 0x0F:                                    # DataEnd: the summary follows
+                return False
+            elif op == 0x00 or op > 0x10:
+                raise _NotPlainMcap(f'record opcode {op:#x}')
+            p = c + ln
+        return True
+
+    data = mcap_path.read_bytes()
+    if data[:8] != _MCAP_MAGIC:
+        raise _NotPlainMcap('no MCAP magic')
+    records(data, True)
+    for ch, (logs, raws) in per_channel.items():
+        if ch not in channels:
+            raise _NotPlainMcap(f'message on unknown channel {ch}')
+        topic, msgtype = channels[ch]
+        acc.add_many(topic, msgtype, logs, raws)
 
 
 def _load_anyreader(bag_dir: Path, acc: _Accumulator) -> None:
@@ -507,8 +597,11 @@ def _load_mcap(mcap_path: Path, acc: _Accumulator) -> None:
         acc.add(topic, msgtype, log_ns, raw)
 
 
-def load_run(bag_path, namespace: str | None = None, fast: bool = True) -> Run:
+def load_run(bag_path, namespace: str | None = None, fast: bool = True, reader: str = 'chunks') -> Run:
     """Load a recorded run into numpy arrays by topic (see :class:`Run`).
+
+    ``reader``: ``'chunks'`` reads a complete bag's MCAP chunks directly (falls back to rosbags for
+    what it does not read), ``'anyreader'`` through rosbags' AnyReader (the reference).
 
     ``bag_path``: a rosbag2 directory, or an ``.mcap`` file. ``namespace``: the run's namespace
     (default: from metadata custom_data ``quad_ftc.namespace``, else inferred from the ``imu`` topic).
@@ -523,7 +616,13 @@ def load_run(bag_path, namespace: str | None = None, fast: bool = True) -> Run:
     if namespace is None:
         namespace = _infer_namespace(meta, mcap_path)
     acc = _Accumulator(namespace or '', fast=fast)
-    if complete:
+    if complete and reader == 'chunks':
+        try:
+            _load_mcap_chunks(mcap_path, acc)
+        except _NotPlainMcap:
+            acc = _Accumulator(namespace or '', fast=fast)
+            _load_anyreader(bag_dir, acc)
+    elif complete:
         _load_anyreader(bag_dir, acc)
     elif mcap_path is not None:
         _load_mcap(mcap_path, acc)
