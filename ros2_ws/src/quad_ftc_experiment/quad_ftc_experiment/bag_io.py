@@ -424,15 +424,24 @@ class _Accumulator:
                 for d in _diag_to_dicts(m):
                     self.diag_last[(name, d['hardware_id'], d['name'])] = dict(d, topic=name)
 
-    def add_many(self, topic: str, msgtype: str, log_ns: list, raws: list) -> None:
-        """Messages of one topic, in order (what :meth:`add` does for each)."""
+    def _name(self, topic: str) -> str:
         name = self._names.get(topic)
         if name is None:
             name = self._names[topic] = relative(topic, self.namespace)
-        if name not in DECODED_TOPICS:
-            for t, raw in zip(log_ns, raws):
-                self.add(topic, msgtype, t, raw)
-            return
+        return name
+
+    def decoded(self, topic: str) -> bool:
+        return self._name(topic) in DECODED_TOPICS
+
+    def note(self, topic: str, msgtype: str) -> None:
+        """A topic seen (its place in ``counts`` and ``types``), before its messages are added."""
+        name = self._name(topic)
+        self.counts.setdefault(name, 0)
+        self.types[name] = msgtype
+
+    def add_many(self, topic: str, msgtype: str, log_ns: list, raws: list) -> None:
+        """Messages of one decoded topic, in order (what :meth:`add` does for each)."""
+        name = self._name(topic)
         self.counts[name] = self.counts.get(name, 0) + len(raws)
         self.types[name] = msgtype
         self.raws.setdefault(name, []).extend(raws)
@@ -534,11 +543,22 @@ def _load_mcap_chunks(mcap_path: Path, acc: _Accumulator) -> None:
     if data[:8] != _MCAP_MAGIC:
         raise _NotPlainMcap('no MCAP magic')
     records(data, True)
-    for ch, (logs, raws) in per_channel.items():
-        if ch not in channels:
-            raise _NotPlainMcap(f'message on unknown channel {ch}')
+    if set(per_channel) - set(channels):
+        raise _NotPlainMcap('a message on an unknown channel')
+    # the order AnyReader gives: topics by their first message's log time, and the few messages that
+    # are not decoded as arrays (schedule, diagnostics: the last one per key is kept) merged by log time
+    firsts = sorted(per_channel, key=lambda ch: per_channel[ch][0][0])
+    rest = []
+    for ch in firsts:
         topic, msgtype = channels[ch]
-        acc.add_many(topic, msgtype, logs, raws)
+        logs, raws = per_channel[ch]
+        if acc.decoded(topic):
+            acc.add_many(topic, msgtype, logs, raws)
+        else:
+            acc.note(topic, msgtype)
+            rest.extend((t, i, topic, msgtype, raw) for i, (t, raw) in enumerate(zip(logs, raws)))
+    for t, _i, topic, msgtype, raw in sorted(rest, key=lambda m: (m[0], m[1])):
+        acc.add(topic, msgtype, t, raw)
 
 
 def _load_anyreader(bag_dir: Path, acc: _Accumulator) -> None:

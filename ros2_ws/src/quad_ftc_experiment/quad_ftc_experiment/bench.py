@@ -134,7 +134,7 @@ def bench_pingpong(n: int, mode: str = 'executor', rt_priority: int = 0) -> dict
         _kill_group(pong)
         domains.release(domain)
     return {'mode': mode, 'samples': len(lat), 'p50_us': pct(lat, 50), 'p99_us': pct(lat, 99),
-            'max_us': max(lat)}
+            'max_us': max(lat), 'mean_us': float(np.mean(lat))}
 
 
 def bench_cyclictest(seconds: float, tmp: Path) -> dict:
@@ -241,6 +241,7 @@ def bench_bracketed(results: dict, key: str, scenario: Path, tmp: Path, duration
         after = measure_floor(results, f'{key} after {ctl}', rt_priority)
         x = part['runs'][ctl]
         x['floors_us'] = [before['p50_us'], after['p50_us']]
+        x['floor_means_us'] = [before['mean_us'], after['mean_us']]
         out['runs'][ctl] = x
         out['launcher_wall_s'] += part['launcher_wall_s']
         out['fifo'] = part['fifo']
@@ -362,8 +363,11 @@ def _ratio(x: dict, period_us: float = 2000.0) -> str:
     if not h or not x.get('rtf'):
         return 'n/a'
     r = [x['rtf'] * 2 * v / period_us for v in h]
+    m = x.get('floor_means_us')
+    mean = (f"; over the floors' mean hop ({m[0]:.0f} / {m[1]:.0f} us), as the RTF is a mean: "
+            f"{x['rtf'] * (m[0] + m[1]) / period_us:.2f}") if m else ''
     return (f"{x['rtf'] * (h[0] + h[1]) / period_us:.2f} ({min(r):.2f}-{max(r):.2f}; bound "
-            f"{period_us / (h[0] + h[1]):.2f}, one-way p50 {h[0]:.0f} us before / {h[1]:.0f} us after)")
+            f"{period_us / (h[0] + h[1]):.2f}, one-way p50 {h[0]:.0f} us before / {h[1]:.0f} us after{mean})")
 
 
 def _faults(pf: dict | None) -> str:
@@ -445,11 +449,12 @@ def floor_ratios(r: dict) -> list[str]:
     no computation at all (the per-run ratios above use the floors measured right before and after each
     run); a real-time command is one hop after the IMU one. Also how much the floor moved."""
     rows = []
-    floors = [f['p50_us'] for f in r.get('floors', [])]
-    if floors:
-        rows.append(f"| floor (e) | adjacent floors: {len(floors)} measurements over the bench, one-way p50 min / "
-                    f"median / max | {min(floors):.0f} / {float(np.median(floors)):.0f} / {max(floors):.0f} us "
-                    f"(max / min {max(floors) / min(floors):.2f}) |")
+    for fifo in (False, True):
+        floors = [f['p50_us'] for f in r.get('floors', []) if bool(f.get('rt_priority')) == fifo]
+        if floors:
+            rows.append(f"| floor (e) | adjacent floors{' (SCHED_FIFO)' if fifo else ''}: {len(floors)} over the bench, "
+                        f"one-way p50 min / median / max | {min(floors):.0f} / {float(np.median(floors)):.0f} / "
+                        f"{max(floors):.0f} us (max / min {max(floors) / min(floors):.2f}) |")
     e = r.get('e_pingpong_waitset')
     if e and e.get('p50_us'):
         rows.append(f"| floor (e) | RTF bound of two wait-set hops per 2 ms step, no computation (the start's (e)) | "
