@@ -70,11 +70,52 @@ def freeze_startup_objects() -> None:
 
 
 def lock_memory() -> bool:
-    """mlockall(MCL_CURRENT | MCL_FUTURE), as a real-time task does: no page fault (swap, reclaim)
-    inside the loop. True if it worked (root or CAP_IPC_LOCK with a large enough RLIMIT_MEMLOCK)."""
+    """mlockall(MCL_CURRENT | MCL_FUTURE), as a real-time task does: every page mapped now or later stays
+    in RAM, so no page fault inside the loop has to wait for the disk. Needed on a machine that pages
+    out idle file-backed memory (a DAMON ``pageout`` scheme, memory pressure): a shared-library page a
+    node has not touched for a while is dropped, and the next call into it blocks on the read.
+    True if it worked (root, or CAP_IPC_LOCK with a large enough RLIMIT_MEMLOCK)."""
     try:
         import ctypes
         libc = ctypes.CDLL(None, use_errno=True)
         return libc.mlockall(1 | 2) == 0
     except (OSError, AttributeError):
         return False
+
+
+def running_fifo() -> bool:
+    """Whether this process runs SCHED_FIFO (the launcher starts real-time nodes so)."""
+    import os
+    try:
+        return os.sched_getscheduler(0) == os.SCHED_FIFO
+    except (OSError, AttributeError):
+        return False
+
+
+def lower_dds_event_threads(nice: int = 19) -> int:
+    """Give this process's Fast DDS timed-event threads (``dds.ev.*``) the lowest CPU weight, unless the
+    process runs SCHED_FIFO (real time: there they keep the node's priority). Returns how many.
+
+    Why: with a matched reliable reader every write wakes the writer's event thread two or three times
+    (its heartbeat timer is armed and disarmed, and it contends for the writer's mutex), and at normal
+    weight that thread preempts the node's own thread in the middle of a step. At nice 19 it runs
+    when the node waits for its next message; it only keeps timers of 50 ms and more.
+    """
+    import os
+    if running_fifo():
+        return 0
+    try:
+        tasks = os.listdir('/proc/self/task')
+    except (OSError, AttributeError):
+        return 0
+    done = 0
+    for tid in tasks:
+        try:
+            with open(f'/proc/self/task/{tid}/comm') as f:
+                if not f.read().startswith('dds.ev'):
+                    continue
+            os.setpriority(os.PRIO_PROCESS, int(tid), nice)
+            done += 1
+        except (OSError, ValueError):
+            pass
+    return done
