@@ -1,6 +1,6 @@
 # Robustness map of a single loss of effectiveness: every rotor, lambda from 0.05 to 1.0 (1.0 = the same
 # flight without a fault, the reference), two onset times, both controllers, both plant profiles.
-#   scripts/sweep.py loe_severity          (results: docs/sweep_results.md)
+#   scripts/sweep.py loe_severity          (results: docs/results.md, section 5)
 # The paper's 170 s are shortened around the fault, to fit the 2-core machine in minutes: the cases
 # start at rest as the paper's do, the fault comes 1 s or 3 s in, and the flight ends 8 s after it
 # (the success criterion's 5 s plus 3 s in which "for good" is judged). Table 1's windows are cut at

@@ -4,7 +4,7 @@
 # short, right, or one step long; against the standard SMC (no model) and the held-thrust observer
 # with the commanded thrust in its regressor (no actuator model at all), on the rig, under a single LOE on rotor 3
 # (the paper's first faulty rotor) of three severities, 5 seeds.
-#   scripts/sweep.py model_mismatch        (results: docs/sweep_results.md)
+#   scripts/sweep.py model_mismatch        (results: docs/results.md, section 4)
 # Shortened around the fault as loe_severity: onset 2 s, 8 s after it.
 description: "iifc actuator-model error x0.5..x2, symmetric vs up/down, delay -1/0/+1, vs smc, rig, rotor 3"
 base_scenario: paper
