@@ -516,6 +516,11 @@ def main(argv=None) -> int:
         scenario['seed'] = args.seed
     if args.duration is not None:
         scenario['duration'] = args.duration
+    if args.jobs < 1 or (args.jobs > 1 and args.realtime):
+        # real-time runs measure timing: two at once on the same cores would measure each other
+        print(f'run_experiment: error: --jobs {args.jobs}: accepted: 1 or more, and 1 with --realtime',
+              file=sys.stderr)
+        return 2
     controllers = args.controller.split(',') if args.controller else list(scenario['controllers'])
     bad = [c for c in controllers if c not in controller_names(scenario)]
     if bad:

@@ -217,7 +217,6 @@ class RealtimeStats:
             'missed_steps': self.missed_steps,           # all of them (quad_ftc_sim.closed_loop replays them)
         }
 
-
     def gaps(self, threshold_s: float, shown: int = 20) -> dict:
         """Inter-arrivals of commands longer than ``threshold_s``: how many, the longest [ms] and the
         first ``shown`` as [plant time of the command before the gap [s], gap [ms]]."""
