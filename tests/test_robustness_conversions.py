@@ -7,6 +7,7 @@ subscriber receives. No rclpy.init needed.
 from __future__ import annotations
 
 import math
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -345,3 +346,35 @@ def test_fault_lambda_and_state_messages(ns, lam):
     for s, x in zip(state.status, lam):
         kv = {k.key: k.value for k in s.values}
         assert s.message == 'loe' and float(kv['lambda']) == x and float(kv['lambda_now']) == x
+
+
+@SETTINGS
+@given(t_ns=stamps_ns, q=quat, w=st.lists(finite, min_size=3, max_size=3), slow=st.booleans())
+def test_the_imu_sample_read_from_bytes_is_the_message_either_way(t_ns, q, w, slow):
+    """conversions.imu_sample_from_cdr (the controller's raw imu subscription): the in-place read and
+    the deserialiser it falls back to (forced here) give the message's stamp and numbers."""
+    from rclpy.serialization import serialize_message
+    msg = conv.fill_imu(conv.make_imu('base_link', [0.0] * 3, [0.0] * 3), t_ns, q, w)
+    fast = conv.imu_values_from_cdr
+    with mock.patch.object(conv, 'imu_values_from_cdr', (lambda data: None) if slow else fast):
+        sec, nsec, q_got, w_got = conv.imu_sample_from_cdr(serialize_message(msg))
+    assert sec * NS + nsec == t_ns
+    assert q_got == [msg.orientation.w, msg.orientation.x, msg.orientation.y, msg.orientation.z]
+    assert w_got == [msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z]
+
+
+@SETTINGS
+@given(t_ns=stamps_ns, effort=st.lists(finite, min_size=0, max_size=6),
+       names=st.lists(st.sampled_from(ROTORS + ['x', 'rotor_10']), min_size=0, max_size=6), slow=st.booleans())
+def test_the_command_read_from_bytes_is_the_message_either_way(t_ns, effort, names, slow):
+    """conversions.command_from_cdr (the plant's raw thrust_cmd subscription), in place or through
+    the deserialiser: the stamp, names and efforts as sent, whatever their number."""
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+    msg = JointState()
+    msg.header.stamp = conv.stamp_from_ns(t_ns)
+    msg.name, msg.effort = names, effort
+    fast = conv.joint_state_from_cdr
+    with mock.patch.object(conv, 'joint_state_from_cdr', (lambda data: None) if slow else fast):
+        ns, names_got, effort_got = conv.command_from_cdr(serialize_message(msg))
+    assert (ns, list(names_got), list(effort_got)) == (t_ns, names, effort)

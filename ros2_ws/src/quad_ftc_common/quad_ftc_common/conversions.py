@@ -293,6 +293,18 @@ def imu_values_from_cdr(data: bytes):
     return sec, nsec, [w, x, y, z], list(_VEC3.unpack_from(data, o + 104))
 
 
+def imu_sample_from_cdr(data: bytes):
+    """``(sec, nanosec, [w, x, y, z], [wx, wy, wz])`` of a serialised sensor_msgs/Imu: read in place by
+    :func:`imu_values_from_cdr`, or deserialised when that cannot read the layout."""
+    v = imu_values_from_cdr(data)
+    if v is not None:
+        return v
+    from rclpy.serialization import deserialize_message
+    msg = deserialize_message(data, Imu)
+    st, o, av = msg.header.stamp, msg.orientation, msg.angular_velocity
+    return st.sec, st.nanosec, [o.w, o.x, o.y, o.z], [av.x, av.y, av.z]
+
+
 def joint_state_from_cdr(data: bytes):
     """``(sec, nanosec, names, position, velocity, effort)`` of a serialised sensor_msgs/JointState
     (lists; the same values rclpy's deserialiser gives); None if it is not little-endian CDR that
@@ -333,6 +345,17 @@ def joint_state_from_cdr(data: bytes):
         return (sec, nsec, names, *arrays)
     except (struct.error, IndexError, UnicodeDecodeError):
         return None
+
+
+def command_from_cdr(data: bytes):
+    """``(stamp [ns], names, effort)`` of a serialised sensor_msgs/JointState (a thrust command): read in
+    place by :func:`joint_state_from_cdr`, or deserialised when that cannot read the layout."""
+    v = joint_state_from_cdr(data)
+    if v is not None:
+        return v[0] * 1_000_000_000 + v[1], v[2], v[5]
+    from rclpy.serialization import deserialize_message
+    msg = deserialize_message(data, JointState)
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, list(msg.name), list(msg.effort)
 
 
 # ----- per-rotor vectors: sensor_msgs/JointState -------------------------------------------------

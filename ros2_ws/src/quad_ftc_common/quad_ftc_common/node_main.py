@@ -60,6 +60,20 @@ def run_node(exe: str, node_name: str, make_node: Callable[[], object],
     return code
 
 
+def spin_until_ready(executor, missing: Callable[[], list], timeout_s: float, who: str) -> None:
+    """Spin ``executor`` until ``missing()`` (what a start-up still waits for) is empty; a StartupError
+    naming what is missing after ``timeout_s``."""
+    import time
+    deadline = time.monotonic() + timeout_s
+    while True:
+        waiting = missing()
+        if not waiting:
+            return
+        if time.monotonic() > deadline:
+            raise StartupError(f'{who}: still waiting after {timeout_s:.1f} s for ' + '; '.join(waiting))
+        executor.spin_once(timeout_sec=0.05)
+
+
 def freeze_startup_objects() -> None:
     """Move what start-up allocated (rclpy, numpy, messages: a few 100 k objects) to the permanent GC
     generation before a node's loop: a full collection would otherwise scan all of it inside the loop

@@ -103,13 +103,7 @@ class ControllerNode(Node):
     # ----- input ------------------------------------------------------------------------------
     def _on_imu_cdr(self, data: bytes) -> None:
         """The imu subscription (raw): the sample's numbers read in place."""
-        v = conv.imu_values_from_cdr(data)
-        if v is None:                             # not the layout imu_values_from_cdr reads
-            from rclpy.serialization import deserialize_message
-            from sensor_msgs.msg import Imu
-            self._on_imu(deserialize_message(data, Imu))
-        else:
-            self._on_sample(*v)
+        self._on_sample(*conv.imu_sample_from_cdr(data))
 
     def _on_imu(self, msg) -> None:
         """One sensor_msgs/Imu message (the message form of the subscription)."""

@@ -220,9 +220,11 @@ STALL_MARGIN_MS = 4.0     # a command gap is the platform's if (f) woke at least
 
 
 def measure_floor(results: dict, label: str, rt_priority: int = 0, n: int = FLOOR_SAMPLES) -> dict:
-    """The two-hop floor now: a wait-set ping-pong (part (e)'s; SCHED_FIFO when the part's nodes are),
-    kept in ``results['floors']``."""
-    f = bench_pingpong(n, 'waitset', rt_priority)
+    """The two-hop floor now: a raw wait-set ping-pong (part (e)'s ``raw``: serialised bytes both ways,
+    as the lockstep nodes send and take their per-step messages; SCHED_FIFO when the part's nodes are),
+    kept in ``results['floors']``. (The message-converting ``waitset`` ping-pong is no floor for them:
+    since they read and write CDR bytes in place, lockstep ran faster than its bound, 1.04x.)"""
+    f = bench_pingpong(n, 'raw', rt_priority)
     f.update(label=label, at_s=round(time.monotonic() - results['_t0'], 1), load=os.getloadavg()[0],
              rt_priority=rt_priority)
     results['floors'].append(f)
@@ -296,6 +298,7 @@ def main(argv=None) -> int:
 
     part('e_pingpong', '(e) executor ping-pong', bench_pingpong, 500 if args.quick else 3000, 'executor')
     part('e_pingpong_waitset', '(e) wait-set ping-pong', bench_pingpong, 500 if args.quick else 3000, 'waitset')
+    part('e_pingpong_raw', '(e) raw wait-set ping-pong', bench_pingpong, 500 if args.quick else 3000, 'raw')
     part('d_controller_step', '(d)', bench_controller_step, 2000 if args.quick else 20000)
     part('c_headless', '(c)', bench_headless, duration)
     with tempfile.TemporaryDirectory(prefix='quad_ftc_bench-') as tmp:
@@ -426,7 +429,7 @@ def print_table(r: dict) -> None:
         print(f"| (c) headless | `{name}` {c['sim_s']:.0f} s scenario | RTF {c['rtf']:.1f} ({c['wall_s']:.1f} s wall) |")
     for name, d in r['d_controller_step'].items():
         print(f"| (d) controller step | `{name}` p50 / p99 | {d['p50_us']:.1f} / {d['p99_us']:.1f} us |")
-    for key in ('e_pingpong', 'e_pingpong_waitset'):
+    for key in ('e_pingpong', 'e_pingpong_waitset', 'e_pingpong_raw'):
         e = r.get(key)
         if e:
             print(f"| (e) rclpy ping-pong, 2 processes ({e['mode']}) | one-way latency p50 / p99 / max | "
@@ -455,9 +458,9 @@ def floor_ratios(r: dict) -> list[str]:
             rows.append(f"| floor (e) | adjacent floors{' (SCHED_FIFO)' if fifo else ''}: {len(floors)} over the bench, "
                         f"one-way p50 min / median / max | {min(floors):.0f} / {float(np.median(floors)):.0f} / "
                         f"{max(floors):.0f} us (max / min {max(floors) / min(floors):.2f}) |")
-    e = r.get('e_pingpong_waitset')
+    e = r.get('e_pingpong_raw') or r.get('e_pingpong_waitset')
     if e and e.get('p50_us'):
-        rows.append(f"| floor (e) | RTF bound of two wait-set hops per 2 ms step, no computation (the start's (e)) | "
+        rows.append(f"| floor (e) | RTF bound of two {e['mode']} wait-set hops per 2 ms step, no computation (the start's (e)) | "
                     f"{2000.0 / (2 * e['p50_us']):.2f} |")
     for key in sorted(k for k in r if k.startswith('b_realtime')):
         for ctl, x in r[key]['runs'].items():

@@ -9,8 +9,12 @@ ROS_DOMAIN_ID. MODE:
     both sides spin a ``SingleThreadedExecutor`` (what a plain rclpy node does);
 ``waitset``
     both sides wait on the one subscription through rclpy's wait-set binding and take the message
-    directly, as the lockstep nodes do (``quad_ftc_common.waitset.SubscriptionWaiter``):
-    the floor a lockstep step pays twice (IMU out, command back).
+    directly, as the lockstep nodes do (``quad_ftc_common.waitset.SubscriptionWaiter``), with
+    rclpy's message conversion on both sides;
+``raw``
+    the wait set with raw subscriptions and serialised bytes published (no message conversion), as
+    the lockstep nodes take and send their per-step messages: the floor a lockstep step pays twice
+    (IMU out, command back), and the bench's denominator.
 """
 from __future__ import annotations
 
@@ -33,8 +37,8 @@ def pong(mode: str) -> None:
     node = Node('bench_pong')
     pub = node.create_publisher(Imu, 'bench/pong', 10)
     try:
-        if mode == 'waitset':
-            sub = node.create_subscription(Imu, 'bench/ping', pub.publish, 10)
+        if mode in ('waitset', 'raw'):
+            sub = node.create_subscription(Imu, 'bench/ping', pub.publish, 10, raw=mode == 'raw')
             waiter = SubscriptionWaiter(node.context, sub)
             if not waiter.available:
                 raise SystemExit('pingpong: rclpy wait-set binding not available')
@@ -64,7 +68,7 @@ def ping(count: int, mode: str) -> None:
         got.set()
 
     pub = node.create_publisher(Imu, 'bench/ping', 10)
-    sub = node.create_subscription(Imu, 'bench/pong', on_pong, 10)
+    sub = node.create_subscription(Imu, 'bench/pong', on_pong, 10, raw=mode == 'raw')
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     deadline = time.monotonic() + 30.0
@@ -84,17 +88,21 @@ def ping(count: int, mode: str) -> None:
             break
     for _ in range(20):   # drain late answers of the warm-up
         executor.spin_once(timeout_sec=0.01)
-    waiter = SubscriptionWaiter(node.context, sub) if mode == 'waitset' else None
+    waiter = SubscriptionWaiter(node.context, sub) if mode in ('waitset', 'raw') else None
+    if mode == 'raw':
+        from rclpy.serialization import serialize_message
     if waiter is not None and not waiter.available:
         raise SystemExit('pingpong: rclpy wait-set binding not available')
     one_way = []
     for k in range(1, count + 1):
         msg.header.stamp.nanosec = k
+        data = serialize_message(msg) if mode == 'raw' else msg    # serialised before the clock starts
+        answered = (lambda got: got == data) if mode == 'raw' else (lambda got: got.header.stamp.nanosec == k)
         t0 = time.perf_counter()
-        pub.publish(msg)
+        pub.publish(data)
         if waiter is not None:
             while True:                  # on_pong runs inside wait_and_take, as a node's callback does
-                if waiter.wait_and_take(500_000_000) and last[0].header.stamp.nanosec == k:
+                if waiter.wait_and_take(500_000_000) and answered(last[0]):
                     break
                 if time.perf_counter() - t0 > 5.0:
                     raise SystemExit(f'pingpong: no answer to ping {k}')

@@ -18,7 +18,7 @@ from rosgraph_msgs.msg import Clock
 from quad_ftc_common import conversions as conv
 from quad_ftc_common import qos
 from quad_ftc_common.node_main import (StartupError, freeze_startup_objects, lock_memory, lower_dds_event_threads,
-                                      run_node)
+                                      run_node, spin_until_ready)
 from quad_ftc_common.params import declare_and_load
 from quad_ftc_common.status import StatusFile
 from quad_ftc_common.topics import WORLD_FRAME
@@ -110,17 +110,7 @@ class PlantNode(Node):
 
     def _on_cmd_cdr(self, data: bytes) -> None:
         # the hot path of both modes (a raw subscription): plain floats, nothing beyond the checks
-        v = conv.joint_state_from_cdr(data)
-        if v is None:                         # not the layout joint_state_from_cdr reads
-            from rclpy.serialization import deserialize_message
-            from sensor_msgs.msg import JointState
-            self._on_cmd(deserialize_message(data, JointState))
-        else:
-            self._offer(v[0] * 1_000_000_000 + v[1], v[2], v[5])
-
-    def _on_cmd(self, msg) -> None:
-        stamp = msg.header.stamp
-        self._offer(stamp.sec * 1_000_000_000 + stamp.nanosec, msg.name, msg.effort)
+        self._offer(*conv.command_from_cdr(data))
 
     def _offer(self, ns: int, names, effort) -> None:
         try:
@@ -164,14 +154,7 @@ class PlantNode(Node):
     def wait_for_peers(self, executor, timeout: float | None = None) -> None:
         """Spin ``executor`` until :meth:`missing_peers` is empty; StartupError after timeout."""
         timeout = self.settings.startup_timeout_s if timeout is None else timeout
-        deadline = time.monotonic() + timeout
-        while True:
-            missing = self.missing_peers()
-            if not missing:
-                return
-            if time.monotonic() > deadline:
-                raise StartupError(f'plant: still waiting after {timeout:.1f} s for ' + '; '.join(missing))
-            executor.spin_once(timeout_sec=0.05)
+        spin_until_ready(executor, self.missing_peers, timeout, 'plant')
 
     # ----- the two loops (quad_ftc_sim.protocol) on this node's transport ------------------------
     def run_lockstep(self, executor, max_steps: int | None = None, fast: bool = False) -> None:
