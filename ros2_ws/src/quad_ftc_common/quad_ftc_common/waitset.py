@@ -46,3 +46,31 @@ def waiter_for(node, subscription) -> SubscriptionWaiter | None:
     """A waiter on ``subscription`` of ``node``, or None when the binding is unavailable."""
     waiter = SubscriptionWaiter(node.context, subscription)
     return waiter if waiter.available else None
+
+
+def spin_fast_path(node, executor, subscription, service_period_s: float) -> None:
+    """Spin ``node`` (alone in ``executor``) with ``subscription`` on the wait-set fast path; everything
+    else (timers, services, rclpy's own ``/clock``) is serviced by the executor about every
+    ``service_period_s`` of wall time. Falls back to ``executor.spin()`` without the binding (or with
+    ``subscription`` None). Returns when the context shuts down (SIGINT)."""
+    import time
+
+    from quad_ftc_common.node_main import freeze_startup_objects, lower_dds_event_threads
+    waiter = waiter_for(node, subscription) if subscription is not None else None
+    if waiter is None:
+        executor.spin()
+        return
+    context = node.context
+    freeze_startup_objects()
+    lower_dds_event_threads()
+    next_service = time.monotonic()
+    try:
+        while context.ok():
+            waiter.wait_and_take(int(service_period_s * 1e9))
+            now = time.monotonic()
+            if now >= next_service:
+                executor.spin_once(timeout_sec=0)
+                next_service = now + service_period_s
+    except Exception:  # noqa: BLE001 - the wait set fails once the context is shut down (SIGINT)
+        if context.ok():
+            raise

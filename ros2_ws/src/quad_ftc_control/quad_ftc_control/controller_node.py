@@ -17,18 +17,16 @@ from __future__ import annotations
 
 import math
 import sys
-import time
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from quad_ftc_common import conversions as conv
 from quad_ftc_common import qos
-from quad_ftc_common.node_main import (freeze_startup_objects, lock_memory, lower_dds_event_threads, run_node,
-                                      running_fifo)
+from quad_ftc_common.node_main import lock_memory, run_node, running_fifo
 from quad_ftc_common.params import declare_and_load
 from quad_ftc_common.quaternion import error_angle_deg
-from quad_ftc_common.waitset import waiter_for
+from quad_ftc_common.waitset import spin_fast_path
 from quad_ftc_control.controller import QUATERNION_NORM_TOLERANCE, AttitudeController, ControllerParams
 from quad_ftc_control.supervisor import (ControllerNodeSettings, ImuWatchdog, WarningThrottle,
                                          safe_output_allowed)
@@ -256,27 +254,9 @@ def _output_finite(out) -> bool:
 
 
 def spin_fast(node: ControllerNode, executor, service_period: float = SERVICE_PERIOD_S) -> None:
-    """Spin ``node`` (alone in ``executor``) with the imu subscription on the wait-set fast path;
-    everything else (``/clock``, the timers, parameter services) is serviced by the executor about
-    every ``service_period`` s. Falls back to ``executor.spin()`` without the binding."""
-    waiter = waiter_for(node, node._sub_imu)
-    if waiter is None:
-        executor.spin()
-        return
-    context = node.context
-    freeze_startup_objects()
-    lower_dds_event_threads()
-    next_service = time.monotonic()
-    try:
-        while context.ok():
-            waiter.wait_and_take(int(service_period * 1e9))
-            now = time.monotonic()
-            if now >= next_service:
-                executor.spin_once(timeout_sec=0)
-                next_service = now + service_period
-    except Exception:  # noqa: BLE001 - the wait set fails once the context is shut down (SIGINT)
-        if context.ok():
-            raise
+    """The imu subscription on the wait-set fast path, the rest (``/clock``, the timers, parameter
+    services) through the executor about every ``service_period`` s (quad_ftc_common.waitset)."""
+    spin_fast_path(node, executor, node._sub_imu, service_period)
 
 
 def main(args=None) -> int:

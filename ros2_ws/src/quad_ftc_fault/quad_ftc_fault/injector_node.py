@@ -21,7 +21,6 @@ from __future__ import annotations
 import os
 import struct
 import sys
-import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -30,9 +29,9 @@ from rclpy.node import Node
 
 from quad_ftc_common import conversions as conv
 from quad_ftc_common import qos
-from quad_ftc_common.node_main import StartupError, freeze_startup_objects, lower_dds_event_threads, run_node
+from quad_ftc_common.node_main import StartupError, run_node
 from quad_ftc_common.params import declare_and_load
-from quad_ftc_common.waitset import waiter_for
+from quad_ftc_common.waitset import spin_fast_path
 from quad_ftc_fault.faults import FaultSchedule, FaultScheduleError, InjectorSettings, SimTimeTicker
 
 SERVICE_PERIOD_S = 0.1    # how often spin_fast lets the executor run the diagnostics timer and services
@@ -131,26 +130,9 @@ class InjectorNode(Node):
 
 
 def spin_fast(node: InjectorNode, executor) -> None:
-    """Take /clock ticks on a wait set; the executor runs the rest every SERVICE_PERIOD_S (wall).
-    Without sim time (or the binding), ``executor.spin()``."""
-    waiter = waiter_for(node, node._clock_sub) if node._clock_sub is not None else None
-    if waiter is None:
-        executor.spin()
-        return
-    context = node.context
-    freeze_startup_objects()
-    lower_dds_event_threads()
-    next_service = time.monotonic()
-    try:
-        while context.ok():
-            waiter.wait_and_take(int(SERVICE_PERIOD_S * 1e9))
-            now = time.monotonic()
-            if now >= next_service:
-                executor.spin_once(timeout_sec=0)
-                next_service = now + SERVICE_PERIOD_S
-    except Exception:  # noqa: BLE001 - the wait set fails once the context is shut down (SIGINT)
-        if context.ok():
-            raise
+    """/clock ticks on the wait-set fast path, the rest through the executor every SERVICE_PERIOD_S
+    (wall; quad_ftc_common.waitset); without sim time ``executor.spin()``."""
+    spin_fast_path(node, executor, node._clock_sub, SERVICE_PERIOD_S)
 
 
 def main(args=None) -> int:
