@@ -33,6 +33,7 @@ setup(
             'analyze = quad_ftc_experiment.analysis:main',
             'bench = quad_ftc_experiment.bench:main',
             'sweep = quad_ftc_experiment.sweep:main',
+            'compare = quad_ftc_experiment.compare:main',
         ],
     },
 )
