@@ -133,8 +133,14 @@ def test_death_of_a_node_mid_run_fails_the_run_and_leaves_a_readable_bag(tmp_pat
     # the kill follows the plant's progress line at 0.5 s; samples still in flight from a SIGKILLed
     # publisher are lost with it (seen: the bag ended at 0.498 s), so allow the last few
     assert imu_ns[-1] >= 450_000_000
-    assert cmd_ns == imu_ns[:len(cmd_ns)] and len(cmd_ns) >= len(imu_ns) - 1   # each answered (the
-    # last sample's answer may be missing when the plant or the controller dies between the two)
+    n = min(len(cmd_ns), len(imu_ns))
+    assert cmd_ns[:n] == imu_ns[:n] and len(cmd_ns) >= len(imu_ns) - 1   # each answered (the last
+    # sample's answer may be missing when the plant or the controller dies between the two)
+    extra = cmd_ns[len(imu_ns):]           # answers to samples the bag does not have
+    if victim == 'plant':   # the controller got a sample that died in flight to the recorder with the plant
+        assert len(extra) <= 5 and np.all(np.diff([imu_ns[-1], *extra]) == period), extra
+    else:
+        assert extra == []
     rec = (out / 'smc' / 'logs' / 'recorder.log').read_text()
     assert f'wrote {sum(counts.values())} messages' in rec
     print(f'\n{victim} {signal.Signals(sig).name}: bag {sum(counts.values())} messages, imu to '
