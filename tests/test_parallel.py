@@ -1,6 +1,6 @@
-"""``run_experiment --jobs N`` plumbing without ROS: quad_ftc_experiment.parallel.run_concurrently (how
+"""Plumbing without ROS: quad_ftc_experiment.parallel.run_concurrently (``run_experiment --jobs N``: how
 many at once, results in plan order, a failure stops the rest) and quad_ftc_common.qos.ListenerCheck
-(the telemetry gate of the lockstep nodes) on fake publishers and a fake clock."""
+(the telemetry gate of the lockstep nodes) on fake publishers and a fake clock, and node_main.construct_node (a half-built node is destroyed)."""
 from __future__ import annotations
 
 import threading
@@ -94,3 +94,34 @@ def test_run_experiment_refuses_jobs_it_cannot_honour(argv, capsys, tmp_path):
     assert launcher.main([*argv, '--out', str(tmp_path / 'out')]) == 2
     assert '--jobs' in capsys.readouterr().err
     assert not (tmp_path / 'out').exists()      # refused before anything was started or written
+
+
+def test_a_node_whose_init_fails_is_destroyed_before_shutdown():
+    """node_main.construct_node: a start-up error raised after the rclpy Node exists destroys that
+    half-built node (not left to the garbage collector after rclpy.try_shutdown); the error itself
+    goes on to run_node unchanged."""
+    from quad_ftc_common.node_main import StartupError, construct_node
+    events = []
+
+    class HalfBuilt:
+        def __init__(self):
+            events.append('node created')
+            raise StartupError('controller: inertia=(...) is invalid')
+
+        def destroy_node(self):
+            events.append('destroyed')
+
+    with pytest.raises(StartupError, match='inertia'):
+        construct_node(HalfBuilt)
+    assert events == ['node created', 'destroyed']
+
+    class NeverBuilt:                 # Node.__init__ itself failed: destroy_node cannot run
+        def __init__(self):
+            raise RuntimeError('rcl: context invalid')
+
+        def destroy_node(self):
+            raise AttributeError('no handle')
+
+    with pytest.raises(RuntimeError, match='context invalid'):
+        construct_node(NeverBuilt)
+    assert construct_node(lambda: 'a node') == 'a node'

@@ -25,6 +25,28 @@ def _error(exe: str, exc: BaseException) -> None:
     print(f'{exe}: error: {text}', file=sys.stderr, flush=True)
 
 
+def construct_node(make_node: Callable[[], object]):
+    """``make_node()``; when it is a class whose ``__init__`` fails after the rclpy Node was created (a
+    bad parameter is found once it is declared), that half-built node is destroyed here, before
+    ``rclpy.try_shutdown``: left to the garbage collector at interpreter exit, its DDS entities are
+    torn down after the context, where rclpy has seen destruction hang (rclpy PR #456 destroys
+    objects expressly for that reason; a start-up-error test here once took over 20 s to exit)."""
+    if not isinstance(make_node, type):
+        return make_node()
+    node = make_node.__new__(make_node)
+    try:
+        node.__init__()
+    except BaseException:
+        destroy = getattr(node, 'destroy_node', None)
+        if destroy is not None:
+            try:
+                destroy()
+            except Exception:  # noqa: BLE001 - Node.__init__ itself failed: nothing was created
+                pass
+        raise
+    return node
+
+
 def run_node(exe: str, node_name: str, make_node: Callable[[], object],
              spin: Callable[[object, object], int | None], args=None) -> int:
     """Run one node: ``make_node()`` builds it (after ``rclpy.init``), ``spin(node, executor)`` drives
@@ -44,7 +66,7 @@ def run_node(exe: str, node_name: str, make_node: Callable[[], object],
     node = None
     code = 0
     try:
-        node = make_node()
+        node = construct_node(make_node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         code = spin(node, executor) or 0
