@@ -132,7 +132,7 @@ def test_controller_output_messages_carry_values_and_stamp_exactly(ns, f, v, q):
     cmd = wire(conv.fill_effort(conv.make_joint_state(), stamp, np.array(f)))
     assert list(cmd.name) == ROTORS and list(cmd.effort) == f and conv.ns_from_stamp(cmd.header.stamp) == ns
     # what the plant reads back from it is the same vector, in rotor order
-    assert conv.thrust_from_joint_state(cmd).tolist() == f == conv.thrust_list_from_joint_state(cmd)
+    assert conv.thrust_from_names(cmd.name, cmd.effort).tolist() == f == conv.thrust_list(cmd.name, cmd.effort)
     lam = wire(conv.fill_position(conv.make_joint_state(), stamp, f))
     assert list(lam.position) == f and list(lam.effort) == []
     vec = wire(conv.fill_vector3(conv.make_vector3_stamped('base_link'), stamp, v))
@@ -152,7 +152,8 @@ def test_plant_reads_thrust_by_rotor_name_in_any_order(f, perm, named):
         m.effort = [f[i] for i in perm]
     else:
         m.effort = f
-    assert conv.thrust_from_joint_state(wire(m)).tolist() == f == conv.thrust_list_from_joint_state(wire(m))
+    got = wire(m)
+    assert conv.thrust_from_names(got.name, got.effort).tolist() == f == conv.thrust_list(got.name, got.effort)
 
 
 @SETTINGS
@@ -164,11 +165,14 @@ def test_plant_rejects_malformed_thrust_commands(names, n_effort):
     m.name = names
     m.effort = [1.0] * n_effort
     valid = n_effort == 4 and (names == [] or sorted(names) == ROTORS)
-    try:
-        out = conv.thrust_from_joint_state(wire(m))
-        assert valid and out.tolist() == [1.0] * 4
-    except ValueError:
-        assert not valid
+    got = wire(m)
+    for read in (lambda: conv.thrust_from_names(got.name, got.effort).tolist(),   # the general reader
+                 lambda: conv.thrust_list(got.name, got.effort)):                # the plant's (fast path first)
+        try:
+            out = read()
+            assert valid and out == [1.0] * 4
+        except ValueError:
+            assert not valid
 
 
 @SETTINGS
@@ -320,7 +324,7 @@ def test_plant_reads_the_thrust_cmd_from_cdr_as_the_deserialiser_does(sec, nanos
     assert conv.joint_state_from_cdr(conv.cdr_bytes(m)[:-1]) is None    # truncated: the caller deserialises
     # and the plant's reading of it is the message path's
     try:
-        expect = conv.thrust_list_from_joint_state(ref)
+        expect = conv.thrust_list(ref.name, ref.effort)
     except ValueError:
         expect = 'rejected'
     try:
@@ -378,3 +382,23 @@ def test_the_command_read_from_bytes_is_the_message_either_way(t_ns, effort, nam
     with mock.patch.object(conv, 'joint_state_from_cdr', (lambda data: None) if slow else fast):
         ns, names_got, effort_got = conv.command_from_cdr(serialize_message(msg))
     assert (ns, list(names_got), list(effort_got)) == (t_ns, names, effort)
+
+
+@SETTINGS
+@given(t_ns=stamps_ns)
+def test_the_time_a_raw_message_starts_with(t_ns):
+    """conversions.time_ns_from_cdr (the injector's raw /clock): a Clock's time and a Header's stamp,
+    in either byte order; None for bytes too short to hold one."""
+    import struct
+
+    from rclpy.serialization import serialize_message
+    from rosgraph_msgs.msg import Clock
+    clock = Clock()
+    clock.clock = conv.stamp_from_ns(t_ns)
+    data = serialize_message(clock)
+    assert conv.time_ns_from_cdr(data) == t_ns
+    imu = conv.fill_imu(conv.make_imu('base_link', [0.0] * 3, [0.0] * 3), t_ns, [1.0, 0.0, 0.0, 0.0], [0.0] * 3)
+    assert conv.time_ns_from_cdr(serialize_message(imu)) == t_ns
+    sec, nsec = divmod(t_ns, NS)
+    assert conv.time_ns_from_cdr(b'\x00\x00\x00\x00' + struct.pack('>iI', sec, nsec)) == t_ns   # big-endian CDR
+    assert conv.time_ns_from_cdr(data[:11]) is None

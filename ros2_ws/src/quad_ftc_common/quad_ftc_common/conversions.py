@@ -139,6 +139,7 @@ def imu_values_checked(sec: int, nanosec: int, q: list, w: list, norm_tolerance:
 
 
 _STAMP = struct.Struct('<iI')
+_STAMP_BE = struct.Struct('>iI')
 _U32 = struct.Struct('<I')
 _QUAT_XYZW = struct.Struct('<4d')
 _VEC3 = struct.Struct('<3d')
@@ -278,6 +279,15 @@ def ImuCdr(template: Imu) -> CdrTemplate:   # noqa: N802 - named like the messag
 
 
 # ----- reading the hot-path messages from CDR (raw subscriptions) ------------------------------------
+def time_ns_from_cdr(data: bytes) -> int | None:
+    """Integer nanoseconds of the builtin_interfaces/Time a serialised message starts with (a
+    rosgraph_msgs/Clock, or the stamp of a std_msgs/Header), either byte order; None if too short."""
+    if len(data) < 12:
+        return None
+    sec, nsec = (_STAMP if data[1] == 1 else _STAMP_BE).unpack_from(data, 4)
+    return sec * NS_PER_S + nsec
+
+
 def imu_values_from_cdr(data: bytes):
     """``(sec, nanosec, [w, x, y, z], [wx, wy, wz])`` of a serialised sensor_msgs/Imu, read in place
     (the same floats rclpy's deserialiser gives); None if it is not little-endian CDR of that layout
@@ -352,10 +362,10 @@ def command_from_cdr(data: bytes):
     place by :func:`joint_state_from_cdr`, or deserialised when that cannot read the layout."""
     v = joint_state_from_cdr(data)
     if v is not None:
-        return v[0] * 1_000_000_000 + v[1], v[2], v[5]
+        return v[0] * NS_PER_S + v[1], v[2], v[5]
     from rclpy.serialization import deserialize_message
     msg = deserialize_message(data, JointState)
-    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, list(msg.name), list(msg.effort)
+    return ns_from_stamp(msg.header.stamp), list(msg.name), list(msg.effort)
 
 
 # ----- per-rotor vectors: sensor_msgs/JointState -------------------------------------------------
@@ -414,28 +424,17 @@ def _by_ns(fill):
 _ROTOR_NAME_LIST = list(ROTOR_NAMES)
 
 
-def thrust_list_from_joint_state(msg: JointState) -> list:
-    """rotors/thrust_cmd -> thrust [N] as a list of 4 floats ordered rotor_1..rotor_4
-    (:func:`thrust_list`)."""
-    return thrust_list(msg.name, msg.effort)
-
-
 def thrust_list(names: Sequence[str], effort: Sequence[float]) -> list:
     """Thrust [N] as a list of 4 floats ordered rotor_1..rotor_4, from a JointState's ``name`` and
     ``effort`` (a message's or :func:`joint_state_from_cdr`'s).
 
     The hot path of the plant node: plain floats, no numpy, when the message is in the usual
     layout (four efforts, names absent or exactly rotor_1..rotor_4); anything else goes through
-    :func:`thrust_from_joint_state` (any name order, ValueError on a malformed message).
+    :func:`thrust_from_names` (any name order, ValueError on a malformed message).
     """
     if len(effort) == 4 and (not names or list(names) == _ROTOR_NAME_LIST):
         return [float(effort[0]), float(effort[1]), float(effort[2]), float(effort[3])]
     return thrust_from_names(names, effort).tolist()
-
-
-def thrust_from_joint_state(msg: JointState) -> np.ndarray:
-    """rotors/thrust_cmd -> thrust [N] ordered rotor_1..rotor_4 (:func:`thrust_from_names`)."""
-    return thrust_from_names(msg.name, msg.effort)
 
 
 def thrust_from_names(names: Sequence[str], effort: Sequence[float]) -> np.ndarray:

@@ -19,7 +19,6 @@ reject; its ``diagnostics`` run on the wall clock (they go on when sim time stop
 from __future__ import annotations
 
 import os
-import struct
 import sys
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -98,12 +97,10 @@ class InjectorNode(Node):
             raise StartupError(f'injector: {exc}') from None
 
     def _on_clock(self, data: bytes) -> None:
-        """A /clock tick (CDR: header, int32 sec, uint32 nanosec): publish if a period is due."""
-        if len(data) >= 12:
-            sec, nsec = struct.unpack_from('<iI' if data[1] == 1 else '>iI', data, 4)
-            ns = sec * 1_000_000_000 + nsec
-            if self.ticker.due(ns):
-                self._publish(ns)
+        """A /clock tick (raw CDR): publish if a period is due."""
+        ns = conv.time_ns_from_cdr(data)
+        if ns is not None and self.ticker.due(ns):
+            self._publish(ns)
 
     def _on_timer(self) -> None:
         self._publish(self.get_clock().now().nanoseconds)
