@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from quad_ftc_experiment import metrics as M
-from quad_ftc_experiment.bag_io import Run, load_run
+from quad_ftc_experiment.bag_io import Run, load_run, sequence_gaps
 
 # Run names of the shipped scenarios (scenarios/paper.yaml); other names are shown as they are.
 CONTROLLER_LABEL = {'iifc': 'IIFC, held-thrust observer', 'smc': 'standard SMC',
@@ -238,15 +238,9 @@ def coverage(run: Run) -> tuple[dict, list[str]]:
         if len(set(counts.values())) > 1:
             warns.append('per-step topics have different counts: ' +
                          ', '.join(f'{n} {v}' for n, v in counts.items()))
-    gaps = ((run.metadata or {}).get('custom_data') or {}).get('quad_ftc.sequence_gaps')
-    if gaps:
-        try:
-            import ast
-            bad = {k: v for k, v in ast.literal_eval(gaps).items() if v}
-        except (ValueError, SyntaxError):
-            bad = {}
-        if bad:
-            warns.append(f'recorder saw publisher sequence gaps (dropped messages): {bad}')
+    bad = sequence_gaps(run.metadata)
+    if bad:
+        warns.append(f'recorder saw publisher sequence gaps (dropped messages): {bad}')
     if not run.complete:
         warns.append('bag has no summary/metadata (recorder killed): read up to its last '
                      'complete chunk')

@@ -466,6 +466,25 @@ class _Accumulator:
         return out
 
 
+def sequence_gaps(metadata: dict) -> dict:
+    """``{topic: n}`` of the topics whose publisher sequence numbers had gaps (messages lost before the
+    recorder), from a bag's ``metadata.yaml`` information (the recorder's ``quad_ftc.sequence_gaps``
+    custom data; topics with several publishers are not countable and not in it); {} if none, or if
+    the bag does not say."""
+    import ast
+    text = ((metadata or {}).get('custom_data') or {}).get('quad_ftc.sequence_gaps')
+    try:
+        gaps = ast.literal_eval(text) if text else {}
+    except (ValueError, SyntaxError):
+        return {}
+    return {k: int(v) for k, v in gaps.items() if v} if isinstance(gaps, dict) else {}
+
+
+def bag_sequence_gaps(bag_dir) -> dict:
+    """:func:`sequence_gaps` of the bag in ``bag_dir`` (its metadata.yaml only; no message is read)."""
+    return sequence_gaps(_read_metadata(Path(bag_dir)))
+
+
 def _read_metadata(bag_dir: Path) -> dict:
     meta = bag_dir / 'metadata.yaml'
     if not meta.exists():

@@ -483,7 +483,9 @@ def run_plan_concurrently(plan: list, args, record: bool, first_domain: int, rt_
 
     def done(i, result):
         import io
-        gaps = bag_sequence_gaps(result)
+
+        from quad_ftc_experiment.bag_io import bag_sequence_gaps
+        gaps = bag_sequence_gaps(result.bag) if result.bag is not None else {}   # the recorder's count (metadata.yaml)
         text = io.StringIO()
         summaries.append(summarize(result, plan[i][1], stream=text))
         stream.write(text.getvalue())
@@ -492,17 +494,6 @@ def run_plan_concurrently(plan: list, args, record: bool, first_domain: int, rt_
 
     parallel.run_concurrently(plan, args.jobs, run, done)
     return summaries
-
-
-def bag_sequence_gaps(result: RunResult) -> dict:
-    """Topics whose recorder log reports sequence gaps (``{topic: n}``; empty = a complete bag)."""
-    out = {}
-    for line in result.recorder_lines:
-        if line.startswith('recorder: /') and ', sequence gaps ' in line:
-            n = line.split(', sequence gaps ', 1)[1].split(',')[0].strip()
-            if n.isdigit() and int(n):
-                out[line.split()[1]] = int(n)
-    return out
 
 
 def main(argv=None) -> int:
