@@ -105,11 +105,14 @@ def imu_checked(msg: Imu, norm_tolerance: float,
                 max_rate: float) -> tuple[int, float, list[float], list[float]]:
     """sensor_msgs/Imu -> (stamp [ns], t [s], unit q_wxyz (4 floats), omega (3 floats) [rad/s]),
     checked by :func:`imu_values_checked`."""
-    st = msg.header.stamp
-    o = msg.orientation
-    av = msg.angular_velocity
-    return imu_values_checked(st.sec, st.nanosec, [o.w, o.x, o.y, o.z], [av.x, av.y, av.z],
-                              norm_tolerance, max_rate)
+    return imu_values_checked(*imu_values_from_msg(msg), norm_tolerance, max_rate)
+
+
+def imu_values_from_msg(msg: Imu) -> tuple[int, int, list[float], list[float]]:
+    """``(sec, nanosec, [w, x, y, z], [wx, wy, wz])`` of an Imu message (ROS xyzw -> wxyz), the form
+    :func:`imu_values_from_cdr` reads from bytes."""
+    st, o, av = msg.header.stamp, msg.orientation, msg.angular_velocity
+    return st.sec, st.nanosec, [o.w, o.x, o.y, o.z], [av.x, av.y, av.z]
 
 
 def imu_values_checked(sec: int, nanosec: int, q: list, w: list, norm_tolerance: float,
@@ -310,9 +313,7 @@ def imu_sample_from_cdr(data: bytes):
     if v is not None:
         return v
     from rclpy.serialization import deserialize_message
-    msg = deserialize_message(data, Imu)
-    st, o, av = msg.header.stamp, msg.orientation, msg.angular_velocity
-    return st.sec, st.nanosec, [o.w, o.x, o.y, o.z], [av.x, av.y, av.z]
+    return imu_values_from_msg(deserialize_message(data, Imu))
 
 
 def joint_state_from_cdr(data: bytes):

@@ -105,8 +105,7 @@ class ControllerNode(Node):
 
     def _on_imu(self, msg) -> None:
         """One sensor_msgs/Imu message (the message form of the subscription)."""
-        st, o, av = msg.header.stamp, msg.orientation, msg.angular_velocity
-        self._on_sample(st.sec, st.nanosec, [o.w, o.x, o.y, o.z], [av.x, av.y, av.z])
+        self._on_sample(*conv.imu_values_from_msg(msg))
 
     def _on_sample(self, sec: int, nanosec: int, q: list, w: list) -> None:
         try:
