@@ -9,21 +9,29 @@ same way. The plant, the controller and the bench's transport floor all go throu
 """
 from __future__ import annotations
 
+from contextlib import ExitStack
+
 
 class SubscriptionWaiter:
-    """Wait for messages of one subscription and run its callback on each. ``available`` is False
-    when the binding is not there (the caller then spins its executor instead)."""
+    """Wait for messages of one subscription (or a few, ``extra``) and run its callback on each.
+    ``available`` is False when the binding is not there (the caller then spins its executor instead).
 
-    def __init__(self, context, subscription):
+    With ``extra`` subscriptions, their messages are taken before the main one's in the same wake-up:
+    the controller's own ``/clock`` comes in ahead of the sample it judges against it."""
+
+    def __init__(self, context, subscription, *extra):
         self.sub = subscription
+        self.extra = extra
         try:
             from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
             with context.handle:
-                self._ws = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, context.handle)
+                self._ws = _rclpy.WaitSet(1 + len(extra), 0, 0, 0, 0, 0, context.handle)
             self.available = True
         except Exception:  # noqa: BLE001 - any binding mismatch means: fall back to the executor
             self._ws = None
             self.available = False
+        if extra:
+            self.wait_and_take = self._wait_and_take_all
 
     def wait_and_take(self, timeout_ns: int) -> bool:
         """Wait up to ``timeout_ns`` for a message; run the callback on it. True if one came."""
@@ -41,22 +49,46 @@ class SubscriptionWaiter:
         sub.callback(taken[0])
         return True
 
+    def _wait_and_take_all(self, timeout_ns: int) -> bool:
+        """As :meth:`wait_and_take` over every subscription (the extra ones first); True if the main
+        subscription's message came."""
+        ws = self._ws
+        subs = (*self.extra, self.sub)
+        with ExitStack() as stack:
+            for sub in subs:
+                stack.enter_context(sub.handle)
+            ws.clear_entities()
+            for sub in subs:
+                ws.add_subscription(sub.handle)
+            ws.wait(timeout_ns)
+            ready = ws.get_ready_entities('subscription')
+            if not ready:
+                return False
+            taken = [(sub, sub.handle.take_message(sub.msg_type, sub.raw)) for sub in subs
+                     if sub.handle.pointer in ready]
+        main = False
+        for sub, msg in taken:
+            if msg is not None:
+                sub.callback(msg[0])
+                main = sub is self.sub
+        return main
 
-def waiter_for(node, subscription) -> SubscriptionWaiter | None:
-    """A waiter on ``subscription`` of ``node``, or None when the binding is unavailable."""
-    waiter = SubscriptionWaiter(node.context, subscription)
+
+def waiter_for(node, subscription, *extra) -> SubscriptionWaiter | None:
+    """A waiter on ``subscription`` (and ``extra``) of ``node``, or None when the binding is unavailable."""
+    waiter = SubscriptionWaiter(node.context, subscription, *extra)
     return waiter if waiter.available else None
 
 
-def spin_fast_path(node, executor, subscription, service_period_s: float) -> None:
-    """Spin ``node`` (alone in ``executor``) with ``subscription`` on the wait-set fast path; everything
-    else (timers, services, rclpy's own ``/clock``) is serviced by the executor about every
-    ``service_period_s`` of wall time. Falls back to ``executor.spin()`` without the binding (or with
-    ``subscription`` None). Returns when the context shuts down (SIGINT)."""
+def spin_fast_path(node, executor, subscription, service_period_s: float, extra=()) -> None:
+    """Spin ``node`` (alone in ``executor``) with ``subscription`` (and ``extra``) on the wait-set fast
+    path; everything else (timers, services, rclpy's own ``/clock``) is serviced by the executor about
+    every ``service_period_s`` of wall time. Falls back to ``executor.spin()`` without the binding (or
+    with ``subscription`` None). Returns when the context shuts down (SIGINT)."""
     import time
 
     from quad_ftc_common.node_main import freeze_startup_objects, lower_dds_event_threads
-    waiter = waiter_for(node, subscription) if subscription is not None else None
+    waiter = waiter_for(node, subscription, *extra) if subscription is not None else None
     if waiter is None:
         executor.spin()
         return

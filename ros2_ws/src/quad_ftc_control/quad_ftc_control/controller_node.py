@@ -63,6 +63,14 @@ class ControllerNode(Node):
         self._telemetry_heard = qos.ListenerCheck([self._pub_eq, self._pub_wt, self._pub_s, self._pub_tau,
                                                    self._pub_lam, self._pub_ew, self._pub_r, self._pub_ft])
         self._sub_imu = qos.subscription(self, 'imu', self._on_imu_cdr, raw=True)
+        # Sim time for the future-stamp check, from /clock taken in the same wait set as the samples:
+        # rclpy's node clock moves only when the executor runs its best-effort /clock callback, which
+        # the fast loop does every SERVICE_PERIOD_S of wall time, so at a lockstep RTF of 4 it lagged
+        # more than imu_future_tolerance_s behind now and then, and each false rejection cost the
+        # plant's 0.5 s re-send (docs/performance.md, 2026-12-16 second entry).
+        self._clock_ns: int | None = None       # newest /clock seen [ns]; None: use the node clock
+        self._sub_clock = (qos.subscription(self, '/clock', self._on_clock_cdr, raw=True)
+                           if self.get_parameter('use_sim_time').value else None)
 
         # every message of a step is packed as CDR bytes (the messages if a layout check fails)
         frame = s.frame_id
@@ -103,6 +111,11 @@ class ControllerNode(Node):
         """The imu subscription (raw): the sample's numbers read in place."""
         self._on_sample(*conv.imu_sample_from_cdr(data))
 
+    def _on_clock_cdr(self, data: bytes) -> None:
+        ns = conv.time_ns_from_cdr(data)    # reliable and in order: the newest is the latest
+        if ns is not None:
+            self._clock_ns = ns
+
     def _on_imu(self, msg) -> None:
         """One sensor_msgs/Imu message (the message form of the subscription)."""
         self._on_sample(*conv.imu_values_from_msg(msg))
@@ -122,9 +135,12 @@ class ControllerNode(Node):
         if last_ns is not None and ns < last_ns:
             self._reject('old_stamp', f'stamp {ns} ns is older than the last accepted one {last_ns} ns')
             return
-        now_ns = self.get_clock().now().nanoseconds
+        now_ns = self._clock_ns
+        if now_ns is None:
+            now_ns = self.get_clock().now().nanoseconds
         if ns - now_ns > self._future_tol_ns:
-            self._reject('future_stamp', f'stamp {ns} ns is {(ns - now_ns) * 1e-9:.3f} s ahead of the node clock '
+            clock = 'node clock' if self._clock_ns is None else 'newest /clock'
+            self._reject('future_stamp', f'stamp {ns} ns is {(ns - now_ns) * 1e-9:.3f} s ahead of the {clock} '
                                          f'(tolerance imu_future_tolerance_s={self._future_tol_ns * 1e-9:g} s)')
             return
         try:
@@ -253,9 +269,11 @@ def _output_finite(out) -> bool:
 
 
 def spin_fast(node: ControllerNode, executor, service_period: float = SERVICE_PERIOD_S) -> None:
-    """The imu subscription on the wait-set fast path, the rest (``/clock``, the timers, parameter
-    services) through the executor about every ``service_period`` s (quad_ftc_common.waitset)."""
-    spin_fast_path(node, executor, node._sub_imu, service_period)
+    """The imu subscription and the node's own ``/clock`` on the wait-set fast path, the rest (rclpy's
+    ``/clock``, the timers, parameter services) through the executor about every ``service_period`` s
+    (quad_ftc_common.waitset)."""
+    extra = () if node._sub_clock is None else (node._sub_clock,)
+    spin_fast_path(node, executor, node._sub_imu, service_period, extra)
 
 
 def main(args=None) -> int:

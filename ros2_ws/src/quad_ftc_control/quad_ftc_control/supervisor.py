@@ -23,7 +23,7 @@ class ControllerNodeSettings(ParamsBase):
     diagnostics_period: float = 1.0     # diagnostics topic period [s, wall clock]
     telemetry_every: int = 1            # publish control/* and observer/* every n-th sample (1 = all)
     imu_timeout_s: float = 1.0          # no valid imu for this long [s, wall] -> stale, safe output
-    imu_future_tolerance_s: float = 0.5  # reject imu stamped further ahead of the node clock [s]
+    imu_future_tolerance_s: float = 0.5  # reject imu stamped further ahead of the newest /clock [s]
     max_angular_rate: float = 1000.0    # reject imu with a body rate component beyond this [rad/s]
 
     def validate(self) -> None:

@@ -1,0 +1,76 @@
+"""The controller's wait-set fast path judges sample stamps against the /clock it takes itself.
+
+rclpy's node clock follows /clock only when the executor runs, which the fast path does every
+SERVICE_PERIOD_S of wall time; a lockstep plant at RTF 4 outran it by more than
+``imu_future_tolerance_s`` and a good sample was rejected as a future stamp (then re-sent by the plant
+0.5 s later). Here the executor is serviced once at start and then not for 60 s, so the node clock
+stays at 1 s or before: without the node's own /clock the samples at 10.4 s and 10.7 s would be
+rejected.
+"""
+from __future__ import annotations
+
+import threading
+
+import pytest
+from helpers import P, make_executor, quat_about, spin_until
+from test_robustness_input import NS, Probe, clock_msg, imu_msg, stamp_ns
+
+pytestmark = pytest.mark.node
+
+
+def test_future_stamp_check_follows_the_fast_path_clock_not_the_executor(ros_domain, monkeypatch):
+    import rclpy
+    from rclpy.context import Context
+
+    from quad_ftc_common import node_main
+    from quad_ftc_control.controller_node import ControllerNode, spin_fast
+
+    # process-wide settings of a node process, not for the test process
+    monkeypatch.setattr(node_main, 'freeze_startup_objects', lambda: None)
+    monkeypatch.setattr(node_main, 'lower_dds_event_threads', lambda: 0)
+
+    ctl_ctx, probe_ctx = Context(), Context()
+    rclpy.init(context=ctl_ctx, domain_id=ros_domain)
+    rclpy.init(context=probe_ctx, domain_id=ros_domain)
+    ctl = ControllerNode(context=ctl_ctx, parameter_overrides=[P('use_sim_time', True), P('controller', 'smc')])
+    probe = Probe(probe_ctx)
+    ctl_ex, probe_ex = make_executor(ctl_ctx, ctl), make_executor(probe_ctx, probe.node)
+    worker = threading.Thread(target=spin_fast, args=(ctl, ctl_ex, 60.0), daemon=True)
+    try:
+        assert spin_until(probe_ex, lambda: probe.imu.get_subscription_count() >= 1
+                          and probe.clock.get_subscription_count() >= 2      # rclpy's and the node's own
+                          and probe.node.count_publishers('rotors/thrust_cmd') >= 1, 10.0)
+        worker.start()
+        # the first wake-up of the fast path services the executor once; the next time is 60 s later
+        probe.clock.publish(clock_msg(1 * NS))
+        assert spin_until(probe_ex, lambda: ctl._clock_ns == 1 * NS, 5.0), 'the fast path did not take /clock'
+        spin_until(probe_ex, lambda: False, 0.5)
+        node_clock = ctl.get_clock().now().nanoseconds
+        assert node_clock <= 1 * NS
+        q = quat_about([1, 0, 0], 5.0)
+        t = 10 * NS
+        probe.clock.publish(clock_msg(t))
+        assert spin_until(probe_ex, lambda: ctl._clock_ns == t, 5.0), 'the fast path did not take /clock'
+        # 0.4 s ahead of /clock (tolerance 0.5 s): answered, though 10 s ahead of the node clock
+        probe.imu.publish(imu_msg(t + 400_000_000, q, [0.0, 0.0, 0.0]))
+        assert spin_until(probe_ex, lambda: len(probe.cmds) == 1, 5.0), ctl.rejected
+        assert stamp_ns(probe.cmds[0]) == t + 400_000_000
+        assert ctl.get_clock().now().nanoseconds == node_clock    # the executor did not run meanwhile
+        # 0.6 s ahead of /clock: a future stamp, as before
+        probe.imu.publish(imu_msg(t + 600_000_000, q, [0.0, 0.0, 0.0]))
+        assert spin_until(probe_ex, lambda: ctl.rejected['future_stamp'] == 1, 5.0), ctl.rejected
+        assert len(probe.cmds) == 1
+        # the clock moves on: the same kind of sample is answered again
+        probe.clock.publish(clock_msg(t + 300_000_000))
+        probe.imu.publish(imu_msg(t + 700_000_000, q, [0.0, 0.0, 0.0]))
+        assert spin_until(probe_ex, lambda: len(probe.cmds) == 2, 5.0), ctl.rejected
+    finally:
+        rclpy.try_shutdown(context=ctl_ctx)      # ends spin_fast's loop at its next wake-up:
+        probe.clock.publish(clock_msg(20 * NS))  # (its wait set does not hold the shutdown guard)
+        worker.join(timeout=10.0)
+        ctl_ex.shutdown()
+        probe_ex.shutdown()
+        ctl.destroy_node()
+        probe.node.destroy_node()
+        rclpy.try_shutdown(context=probe_ctx)
+    assert not worker.is_alive()
