@@ -402,3 +402,23 @@ def test_the_time_a_raw_message_starts_with(t_ns):
     sec, nsec = divmod(t_ns, NS)
     assert conv.time_ns_from_cdr(b'\x00\x00\x00\x00' + struct.pack('>iI', sec, nsec)) == t_ns   # big-endian CDR
     assert conv.time_ns_from_cdr(data[:11]) is None
+
+
+@SETTINGS
+@given(times=st.lists(st.floats(0.0, 30.0), min_size=1, max_size=30))
+def test_fault_state_bytes_are_the_message_at_every_tick(times):
+    """The injector serialises fault/state again only when its content changes: the bytes at each
+    tick decode to fault_state_msg of that tick (an intermittent pattern changes lambda_now over time)."""
+    from rclpy.serialization import deserialize_message
+    from diagnostic_msgs.msg import DiagnosticArray
+    from quad_ftc_fault.faults import FaultSchedule
+    from quad_ftc_fault.injector_node import FaultStateCdr, fault_state_msg
+    sched = FaultSchedule.from_entries([
+        {'rotor': 2, 'pattern': 'intermittent', 'start': 2.0, 'lambda': 0.5, 'period': 1.0, 'duty': 0.5},
+        {'rotor': 1, 'pattern': 'loe', 'start': 5.0, 'lambda': 0.7}])
+    make = FaultStateCdr()
+    for t in sorted(times):
+        ns = int(t * 1e9)
+        want = fault_state_msg(conv.stamp_from_ns(ns), sched.describe(t))
+        got = make(ns, sched.describe(t))
+        assert deserialize_message(got, DiagnosticArray) == want    # rclpy's reading of the bytes

@@ -253,7 +253,9 @@ def _cdr_align(out: bytearray, size: int) -> None:
 
 def _cdr_value(out: bytearray, t, v) -> None:
     from rosidl_parser import definition as d
-    if isinstance(t, d.BasicType) and t.typename in _CDR_BASIC:
+    if isinstance(t, d.BasicType) and t.typename == 'octet':      # rclpy gives a byte as bytes of length 1
+        out.extend(v if isinstance(v, bytes) else bytes([v]))
+    elif isinstance(t, d.BasicType) and t.typename in _CDR_BASIC:
         fmt = '<' + _CDR_BASIC[t.typename]
         _cdr_align(out, struct.calcsize(fmt))
         out.extend(struct.pack(fmt, v))
@@ -289,6 +291,17 @@ def time_ns_from_cdr(data: bytes) -> int | None:
         return None
     sec, nsec = (_STAMP if data[1] == 1 else _STAMP_BE).unpack_from(data, 4)
     return sec * NS_PER_S + nsec
+
+
+def with_stamp(data: bytes, t_ns: int) -> bytes:
+    """Little-endian CDR of a message that starts with a std_msgs/Header (``data``, e.g. from
+    :func:`cdr_bytes`) with the header's stamp set to ``t_ns``: a message whose content repeats is
+    serialised once and re-stamped (the injector's ``fault/state``)."""
+    if len(data) < 12 or data[1] != 1:
+        raise ValueError('with_stamp: not little-endian CDR with a leading stamp')
+    buf = bytearray(data)
+    _STAMP.pack_into(buf, 4, *divmod(int(t_ns), NS_PER_S))
+    return bytes(buf)
 
 
 def imu_values_from_cdr(data: bytes):

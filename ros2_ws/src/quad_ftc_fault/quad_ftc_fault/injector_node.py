@@ -59,6 +59,22 @@ def fault_state_msg(stamp, describe: Sequence[Mapping[str, Any]], hardware_id: s
     return msg
 
 
+class FaultStateCdr:
+    """fault/state as CDR bytes: ``(ns, describe)`` -> :func:`fault_state_msg` of ``describe`` stamped
+    ``ns``, serialised only when ``describe`` differs from the previous call's (else re-stamped)."""
+
+    def __init__(self):
+        self._key: str | None = None
+        self._data = b''
+
+    def __call__(self, ns: int, describe) -> bytes:
+        key = repr(describe)
+        if key != self._key:
+            self._data = conv.cdr_bytes(fault_state_msg(conv.stamp_from_ns(0), describe))
+            self._key = key
+        return conv.with_stamp(self._data, ns)
+
+
 class InjectorNode(Node):
     """Fault injector; see the module docstring. ``kwargs`` go to :class:`rclpy.node.Node`."""
 
@@ -72,7 +88,11 @@ class InjectorNode(Node):
         self._pub_diag = qos.publisher(self, 'diagnostics')
         from std_msgs.msg import String
         self._pub_schedule.publish(String(data=self.schedule.to_json()))
-        self._lambda_msg = conv.make_joint_state()
+        # the per-tick messages as CDR bytes: fault/lambda packed into a template, fault/state (four
+        # statuses of key/value strings, about 0.5 ms to build and convert in Python) serialised again
+        # only when its content changes, i.e. at the schedule's transitions or a time-varying pattern
+        self._lambda_cdr = conv.PositionCdr(conv.make_joint_state())
+        self._state_cdr = FaultStateCdr()
         self.ticks = 0
         period_ns = int(round(1e9 / self.settings.publish_rate))
         if self.get_parameter('use_sim_time').value:
@@ -107,9 +127,8 @@ class InjectorNode(Node):
 
     def _publish(self, ns: int) -> None:
         t = ns * 1e-9
-        stamp = conv.stamp_from_ns(ns)
-        self._pub_lambda.publish(conv.fill_position(self._lambda_msg, stamp, self.schedule.lambda_truth(t)))
-        self._pub_state.publish(fault_state_msg(stamp, self.schedule.describe(t)))
+        self._pub_lambda.publish(self._lambda_cdr.pack(ns, self.schedule.lambda_truth(t).tolist()))
+        self._pub_state.publish(self._state_cdr(ns, self.schedule.describe(t)))
         self.ticks += 1
 
     def publish_diagnostics(self) -> None:
