@@ -78,3 +78,23 @@ def test_run_directories_are_read_in_the_launchers_order(tmp_path):
     runs = [{'controller': c, 'variant': None} for c in ('smc_wide', 'smc', 'iifc')]
     (tmp_path / 'summary.json').write_text(json.dumps({'runs': runs}))
     assert [b.parent.name for b in analysis.find_bags([tmp_path])] == ['smc_wide', 'smc', 'iifc', 'extra']
+
+
+def test_runs_loaded_by_the_caller_give_the_same_report_and_are_not_changed(tmp_path):
+    """The launcher hands the report the runs its summaries loaded (analyze(..., loaded=)): the
+    report and metrics.json are the same as from the files, and the caller's Run keeps its name."""
+    bags = {c: tmp_path / 'runs' / c / 'bag' for c in ('iifc', 'smc')}
+    for ctl, bag in bags.items():
+        _, _, msgs = synthetic_flight(ctl)
+        bag_io.write_bag(bag, msgs, custom_data={'quad_ftc.controller': ctl})
+    analysis.analyze([tmp_path / 'runs'], tmp_path / 'from_files', figures=False)
+    loaded = {bag.resolve(): bag_io.load_run(bag) for bag in bags.values()}
+    names = {p: r.controller for p, r in loaded.items()}
+    # the loaded object is what is used: the iifc run handed in for the smc bag is analysed twice
+    swapped = {**loaded, bags['smc'].resolve(): loaded[bags['iifc'].resolve()]}
+    res = analysis.analyze([tmp_path / 'runs'], tmp_path / 'swapped', figures=False, loaded=swapped)
+    assert sorted(res['runs']) == ['iifc', 'iifc_2']
+    analysis.analyze([tmp_path / 'runs'], tmp_path / 'from_loaded', figures=False, loaded=loaded)
+    for name in ('report.md', 'metrics.json'):
+        assert (tmp_path / 'from_loaded' / name).read_text() == (tmp_path / 'from_files' / name).read_text()
+    assert {p: r.controller for p, r in loaded.items()} == names

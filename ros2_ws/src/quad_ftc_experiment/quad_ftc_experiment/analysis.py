@@ -564,15 +564,18 @@ def write_report(results: dict, figs: dict, out: Path, band: float, horizon: flo
 
 
 def analyze(bag_paths, out: Path | None = None, band: float = M.DEFAULT_BAND,
-            horizon: float = M.DEFAULT_HORIZON, figures: bool = True) -> dict:
+            horizon: float = M.DEFAULT_HORIZON, figures: bool = True, loaded: dict | None = None) -> dict:
     """Analyse bags; write report.md, metrics.json and figures into ``out``. Returns the results
-    (JSON-able dict, keyed by controller)."""
+    (JSON-able dict, keyed by controller). ``loaded``: runs the caller has loaded already, by
+    resolved bag path (the launcher's summaries; a 170 s bag takes 2.5 s to load), used as they are."""
+    import copy
     bags = find_bags(bag_paths)
     out = Path(out) if out is not None else default_out(bags)
     out.mkdir(parents=True, exist_ok=True)
     runs, results = {}, {}
     for b in bags:
-        run = load_run(b)
+        got = (loaded or {}).get(Path(b).resolve())
+        run = copy.copy(got) if got is not None else load_run(b)   # a copy: .controller is renamed below
         key = (run.run_info or {}).get('controller') or run.controller or Path(b).parent.name or 'run'
         variant = _variant_of(run, Path(b))
         if variant:
@@ -612,7 +615,8 @@ def _json_default(x):
     return str(x)
 
 
-def main(argv=None) -> int:
+def main(argv=None, loaded: dict | None = None) -> int:
+    """The command line; ``loaded`` as for :func:`analyze` (in-process callers only)."""
     ap = argparse.ArgumentParser(prog='analyze_bag.py', description=__doc__.split('\n\n')[0])
     ap.add_argument('bags', nargs='+', help='bag dirs, .mcap files or run dirs')
     ap.add_argument('--out', type=Path, default=None, help='output directory')
@@ -622,7 +626,7 @@ def main(argv=None) -> int:
     ap.add_argument('--no-figures', action='store_true')
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     try:
-        res = analyze(args.bags, args.out, args.band, args.horizon, figures=not args.no_figures)
+        res = analyze(args.bags, args.out, args.band, args.horizon, figures=not args.no_figures, loaded=loaded)
     except FileNotFoundError as exc:
         print(f'analyze_bag: error: {exc}', file=sys.stderr)
         return 2

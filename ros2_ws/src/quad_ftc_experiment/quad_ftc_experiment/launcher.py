@@ -380,7 +380,9 @@ def _death_message(child: Child, code: int, what: str | None = None) -> str:
 
 
 # ----- summary --------------------------------------------------------------------------------
-def summarize(result: RunResult, scenario: dict, stream=sys.stdout) -> dict:
+def summarize(result: RunResult, scenario: dict, stream=sys.stdout, loaded: dict | None = None) -> dict:
+    """The run's line and its Table 1 on ``stream``; the JSON-able summary. ``loaded``: where the loaded
+    bag is kept, by resolved path, for the report (which would load it again otherwise)."""
     q_d = (scenario['nodes'].get('controller') or {}).get('q_desired_wxyz', [1.0, 0.0, 0.0, 0.0])
     out = {'controller': result.controller, 'variant': result.variant, 'sim_time_s': result.sim_time,
            'wall_s': round(result.wall, 2), 'rtf': result.rtf,
@@ -399,6 +401,8 @@ def summarize(result: RunResult, scenario: dict, stream=sys.stdout) -> dict:
         from quad_ftc_experiment.bag_io import load_run
         from quad_ftc_experiment.analysis import attitude_errors
         run = load_run(result.bag)
+        if loaded is not None:
+            loaded[Path(result.bag).resolve()] = run
         errors = attitude_errors(run)
         source = 'truth' if 'truth' in errors else 'measured'
         if source not in errors:
@@ -446,19 +450,21 @@ def _on_sigterm(signum, frame):
     raise _Terminated()
 
 
-def write_report(out: Path) -> int:
+def write_report(out: Path, loaded: dict | None = None) -> int:
     """Table 1 beside the paper, metrics.json and the figures in ``OUT/report``
-    (:mod:`quad_ftc_experiment.analysis`). A failed analysis fails the run (the bags stay)."""
+    (:mod:`quad_ftc_experiment.analysis`; ``loaded``: the runs the summaries loaded). A failed analysis
+    fails the run (the bags stay)."""
     from quad_ftc_experiment import analysis
     print(f'run_experiment: analysing the bags -> {out / "report"}', flush=True)
-    code = analysis.main([str(out), '--out', str(out / 'report')])
+    code = analysis.main([str(out), '--out', str(out / 'report')], loaded=loaded)
     if code != 0:
         print(f'run_experiment: error: the analysis exited {code}', file=sys.stderr, flush=True)
         return 1
     return 0
 
 
-def run_plan_concurrently(plan: list, args, record: bool, first_domain: int, rt_priority: int) -> list:
+def run_plan_concurrently(plan: list, args, record: bool, first_domain: int, rt_priority: int,
+                          loaded: dict | None = None) -> list:
     """``--jobs N``: the plan's runs, up to N at once (quad_ftc_experiment.parallel), each on its own
     domain (the first on the launcher's); summaries in plan order. A bag with sequence gaps fails."""
     import threading
@@ -487,7 +493,7 @@ def run_plan_concurrently(plan: list, args, record: bool, first_domain: int, rt_
         from quad_ftc_experiment.bag_io import bag_sequence_gaps
         gaps = bag_sequence_gaps(result.bag) if result.bag is not None else {}   # the recorder's count (metadata.yaml)
         text = io.StringIO()
-        summaries.append(summarize(result, plan[i][1], stream=text))
+        summaries.append(summarize(result, plan[i][1], stream=text, loaded=loaded))
         stream.write(text.getvalue())
         if gaps:
             raise LaunchError(f'{result.out}: the bag lost messages (sequence gaps {gaps})')
@@ -533,6 +539,7 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, _on_sigterm)
     rt_priority = args.rt_priority if args.rt_priority is not None else (RT_PRIORITY if args.realtime else 0)
     summaries = []
+    loaded = {} if record and not args.no_report else None   # the summaries' bags, for the report
     code = 0
     try:
         plan = []
@@ -542,13 +549,13 @@ def main(argv=None) -> int:
             for ctl in variant_controllers(sc, controllers, from_command_line=bool(args.controller)):
                 plan.append((variant, sc, ctl, out / variant / ctl if variant else out / ctl))
         if args.jobs > 1 and len(plan) > 1:
-            summaries = run_plan_concurrently(plan, args, record, domain, rt_priority)
+            summaries = run_plan_concurrently(plan, args, record, domain, rt_priority, loaded)
         else:
             for variant, sc, ctl, run_dir in plan:
                 if variant is not None:
                     print(f'run_experiment: variant {variant}: {ctl}', flush=True)
                 result = run_one(sc, ctl, run_dir, args.realtime, record, domain, rt_priority=rt_priority)
-                summaries.append(summarize(result, sc))
+                summaries.append(summarize(result, sc, loaded=loaded))
                 sys.stdout.flush()
     except (LaunchError, ScenarioError) as exc:
         print(f'\nrun_experiment: error: {exc}', file=sys.stderr, flush=True)
@@ -559,6 +566,6 @@ def main(argv=None) -> int:
     (out / 'summary.json').write_text(json.dumps({'scenario': scenario['name'], 'mode': mode,
                                                   'runs': summaries}, indent=2, default=str))
     if code == 0 and record and not args.no_report:
-        code = write_report(out)
+        code = write_report(out, loaded)
     print(f'run_experiment: output in {out}', flush=True)
     return code
