@@ -33,6 +33,7 @@ import argparse
 import json
 import os
 import platform
+import signal
 import subprocess
 import sys
 import tempfile
@@ -137,18 +138,61 @@ def bench_pingpong(n: int, mode: str = 'executor', rt_priority: int = 0) -> dict
             'max_us': max(lat), 'mean_us': float(np.mean(lat))}
 
 
-def bench_cyclictest(seconds: float, tmp: Path) -> dict:
-    """Part (f): build and run the package's bench/cyclictest.c (1 ms period); its JSON line."""
+def build_cyclictest(tmp: Path) -> Path | str:
+    """The package's bench/cyclictest.c built with the machine's ``cc``: the executable, or why not."""
     src = paths.share('quad_ftc_experiment') / 'bench' / 'cyclictest.c'
     exe = tmp / 'cyclictest'
+    if exe.is_file():
+        return exe
     cc = os.environ.get('CC', 'cc')
     try:
         subprocess.run([cc, '-O2', '-o', str(exe), str(src)], check=True, capture_output=True, timeout=60)
     except (OSError, subprocess.CalledProcessError, subprocess.TimeoutExpired) as exc:
-        return {'skipped': f'no C compiler ({cc}): {exc}'}
+        return f'no C compiler ({cc}): {exc}'
+    return exe
+
+
+def bench_cyclictest(seconds: float, tmp: Path) -> dict:
+    """Part (f): build and run the package's bench/cyclictest.c (1 ms period); its JSON line."""
+    exe = build_cyclictest(tmp)
+    if not isinstance(exe, Path):
+        return {'skipped': exe}
     res = subprocess.run([str(exe), f'{seconds:g}', '1000000'], capture_output=True, text=True,
                          timeout=seconds + 30)
     return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+WATCH_EVENT_NS = 1_000_000   # the platform watchers list every wake-up later than 1 ms
+
+
+class PlatformWatch:
+    """The platform floor of the same minutes as a real-time run: one cyclictest per CPU, pinned,
+    SCHED_FIFO 80 (above the nodes' 10; about 5 us of CPU per ms each), started before the launcher and
+    stopped after it (at the latest after 1300 s, past the launcher's time-out), listing every wake-up later than WATCH_EVENT_NS with its CLOCK_MONOTONIC deadline.
+    What they saw late in a command gap's milliseconds is the platform's, not the software's."""
+
+    def __init__(self, tmp: Path):
+        self.procs = []
+        exe = build_cyclictest(tmp)
+        self.skipped = None if isinstance(exe, Path) else exe
+        if self.skipped is None:
+            for cpu in range(os.cpu_count() or 1):
+                self.procs.append(subprocess.Popen([str(exe), '1300', '1000000', str(WATCH_EVENT_NS), str(cpu)],
+                                                   stdout=subprocess.PIPE, text=True, start_new_session=True))
+
+    def stop(self) -> dict:
+        if self.skipped is not None:
+            return {'skipped': self.skipped}
+        cpus = []
+        for proc in self.procs:
+            proc.send_signal(signal.SIGINT)
+            try:
+                out, _ = proc.communicate(timeout=10)
+                cpus.append(json.loads(out.strip().splitlines()[-1]))
+            except (subprocess.TimeoutExpired, ValueError, IndexError) as exc:
+                _kill_group(proc)
+                cpus.append({'error': f'{type(exc).__name__}: {exc}'})
+        return {'cpus': cpus}
 
 
 def _kill_group(proc: subprocess.Popen) -> None:
@@ -232,16 +276,22 @@ def measure_floor(results: dict, label: str, rt_priority: int = 0, n: int = FLOO
 
 
 def bench_bracketed(results: dict, key: str, scenario: Path, tmp: Path, duration: float, extra: list,
-                    rt_priority: int = 0, controllers=('iifc', 'smc')) -> dict:
+                    rt_priority: int = 0, controllers=('iifc', 'smc'), watch: bool = False) -> dict:
     """One launcher run per controller, each between two floor measurements (the floor after one run
     is the floor before the next): every (a)/(b) number is read against the floor of its own minutes."""
     out = {'runs': {}, 'launcher_wall_s': 0.0}
     s0 = cpu_ticks()
     before = measure_floor(results, f'{key} before {controllers[0]}', rt_priority)
     for i, ctl in enumerate(controllers):
-        part = run_launcher(scenario, tmp / key / ctl, duration, ['--controller', ctl, *extra])
+        watcher = PlatformWatch(tmp) if watch else None
+        try:
+            part = run_launcher(scenario, tmp / key / ctl, duration, ['--controller', ctl, *extra])
+        finally:
+            watched = watcher.stop() if watcher is not None else None
         after = measure_floor(results, f'{key} after {ctl}', rt_priority)
         x = part['runs'][ctl]
+        if watched is not None:
+            x['platform_watch'] = watched
         x['floors_us'] = [before['p50_us'], after['p50_us']]
         x['floor_means_us'] = [before['mean_us'], after['mean_us']]
         out['runs'][ctl] = x
@@ -265,7 +315,7 @@ def bench_lockstep(results: dict, key: str, scenario: Path, tmp: Path, duration:
 def bench_realtime(results: dict, key: str, scenario: Path, tmp: Path, duration: float, record: bool) -> dict:
     from quad_ftc_experiment.launcher import RT_PRIORITY
     extra = ['--realtime'] + ([] if record else ['--no-record'])
-    out = bench_bracketed(results, key, scenario, tmp, duration, extra, RT_PRIORITY)
+    out = bench_bracketed(results, key, scenario, tmp, duration, extra, RT_PRIORITY, watch=True)
     out['recording'] = record
     return out
 
@@ -322,16 +372,32 @@ def main(argv=None) -> int:
     print_table(results)
     flagged = [g for g in results['stall_check'] if not g['explained']]
     for g in flagged:
+        seen = (f"the platform watchers were late for {g['platform_covered_ms']:.1f} ms of it"
+                if 'platform_covered_ms' in g else f"the platform floor (f) woke at most {g['platform_max_ms'] or 0:.1f} ms late")
         print(f"bench: FLAG: unexplained stall in {g['part']} `{g['controller']}`: commands stopped for "
-              f"{g['gap_ms']:.0f} ms at t = {g['at_s']:.3f} s; the platform floor (f) woke at most "
-              f"{g['platform_max_ms']:.1f} ms late", flush=True)
+              f"{g['gap_ms']:.0f} ms at t = {g['at_s']:.3f} s; {seen}", flush=True)
     return 3 if flagged else 0
+
+
+def covered_ms(start_s: float, end_s: float, events) -> float:
+    """How much of [start_s, end_s] (CLOCK_MONOTONIC [s]) the platform watchers' late wake-ups cover:
+    the union of [deadline, deadline + lateness] over every CPU's events ([deadline s, lateness us])."""
+    spans = sorted((d, d + late * 1e-6) for d, late in events if d + late * 1e-6 > start_s and d < end_s)
+    total, reach = 0.0, start_s
+    for a, b in spans:
+        a, b = max(a, reach), min(b, end_s)
+        if b > a:
+            total += b - a
+            reach = b
+    return total * 1e3
 
 
 def stall_check(r: dict) -> list[dict]:
     """Every real-time command gap over the plant's threshold (20 ms), with whether the platform
-    floor (f) of the same bench explains it: (f) saw a wake-up at least that late, within
-    STALL_MARGIN_MS (the command's pipeline adds up to two control periods to a stall)."""
+    explains it. With the watchers of the same run (PlatformWatch): their late wake-ups cover all of
+    the gap but STALL_MARGIN_MS (the command's pipeline adds up to two control periods to a stall).
+    Without (no C compiler, or an older bench.json): part (f)'s worst wake-up, STALL_MARGIN_MS
+    less, is at least the gap (a run of another minute: weaker)."""
     f = r.get('f_cyclictest') or {}
     platform_ms = f.get('max_us', 0.0) / 1e3 if 'max_us' in f else None
     out = []
@@ -339,10 +405,24 @@ def stall_check(r: dict) -> list[dict]:
         if not key.startswith('b_realtime') or not isinstance(b, dict):
             continue
         for ctl, x in b['runs'].items():
-            gaps = (x.get('realtime') or {}).get('command_gaps') or {}
+            rt = x.get('realtime') or {}
+            gaps = rt.get('command_gaps') or {}
+            t0 = rt.get('t0_monotonic_s')
+            cpus = (x.get('platform_watch') or {}).get('cpus') or []
+            events = [e for c in cpus for e in c.get('events', [])]
+            same_run = t0 is not None and bool(cpus) and all('events' in c and not c.get('events_dropped')
+                                                              for c in cpus)
             for at, gap in gaps.get('first', []):
-                out.append({'part': key, 'controller': ctl, 'at_s': at, 'gap_ms': gap, 'platform_max_ms': platform_ms,
-                            'explained': platform_ms is not None and gap <= platform_ms + STALL_MARGIN_MS})
+                g = {'part': key, 'controller': ctl, 'at_s': at, 'gap_ms': gap, 'platform_max_ms': platform_ms}
+                if same_run:
+                    start = t0 + at
+                    g['platform_covered_ms'] = round(covered_ms(start, start + gap * 1e-3, events), 1)
+                    g['explained'] = gap - g['platform_covered_ms'] <= STALL_MARGIN_MS
+                    g['by'] = 'watchers of the same run'
+                else:
+                    g['explained'] = platform_ms is not None and gap <= platform_ms + STALL_MARGIN_MS
+                    g['by'] = 'part (f)'
+                out.append(g)
     return out
 
 
@@ -477,8 +557,10 @@ def floor_ratios(r: dict) -> list[str]:
             rows.append(f"| ratio | (c) headless RTF / (a1) lockstep RTF, `{ctl}` | {c[ctl]['rtf'] / x['rtf']:.1f} |")
     for g in r.get('stall_check', []):
         verdict = 'explained by the platform' if g['explained'] else 'NOT explained: FLAGGED'
+        seen = (f"platform late for {g['platform_covered_ms']:.1f} ms of it (watchers, same run)"
+                if 'platform_covered_ms' in g else f"(f) max {g['platform_max_ms'] or 0:.1f} ms")
         rows.append(f"| stall check | ({g['part'].replace('b_realtime', 'b')}) `{g['controller']}` command gap "
-                    f"{g['gap_ms']:.0f} ms at t = {g['at_s']:g} s, (f) max {g['platform_max_ms'] or 0:.1f} ms | {verdict} |")
+                    f"{g['gap_ms']:.0f} ms at t = {g['at_s']:g} s, {seen} | {verdict} |")
     if 'stall_check' in r and not r['stall_check']:
         rows.append('| stall check | real-time command gaps > 20 ms in every (b) run | none |')
     return rows

@@ -202,6 +202,8 @@ class RealtimeStats:
 
         return {
             'wall_s': wall, 'samples': k + 1, 'steps': k,
+            't0_monotonic_s': self.t0,                   # the run's start on the injected clock (the
+            # node's: CLOCK_MONOTONIC); the times below are relative to it
             'plant_rate_hz': k * substeps / wall if wall else None,
             'imu_rate_hz': k / wall if wall else None,
             'control_rate_hz': (len(self.cmd_wall) - 1) / (self.cmd_wall[-1] - self.cmd_wall[0])
