@@ -35,8 +35,10 @@ STREAM = QosSpec('stream', 2000, True, False,
                  'per control step; deep enough that a lagging recorder loses nothing')
 # Published once and kept for late joiners (the plant may start after the injector).
 LATCHED = QosSpec('latched', 1, True, True, 'published once; late subscribers still get it')
-# Periodic ground truth of the injector (50 Hz on sim time).
-SAMPLED = QosSpec('sampled', 100, True, False, 'periodic (injector rate)')
+# Periodic ground truth of the injector (50 Hz on sim time). As deep as STREAM, for the same reason: in
+# a --jobs 2 paper run (2026-12-16) the recorder lost the same 30 consecutive samples of both fault
+# topics at depth 100 (0.6 s of sim time; the STREAM topics of that run lost none).
+SAMPLED = QosSpec('sampled', 2000, True, False, 'periodic (injector rate); deep enough that a lagging recorder loses nothing')
 DIAGNOSTICS = QosSpec('diagnostics', 10, True, False, 'about 1 Hz, wall clock')
 QOS_CLASSES = (STREAM, LATCHED, SAMPLED, DIAGNOSTICS)
 
