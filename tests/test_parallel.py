@@ -53,11 +53,32 @@ def test_a_failing_job_stops_the_running_ones_and_starts_no_more():
     assert reported == []
 
 
-def test_one_job_at_a_time_is_the_sequential_order():
-    order = []
-    run_concurrently(['a', 'b', 'c'], 1, lambda job, stop: order.append(job) or job,
-                     lambda i, r: order.append(f'done {r}'))
-    assert order == ['a', 'done a', 'b', 'done b', 'c', 'done c']
+def test_one_job_at_a_time_runs_in_order_and_the_next_starts_before_the_report():
+    runs, reports, active, peak = [], [], [0], [0]
+    lock = threading.Lock()
+    b_started_before_the_first_report = threading.Event()
+
+    def run(job, stop):
+        with lock:
+            active[0] += 1
+            peak[0] = max(peak[0], active[0])
+            runs.append(job)
+        with lock:
+            active[0] -= 1
+        return job
+
+    def report(i, r):
+        if i == 0:   # the launcher's summary loads the bag: the freed slot is already given to 'b'
+            deadline = time.monotonic() + 5.0
+            while 'b' not in runs and time.monotonic() < deadline:
+                time.sleep(0.001)
+            if 'b' in runs:
+                b_started_before_the_first_report.set()
+        reports.append(r)
+
+    run_concurrently(['a', 'b', 'c'], 1, run, report)
+    assert runs == ['a', 'b', 'c'] and reports == ['a', 'b', 'c'] and peak[0] == 1
+    assert b_started_before_the_first_report.is_set()
 
 
 class _Publisher:

@@ -36,7 +36,7 @@ class LineStream:
 
 def run_concurrently(jobs: Sequence, n: int, run: Callable, on_done: Callable) -> None:
     """``run(job, stop)`` for every job, at most ``n`` at a time, each in a thread; ``on_done(i, result)``
-    in the calling thread, in job order. ``stop`` (a threading.Event) is set when a job fails or the
+    in the calling thread, in job order, once the slot the job freed is given to the next job. ``stop`` (a threading.Event) is set when a job fails or the
     caller is interrupted: a job must then end soon (the launcher's run stops its processes). The
     first error is raised once every started job has ended."""
     stop = threading.Event()
@@ -53,13 +53,17 @@ def run_concurrently(jobs: Sequence, n: int, run: Callable, on_done: Callable) -
         except BaseException as exc:  # noqa: BLE001 - handed to the caller's thread
             done.put((i, None, exc))
 
+    def fill():
+        nonlocal next_job
+        while not stop.is_set() and next_job < len(jobs) and len(running) < n:
+            t = threading.Thread(target=work, args=(next_job, jobs[next_job]), daemon=True)
+            running[next_job] = t
+            t.start()
+            next_job += 1
+
     try:
         while next_job < len(jobs) or running:
-            while not stop.is_set() and next_job < len(jobs) and len(running) < n:
-                t = threading.Thread(target=work, args=(next_job, jobs[next_job]), daemon=True)
-                running[next_job] = t
-                t.start()
-                next_job += 1
+            fill()
             if not running:
                 break
             i, result, exc = done.get()
@@ -69,6 +73,7 @@ def run_concurrently(jobs: Sequence, n: int, run: Callable, on_done: Callable) -
                 stop.set()
                 continue
             results[i] = result
+            fill()     # the freed slot first: on_done (the launcher's summary loads the bag) takes seconds
             while reported in results and not errors:
                 on_done(reported, results.pop(reported))
                 reported += 1
