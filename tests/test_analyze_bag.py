@@ -98,3 +98,18 @@ def test_runs_loaded_by_the_caller_give_the_same_report_and_are_not_changed(tmp_
     for name in ('report.md', 'metrics.json'):
         assert (tmp_path / 'from_loaded' / name).read_text() == (tmp_path / 'from_files' / name).read_text()
     assert {p: r.controller for p, r in loaded.items()} == names
+
+
+def test_figures_in_two_processes_are_the_same_files(tmp_path):
+    """analyze(workers=2) (run_experiment --jobs 2) draws the runs' figures in forked processes:
+    the same figure files, byte for byte, and the same report as in one process."""
+    for ctl in ('iifc', 'smc'):
+        _, _, msgs = synthetic_flight(ctl)
+        bag_io.write_bag(tmp_path / 'runs' / ctl / 'bag', msgs, custom_data={'quad_ftc.controller': ctl})
+    two = analysis.analyze([tmp_path / 'runs'], tmp_path / 'two', workers=2)   # first: colours not yet drawn
+    one = analysis.analyze([tmp_path / 'runs'], tmp_path / 'one', workers=1)
+    assert one['figures'] == two['figures'] and list(one['figures']) == ['iifc', 'smc', 'overlay']
+    names = sorted(p.name for p in (tmp_path / 'one').glob('*.png'))
+    assert names and names == sorted(p.name for p in (tmp_path / 'two').glob('*.png'))
+    for name in names + ['report.md', 'metrics.json']:
+        assert (tmp_path / 'one' / name).read_bytes() == (tmp_path / 'two' / name).read_bytes(), name

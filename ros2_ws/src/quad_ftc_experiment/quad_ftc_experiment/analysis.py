@@ -58,7 +58,7 @@ def _label(key: str) -> str:
 
 
 def _color(key: str, default=None):
-    """One colour per run key, in the order the keys appear (stable within a report)."""
+    """One colour per run key, in the order the report's runs come (:func:`all_figures` sets them)."""
     if key not in _COLOR_OF:
         _COLOR_OF[key] = _PALETTE[len(_COLOR_OF) % len(_PALETTE)]
     return _COLOR_OF[key]
@@ -563,11 +563,52 @@ def write_report(results: dict, figs: dict, out: Path, band: float, horizon: flo
     return path
 
 
+_FORKED: tuple | None = None   # (runs, results, out) for the figure workers, inherited through fork
+
+
+def _figures_in_worker(key: str) -> tuple[str, dict]:
+    runs, results, out = _FORKED
+    return key, figures_for_run(runs[key], results[key], out)
+
+
+def all_figures(runs: dict, results: dict, out: Path, workers: int = 1) -> dict:
+    """Every run's figures and the overlays; ``workers`` > 1: the runs' figures in that many forked
+    processes while this one draws the overlays (matplotlib draws on one core; a 170 s run's eight
+    figures take about 4 s). The same files either way."""
+    global _FORKED
+    import multiprocessing
+    # colours by the runs' order in this report (not by what was drawn before in this process), fixed
+    # before any worker forks, so every process draws a run in the colour the one-process path gives it
+    _COLOR_OF.clear()
+    for key in runs:
+        _color(key)
+    figs: dict = {}
+    if workers > 1 and len(runs) > 1 and 'fork' in multiprocessing.get_all_start_methods():
+        _FORKED = (runs, results, out)   # fork, not spawn: the workers inherit the arrays instead of a pickled copy
+        try:
+            with multiprocessing.get_context('fork').Pool(min(workers, len(runs))) as pool:
+                pending = pool.map_async(_figures_in_worker, list(runs))
+                ov = overlay_figures(results, runs, out)
+                figs.update(pending.get())
+        finally:
+            _FORKED = None
+        figs = {key: figs[key] for key in runs}       # the order of the one-process path
+    else:
+        for key, run in runs.items():
+            figs[key] = figures_for_run(run, results[key], out)
+        ov = overlay_figures(results, runs, out)
+    if ov:
+        figs['overlay'] = ov
+    return figs
+
+
 def analyze(bag_paths, out: Path | None = None, band: float = M.DEFAULT_BAND,
-            horizon: float = M.DEFAULT_HORIZON, figures: bool = True, loaded: dict | None = None) -> dict:
+            horizon: float = M.DEFAULT_HORIZON, figures: bool = True, loaded: dict | None = None,
+            workers: int = 1) -> dict:
     """Analyse bags; write report.md, metrics.json and figures into ``out``. Returns the results
     (JSON-able dict, keyed by controller). ``loaded``: runs the caller has loaded already, by
-    resolved bag path (the launcher's summaries; a 170 s bag takes 2.5 s to load), used as they are."""
+    resolved bag path (the launcher's summaries; a 170 s bag takes 2.5 s to load), used as they are.
+    ``workers``: processes for the figures (:func:`all_figures`)."""
     import copy
     bags = find_bags(bag_paths)
     out = Path(out) if out is not None else default_out(bags)
@@ -586,13 +627,7 @@ def analyze(bag_paths, out: Path | None = None, band: float = M.DEFAULT_BAND,
         run.controller = key if variant else (run.controller or key)
         runs[key] = run
         results[key] = analyze_run(run, band, horizon)
-    figs = {}
-    if figures:
-        for key, run in runs.items():
-            figs[key] = figures_for_run(run, results[key], out)
-        ov = overlay_figures(results, runs, out)
-        if ov:
-            figs['overlay'] = ov
+    figs = all_figures(runs, results, out, workers) if figures else {}
     report = write_report(results, figs, out, band, horizon)
     clean = {k: {kk: vv for kk, vv in v.items() if not kk.startswith('_')} for k, v in results.items()}
     doc = {'runs': clean, 'figures': figs,
@@ -624,9 +659,15 @@ def main(argv=None, loaded: dict | None = None) -> int:
     ap.add_argument('--horizon', type=float, default=M.DEFAULT_HORIZON,
                     help='regulating-time horizon [s]')
     ap.add_argument('--no-figures', action='store_true')
+    ap.add_argument('--workers', type=int, default=1, metavar='N',
+                    help='draw the runs\' figures in N processes (default 1)')
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     try:
-        res = analyze(args.bags, args.out, args.band, args.horizon, figures=not args.no_figures, loaded=loaded)
+        if args.workers < 1:
+            print(f'analyze_bag: error: --workers {args.workers}: 1 or more', file=sys.stderr)
+            return 2
+        res = analyze(args.bags, args.out, args.band, args.horizon, figures=not args.no_figures, loaded=loaded,
+                      workers=args.workers)
     except FileNotFoundError as exc:
         print(f'analyze_bag: error: {exc}', file=sys.stderr)
         return 2

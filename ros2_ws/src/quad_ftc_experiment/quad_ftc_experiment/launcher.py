@@ -450,13 +450,13 @@ def _on_sigterm(signum, frame):
     raise _Terminated()
 
 
-def write_report(out: Path, loaded: dict | None = None) -> int:
+def write_report(out: Path, loaded: dict | None = None, workers: int = 1) -> int:
     """Table 1 beside the paper, metrics.json and the figures in ``OUT/report``
-    (:mod:`quad_ftc_experiment.analysis`; ``loaded``: the runs the summaries loaded). A failed analysis
-    fails the run (the bags stay)."""
+    (:mod:`quad_ftc_experiment.analysis`; ``loaded``: the runs the summaries loaded; ``workers``:
+    processes for the figures). A failed analysis fails the run (the bags stay)."""
     from quad_ftc_experiment import analysis
     print(f'run_experiment: analysing the bags -> {out / "report"}', flush=True)
-    code = analysis.main([str(out), '--out', str(out / 'report')], loaded=loaded)
+    code = analysis.main([str(out), '--out', str(out / 'report'), '--workers', str(workers)], loaded=loaded)
     if code != 0:
         print(f'run_experiment: error: the analysis exited {code}', file=sys.stderr, flush=True)
         return 1
@@ -566,6 +566,6 @@ def main(argv=None) -> int:
     (out / 'summary.json').write_text(json.dumps({'scenario': scenario['name'], 'mode': mode,
                                                   'runs': summaries}, indent=2, default=str))
     if code == 0 and record and not args.no_report:
-        code = write_report(out, loaded)
+        code = write_report(out, loaded, workers=args.jobs)   # --jobs N: the figures in N processes too
     print(f'run_experiment: output in {out}', flush=True)
     return code
