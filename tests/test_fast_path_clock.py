@@ -1,4 +1,5 @@
-"""The controller's wait-set fast path judges sample stamps against the /clock it takes itself.
+"""The controller's wait-set fast path: sample stamps judged against the /clock it takes itself, and
+the newest waiting sample answered first.
 
 rclpy's node clock follows /clock only when the executor runs, which the fast path does every
 SERVICE_PERIOD_S of wall time; a lockstep plant at RTF 4 outran it by more than
@@ -12,6 +13,7 @@ from __future__ import annotations
 import threading
 
 import pytest
+import numpy as np
 from helpers import P, make_executor, quat_about, spin_until
 from test_robustness_input import NS, Probe, clock_msg, imu_msg, stamp_ns
 
@@ -67,6 +69,74 @@ def test_future_stamp_check_follows_the_fast_path_clock_not_the_executor(ros_dom
     finally:
         rclpy.try_shutdown(context=ctl_ctx)      # ends spin_fast's loop at its next wake-up:
         probe.clock.publish(clock_msg(20 * NS))  # (its wait set does not hold the shutdown guard)
+        worker.join(timeout=10.0)
+        ctl_ex.shutdown()
+        probe_ex.shutdown()
+        ctl.destroy_node()
+        probe.node.destroy_node()
+        rclpy.try_shutdown(context=probe_ctx)
+    assert not worker.is_alive()
+
+
+def test_the_fast_path_answers_the_newest_waiting_sample_and_counts_the_skipped(ros_domain, monkeypatch):
+    """After a stall (real time) the plant has published every overdue sample: the controller steps
+    the core through all of them but answers only the newest, instead of answering each in turn."""
+    import rclpy
+    from rclpy.context import Context
+
+    from quad_ftc_common import node_main
+    from quad_ftc_control.controller import AttitudeController
+    from quad_ftc_control.controller_node import ControllerNode, spin_fast
+
+    monkeypatch.setattr(node_main, 'freeze_startup_objects', lambda: None)
+    monkeypatch.setattr(node_main, 'lower_dds_event_threads', lambda: 0)
+    ctl_ctx, probe_ctx = Context(), Context()
+    rclpy.init(context=ctl_ctx, domain_id=ros_domain)
+    rclpy.init(context=probe_ctx, domain_id=ros_domain)
+    ctl = ControllerNode(context=ctl_ctx, parameter_overrides=[P('use_sim_time', True), P('controller', 'iifc')])
+    probe = Probe(probe_ctx)
+    ctl_ex, probe_ex = make_executor(ctl_ctx, ctl), make_executor(probe_ctx, probe.node)
+    # the first sample's update blocks until released: the next five wait in the controller's queue
+    entered, release = threading.Event(), threading.Event()
+    update = ctl.controller.update
+    stamps_seen = []
+
+    def slow_update(t, q, w):
+        stamps_seen.append(round(t, 6))
+        if len(stamps_seen) == 1:
+            entered.set()
+            release.wait(10.0)
+        return update(t, q, w)
+    ctl.controller.update = slow_update
+    worker = threading.Thread(target=spin_fast, args=(ctl, ctl_ex, 60.0), daemon=True)
+    try:
+        assert spin_until(probe_ex, lambda: probe.imu.get_subscription_count() >= 1
+                          and probe.clock.get_subscription_count() >= 2
+                          and probe.node.count_publishers('rotors/thrust_cmd') >= 1, 10.0)
+        worker.start()
+        q = quat_about([0, 1, 0], 3.0)
+        probe.clock.publish(clock_msg(1 * NS))
+        assert spin_until(probe_ex, lambda: ctl._clock_ns == 1 * NS, 5.0)
+        probe.imu.publish(imu_msg(1 * NS, q, [0.0, 0.0, 0.0]))
+        assert entered.wait(5.0)
+        for k in range(1, 6):                       # samples at 1.002 .. 1.010 s pile up
+            probe.imu.publish(imu_msg(1 * NS + k * 2_000_000, q, [0.0, 0.0, 0.0]))
+        spin_until(probe_ex, lambda: False, 0.5)    # delivered into the controller's reader meanwhile
+        release.set()
+        assert spin_until(probe_ex, lambda: len(probe.cmds) == 2, 5.0), ctl.counters
+        spin_until(probe_ex, lambda: False, 0.3)
+        assert [stamp_ns(c) for c in probe.cmds] == [1 * NS, 1 * NS + 10_000_000]
+        # the core saw every sample, in order: its state is what the samples make it
+        assert stamps_seen == [1.0, 1.002, 1.004, 1.006, 1.008, 1.01]
+        assert ctl.counters['answered'] == 2 and ctl.counters['skipped'] == 4
+        ref = AttitudeController(ctl.params)
+        for k in range(6):
+            out = ref.update(1.0 + k * 0.002, np.asarray(q), np.zeros(3))
+        assert list(probe.cmds[-1].effort) == out.thrust.tolist()
+    finally:
+        release.set()
+        rclpy.try_shutdown(context=ctl_ctx)
+        probe.clock.publish(clock_msg(20 * NS))
         worker.join(timeout=10.0)
         ctl_ex.shutdown()
         probe_ex.shutdown()

@@ -313,7 +313,7 @@ def test_controller_answers_synthetic_imu(ros_context):
     np.testing.assert_allclose(thrust_map(0.225, 0.25) @ f, tau, atol=1e-9)  # allocation exact
     assert tau[0] < -0.05 and abs(tau[1]) < 1e-9                    # restoring roll torque
     assert list(cmds[1].effort) == list(cmd.effort)                 # repeated stamp: same answer
-    assert ctl.counters == {'answered': 1, 'repeated': 1, 'rejected_imu': 2}
+    assert ctl.counters == {'answered': 1, 'repeated': 1, 'rejected_imu': 2, 'skipped': 0}
 
 
 @pytest.fixture

@@ -137,7 +137,7 @@ def test_controller_rejects_each_kind_of_bad_imu_and_keeps_answering(controller_
     send_good(t0 + 4_000_000, q_off, [0.0, -0.2, 0.0])
     send_good(t0 + 6_000_000, q10, [0.0, 0.0, 0.3])
     assert len(probe.cmds) == n_cmds + 2                # nothing was answered for the bad ones
-    assert ctl.counters == {'answered': 4, 'repeated': 0, 'rejected_imu': len(bad)}
+    assert ctl.counters == {'answered': 4, 'repeated': 0, 'rejected_imu': len(bad), 'skipped': 0}
     assert [stamp_ns(c) for c in probe.cmds] == [g[0] for g in good]
     # never entered the state: the node's last command equals a fresh core fed only the good samples
     ref = AttitudeController(ctl.params)

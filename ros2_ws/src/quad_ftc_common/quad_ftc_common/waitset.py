@@ -17,11 +17,16 @@ class SubscriptionWaiter:
     ``available`` is False when the binding is not there (the caller then spins its executor instead).
 
     With ``extra`` subscriptions, their messages are taken before the main one's in the same wake-up:
-    the controller's own ``/clock`` comes in ahead of the sample it judges against it."""
+    the controller's own ``/clock`` comes in ahead of the sample it judges against it. With ``on_older``,
+    every message waiting on the main subscription is taken at once: the older ones go, in order, to
+    ``on_older`` and only the newest to the callback (the controller's real-time rule: after a stall
+    the plant has published every overdue sample, and answering each in turn delayed the answer to
+    the newest by the whole backlog)."""
 
-    def __init__(self, context, subscription, *extra):
+    def __init__(self, context, subscription, *extra, on_older=None):
         self.sub = subscription
         self.extra = extra
+        self.on_older = on_older
         try:
             from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
             with context.handle:
@@ -43,11 +48,24 @@ class SubscriptionWaiter:
             ws.wait(timeout_ns)
             if not ws.get_ready_entities('subscription'):
                 return False
-            taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            taken = self._take(sub)
         if taken is None:
             return False
         sub.callback(taken[0])
         return True
+
+    def _take(self, sub):
+        """One message of ``sub`` (the handle held), or with ``on_older`` the newest waiting one, the
+        older ones handed to ``on_older`` first."""
+        taken = sub.handle.take_message(sub.msg_type, sub.raw)
+        if taken is None or self.on_older is None:
+            return taken
+        while True:
+            newer = sub.handle.take_message(sub.msg_type, sub.raw)
+            if newer is None:
+                return taken
+            self.on_older(taken[0])
+            taken = newer
 
     def _wait_and_take_all(self, timeout_ns: int) -> bool:
         """As :meth:`wait_and_take` over every subscription (the extra ones first); True if the main
@@ -64,8 +82,8 @@ class SubscriptionWaiter:
             ready = ws.get_ready_entities('subscription')
             if not ready:
                 return False
-            taken = [(sub, sub.handle.take_message(sub.msg_type, sub.raw)) for sub in subs
-                     if sub.handle.pointer in ready]
+            taken = [(sub, self._take(sub) if sub is self.sub else sub.handle.take_message(sub.msg_type, sub.raw))
+                     for sub in subs if sub.handle.pointer in ready]
         main = False
         for sub, msg in taken:
             if msg is not None:
@@ -74,21 +92,22 @@ class SubscriptionWaiter:
         return main
 
 
-def waiter_for(node, subscription, *extra) -> SubscriptionWaiter | None:
+def waiter_for(node, subscription, *extra, on_older=None) -> SubscriptionWaiter | None:
     """A waiter on ``subscription`` (and ``extra``) of ``node``, or None when the binding is unavailable."""
-    waiter = SubscriptionWaiter(node.context, subscription, *extra)
+    waiter = SubscriptionWaiter(node.context, subscription, *extra, on_older=on_older)
     return waiter if waiter.available else None
 
 
-def spin_fast_path(node, executor, subscription, service_period_s: float, extra=()) -> None:
+def spin_fast_path(node, executor, subscription, service_period_s: float, extra=(), on_older=None) -> None:
     """Spin ``node`` (alone in ``executor``) with ``subscription`` (and ``extra``) on the wait-set fast
-    path; everything else (timers, services, rclpy's own ``/clock``) is serviced by the executor about
-    every ``service_period_s`` of wall time. Falls back to ``executor.spin()`` without the binding (or
-    with ``subscription`` None). Returns when the context shuts down (SIGINT)."""
+    path (``on_older``: see SubscriptionWaiter); everything else (timers, services,
+    rclpy's own ``/clock``) is serviced by the executor about every ``service_period_s`` of wall time.
+    Falls back to ``executor.spin()`` without the binding (or with ``subscription`` None). Returns when
+    the context shuts down (SIGINT)."""
     import time
 
     from quad_ftc_common.node_main import freeze_startup_objects, lower_dds_event_threads
-    waiter = waiter_for(node, subscription, *extra) if subscription is not None else None
+    waiter = waiter_for(node, subscription, *extra, on_older=on_older) if subscription is not None else None
     if waiter is None:
         executor.spin()
         return

@@ -87,7 +87,8 @@ class ControllerNode(Node):
 
         self._last_ns: int | None = None        # stamp of the last answered sample
         self.last_output = None
-        self.counters = {'answered': 0, 'repeated': 0, 'rejected_imu': 0}
+        # skipped: samples stepped through the core but not answered, a newer one already waiting (fast path)
+        self.counters = {'answered': 0, 'repeated': 0, 'rejected_imu': 0, 'skipped': 0}
         self.rejected = dict.fromkeys(conv.REJECT_REASONS, 0)   # per reason; sum = rejected_imu
         self.health = {'stale_events': 0, 'safe_outputs': 0, 'safe_outputs_withheld': 0, 'nonfinite_output': 0}
         self.watchdog = ImuWatchdog(self.imu_timeout_s)
@@ -111,6 +112,11 @@ class ControllerNode(Node):
         """The imu subscription (raw): the sample's numbers read in place."""
         self._on_sample(*conv.imu_sample_from_cdr(data))
 
+    def _on_older_imu_cdr(self, data: bytes) -> None:
+        """A sample with a newer one already waiting (fast path, after a stall): through the checks
+        and the core, in order, but not answered (see spin_fast)."""
+        self._on_sample(*conv.imu_sample_from_cdr(data), answer=False)
+
     def _on_clock_cdr(self, data: bytes) -> None:
         ns = conv.time_ns_from_cdr(data)    # reliable and in order: the newest is the latest
         if ns is not None:
@@ -120,7 +126,7 @@ class ControllerNode(Node):
         """One sensor_msgs/Imu message (the message form of the subscription)."""
         self._on_sample(*conv.imu_values_from_msg(msg))
 
-    def _on_sample(self, sec: int, nanosec: int, q: list, w: list) -> None:
+    def _on_sample(self, sec: int, nanosec: int, q: list, w: list, answer: bool = True) -> None:
         try:
             ns, t, q, w = conv.imu_values_checked(sec, nanosec, q, w, QUATERNION_NORM_TOLERANCE, self.max_rate)
         except conv.InputRejected as exc:
@@ -130,7 +136,8 @@ class ControllerNode(Node):
         if ns == last_ns:                         # lockstep re-send: same answer, no new step
             self._alive()
             self.counters['repeated'] += 1
-            self._pub_cmd.publish(self._m_cmd)
+            if answer:
+                self._pub_cmd.publish(self._m_cmd)
             return
         if last_ns is not None and ns < last_ns:
             self._reject('old_stamp', f'stamp {ns} ns is older than the last accepted one {last_ns} ns')
@@ -155,6 +162,9 @@ class ControllerNode(Node):
             return
         self.last_output = out
         self._m_cmd = self._cmd.pack(ns, out.thrust.tolist())
+        if not answer:                              # a newer sample waits: its answer is the one due
+            self.counters['skipped'] += 1
+            return
         self._pub_cmd.publish(self._m_cmd)          # the answer first: the plant waits for it
         self.counters['answered'] += 1
         if (self.counters['answered'] - 1) % self.telemetry_every or not self._telemetry_heard():
@@ -271,9 +281,16 @@ def _output_finite(out) -> bool:
 def spin_fast(node: ControllerNode, executor, service_period: float = SERVICE_PERIOD_S) -> None:
     """The imu subscription and the node's own ``/clock`` on the wait-set fast path, the rest (rclpy's
     ``/clock``, the timers, parameter services) through the executor about every ``service_period`` s
-    (quad_ftc_common.waitset)."""
+    (quad_ftc_common.waitset). Only the newest waiting sample is answered: after the machine stalled
+    (a real-time run) the plant has published every overdue sample, and answering each in turn (with
+    its telemetry, about 0.4 ms a sample) delayed the answer to the newest by the backlog. The older
+    ones still go through the checks and the core, in order, so the controller's state is what every
+    sample makes it (the headless replay of a real-time run stays exact); they count as ``skipped``
+    and get no command and no telemetry. Their answers could not have acted anyway: the plant applies
+    at D_k only the answer to sample k-1. A lockstep plant has one sample out at a time: its flights do
+    not change."""
     extra = () if node._sub_clock is None else (node._sub_clock,)
-    spin_fast_path(node, executor, node._sub_imu, service_period, extra)
+    spin_fast_path(node, executor, node._sub_imu, service_period, extra, on_older=node._on_older_imu_cdr)
 
 
 def main(args=None) -> int:
