@@ -122,3 +122,69 @@ def test_node_settings_are_validated_by_name(field, value):
     from quad_ftc_common.params import ParamError
     with pytest.raises(ParamError, match=f'plant: {field}='):
         PlantNodeSettings(**{field: value}).validate()
+
+
+class _FakePlant:
+    """The plant core as the loop sees it: a step counter."""
+
+    def __init__(self):
+        self.steps = []
+
+    def step(self, cmd, dt):
+        self.steps.append(list(cmd))
+
+
+class _FakeIo:
+    """A controller that answers each sample 0.5 ms after it is published; progress costs
+    ``progress_s`` of (fake) wall time, as the node's status file, log line and diagnostics do."""
+
+    def __init__(self, clock, gate, progress_s):
+        self.clock, self.gate, self.progress_s = clock, gate, progress_s
+        self.published_at = {}
+        self.sample_ns = 0
+        self.progress_calls = []           # (t, whether its answer was in)
+
+    def prepare_imu(self, t_ns):
+        self.sample_ns = t_ns
+
+    def publish_imu(self):
+        self.published_at[self.sample_ns] = self.clock.t
+
+    def publish_aux(self, t_ns, k):
+        pass
+
+    def progress(self, t):
+        self.progress_calls.append((round(t, 6), self.gate.answered(int(round(t / T)) * T_NS)))
+        if abs(t - round(t)) < 1e-9:       # the node's progress period: 1 s of sim time
+            self.clock.t += self.progress_s
+
+    def wait(self, seconds):
+        due = sorted(ns for ns, at in self.published_at.items()
+                     if at + 0.0005 <= self.clock.t + seconds and ns > self.gate.cmd_ns)
+        if due:                            # the next answer arrives 0.5 ms after its sample
+            ns = due[0]
+            self.clock.t = max(self.clock.t, self.published_at[ns] + 0.0005)
+            self.gate.offer(ns, [float(ns)] * 4)
+        else:
+            self.clock.t += seconds + 1e-6     # a real wake-up comes a little after the deadline
+
+    def service(self):
+        pass
+
+
+@pytest.mark.parametrize('progress_s', [0.0, 0.0018])
+def test_realtime_progress_waits_for_its_samples_answer_so_a_slow_report_misses_no_deadline(progress_s):
+    """Progress (1.8 ms here, every 1 s of sim time) runs once the answer to its sample is in: run
+    right after the publish it kept the plant from taking that answer before the next deadline."""
+    from quad_ftc_sim.protocol import RealtimeLoop
+    clock = FakeClock(100.0)
+    gate = CommandGate(0.0, 1e9, 0.0, clock=clock)
+    settings = PlantNodeSettings(time_mode='realtime', duration=2.1)
+    plant = _FakePlant()
+    loop = RealtimeLoop(plant, gate, settings, T, T_NS, clock=clock)
+    io = _FakeIo(clock, gate, progress_s)
+    final_ns = loop.run(io)
+    assert final_ns == 1050 * T_NS
+    assert loop.latch.missed == 0 and loop.latch.answered == 1050
+    assert [t for t, _ in io.progress_calls] == [round(k * T, 6) for k in range(1, 1051)]
+    assert all(answered for t, answered in io.progress_calls[:-1])    # the last sample is not answered

@@ -372,8 +372,9 @@ class RealtimeLoop:
     :class:`RealtimeLatch`. Sample k+1 depends only on the command latched at D_k, so it is prepared
     right after sample k went out and at D_k+1 it is only published (no integration on the latency
     path). ``io``: ``prepare_imu(t_ns)`` measure and pack the next sample; ``publish_imu()`` publish the
-    prepared one; ``publish_aux``, ``progress``, ``service`` as for :class:`LockstepLoop`;
-    ``wait(seconds)`` take commands for at most that long.
+    prepared one; ``publish_aux``, ``progress``, ``service`` as for :class:`LockstepLoop` (``progress(t)``
+    once the answer to sample t is in, or at the next deadline); ``wait(seconds)`` take commands for at
+    most that long.
     """
 
     def __init__(self, plant, gate: CommandGate, settings: PlantNodeSettings, control_period: float,
@@ -406,12 +407,20 @@ class RealtimeLoop:
         plant.step(latch.applied, T)
         io.prepare_imu(period_ns)
         next_service = t0 + self.service_period
+        # Progress (status file, log line, diagnostics: a millisecond or more) waits for the answer to
+        # its sample: run right after the publish, it kept the plant from taking that answer before the
+        # next deadline, about once per progress period (52-57 of the 116-149 misses per 60 s run).
+        progress_at: float | None = None
         while True:
             deadline = latch.next_deadline()
             while True:                      # take commands until the next deadline
                 remaining = deadline - monotonic()
                 if remaining <= 0.0:
                     break
+                if progress_at is not None and gate.answered(gate.last_sample_ns):
+                    io.progress(progress_at)
+                    progress_at = None
+                    continue
                 io.wait(remaining)
             woke = monotonic()
             for k in latch.due(woke):
@@ -421,8 +430,11 @@ class RealtimeLoop:
                 gate.last_sample_ns = t_ns
                 io.publish_imu()             # sample k, prepared at D_k-1
                 io.publish_aux(t_ns, k)
-                io.progress(k * T)
+                if progress_at is not None:  # its answer did not come in time: report it now
+                    io.progress(progress_at)
+                progress_at = k * T
                 if last_k is not None and k >= last_k:
+                    io.progress(progress_at)
                     return t_ns
                 plant.step(applied, T)       # [t_k, t_k+1) with the command just latched
                 io.prepare_imu(t_ns + period_ns)
