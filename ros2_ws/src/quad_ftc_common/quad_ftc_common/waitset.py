@@ -49,23 +49,28 @@ class SubscriptionWaiter:
             if not ws.get_ready_entities('subscription'):
                 return False
             taken = self._take(sub)
-        if taken is None:
+        if not taken:
             return False
-        sub.callback(taken[0])
+        self._deliver(taken)
         return True
 
-    def _take(self, sub):
-        """One message of ``sub`` (the handle held), or with ``on_older`` the newest waiting one, the
-        older ones handed to ``on_older`` first."""
-        taken = sub.handle.take_message(sub.msg_type, sub.raw)
-        if taken is None or self.on_older is None:
-            return taken
-        while True:
-            newer = sub.handle.take_message(sub.msg_type, sub.raw)
-            if newer is None:
-                return taken
-            self.on_older(taken[0])
-            taken = newer
+    def _take(self, sub) -> list:
+        """The messages taken from ``sub`` (its handle held): one, or with ``on_older`` (main
+        subscription) every waiting one, oldest first."""
+        got = sub.handle.take_message(sub.msg_type, sub.raw)
+        if got is None:
+            return []
+        taken = [got[0]]
+        if sub is self.sub and self.on_older is not None:
+            while (got := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                taken.append(got[0])
+        return taken
+
+    def _deliver(self, taken: list) -> None:
+        """The main subscription's messages: the older ones to ``on_older``, the newest to its callback."""
+        for msg in taken[:-1]:
+            self.on_older(msg)
+        self.sub.callback(taken[-1])
 
     def _wait_and_take_all(self, timeout_ns: int) -> bool:
         """As :meth:`wait_and_take` over every subscription (the extra ones first); True if the main
@@ -82,13 +87,16 @@ class SubscriptionWaiter:
             ready = ws.get_ready_entities('subscription')
             if not ready:
                 return False
-            taken = [(sub, self._take(sub) if sub is self.sub else sub.handle.take_message(sub.msg_type, sub.raw))
-                     for sub in subs if sub.handle.pointer in ready]
+            taken = [(sub, self._take(sub)) for sub in subs if sub.handle.pointer in ready]
         main = False
-        for sub, msg in taken:
-            if msg is not None:
-                sub.callback(msg[0])
-                main = sub is self.sub
+        for sub, msgs in taken:            # the extra ones first: the sample is judged against them
+            if not msgs:
+                continue
+            if sub is self.sub:
+                self._deliver(msgs)
+                main = True
+            else:
+                sub.callback(msgs[0])
         return main
 
 
