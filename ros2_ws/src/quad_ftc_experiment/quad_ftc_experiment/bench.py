@@ -12,9 +12,10 @@
     rates, control-period jitter (command inter-arrival at the plant minus 2 ms, and the plant's
     wake-up lateness), IMU-to-command latency (IMU stamp -> the command's reception by the
     plant), missed control deadlines, final attitude error; command gaps over 20 ms and each node's
-    major page faults while stepping. ``--realtime-repeats N`` runs (b) N times in a row. Stall check:
-    a command gap that the platform floor (f) of the same bench does not explain (f woke less late)
-    is flagged, and the bench exits 3;
+    major page faults while stepping. ``--realtime-repeats N`` runs (b) N times in a row. Beside each
+    run, one watcher per CPU (the loop of (f), pinned, :class:`PlatformWatch`) lists the platform's
+    late wake-ups with their times. Stall check (:func:`stall_check`): a command gap the watchers'
+    lateness inside its own milliseconds does not explain (but 4 ms) is flagged, and the bench exits 3;
 (c) headless run of the same scenario through the same cores (no ROS): RTF;
 (d) controller step compute time per call (smc, iifc);
 (e) floor: one-way latency of an rclpy ping-pong between two processes (through the executor,
