@@ -45,7 +45,6 @@ from __future__ import annotations
 import argparse
 import json
 import signal
-import struct
 import sys
 import time
 from dataclasses import dataclass, field
@@ -59,6 +58,7 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from quad_ftc_common.conversions import time_ns_from_cdr
 from quad_ftc_common.topics import READINESS_TOPIC, TOPICS, TopicSpec, message_class, resolve
 
 RUN_INFO_KEY = 'quad_ftc.run_info'   # metadata.yaml custom_data: the run's configuration
@@ -164,15 +164,6 @@ def default_wait_set(controller: str | None, mode: str | None) -> list[str]:
     return names
 
 
-def clock_ns_from_cdr(data: bytes) -> int | None:
-    """Sim time [ns] from a serialized ``rosgraph_msgs/Clock`` (CDR: 4-byte header, int32, uint32)."""
-    if len(data) < 12:
-        return None
-    endian = '<' if data[1] == 1 else '>'
-    sec, nanosec = struct.unpack_from(endian + 'iI', data, 4)
-    return sec * 1_000_000_000 + nanosec
-
-
 class Recorder(Node):
     """Records the design table's topics into a rosbag2 MCAP bag.
 
@@ -274,7 +265,7 @@ class Recorder(Node):
         def on_message(data: bytes, info: dict) -> None:
             if sim:
                 if is_clock:  # what rclpy's TimeSource does, from our reliable subscription
-                    ns = clock_ns_from_cdr(data)
+                    ns = time_ns_from_cdr(data)
                     if ns is not None:
                         self.sim_now_ns = ns
                 stamp = self.sim_now_ns
