@@ -67,7 +67,7 @@ class ControllerNode(Node):
         # rclpy's node clock moves only when the executor runs its best-effort /clock callback, which
         # the fast loop does every SERVICE_PERIOD_S of wall time, so at a lockstep RTF of 4 it lagged
         # more than imu_future_tolerance_s behind now and then, and each false rejection cost the
-        # plant's 0.5 s re-send (docs/performance.md, 2026-12-16 second entry).
+        # plant's 0.5 s re-send (docs/performance.md, 2026-12-16 third-session entry).
         self._clock_ns: int | None = None       # newest /clock seen [ns]; None: use the node clock
         self._sub_clock = (qos.subscription(self, '/clock', self._on_clock_cdr, raw=True)
                            if self.get_parameter('use_sim_time').value else None)

@@ -168,9 +168,10 @@ WATCH_EVENT_NS = 1_000_000   # the platform watchers list every wake-up later th
 
 class PlatformWatch:
     """The platform floor of the same minutes as a real-time run: one cyclictest per CPU, pinned,
-    SCHED_FIFO 80 (above the nodes' 10; about 5 us of CPU per ms each), started before the launcher and
-    stopped after it (at the latest after 1300 s, past the launcher's time-out), listing every wake-up later than WATCH_EVENT_NS with its CLOCK_MONOTONIC deadline.
-    What they saw late in a command gap's milliseconds is the platform's, not the software's."""
+    SCHED_FIFO 80 (above the nodes' 10; about 5 us of CPU per ms each), started before the launcher
+    and stopped after it (at the latest after 1300 s, past the launcher's time-out), listing every
+    wake-up later than WATCH_EVENT_NS with its CLOCK_MONOTONIC deadline. What they saw late in a
+    command gap's milliseconds is the platform's, not the software's."""
 
     def __init__(self, tmp: Path):
         self.procs = []
@@ -261,7 +262,7 @@ def run_launcher(scenario: Path, out: Path, duration: float, extra: list) -> dic
 
 
 FLOOR_SAMPLES = 2000      # pings per adjacent floor (about 1 s of pinging, 3 s with process start)
-STALL_MARGIN_MS = 4.0     # a command gap is the platform's if (f) woke at least this much less late
+STALL_MARGIN_MS = 4.0     # a command gap is the platform's if the watchers (or (f)) miss at most this of it
 
 
 def measure_floor(results: dict, label: str, rt_priority: int = 0, n: int = FLOOR_SAMPLES) -> dict:

@@ -36,9 +36,10 @@ class LineStream:
 
 def run_concurrently(jobs: Sequence, n: int, run: Callable, on_done: Callable) -> None:
     """``run(job, stop)`` for every job, at most ``n`` at a time, each in a thread; ``on_done(i, result)``
-    in the calling thread, in job order, once the slot the job freed is given to the next job. ``stop`` (a threading.Event) is set when a job fails or the
-    caller is interrupted: a job must then end soon (the launcher's run stops its processes). The
-    first error is raised once every started job has ended."""
+    in the calling thread, in job order, once the slot the job freed is given to the next job.
+    ``stop`` (a threading.Event) is set when a job fails or the caller is interrupted: a job must then
+    end soon (the launcher's run stops its processes). The first error is raised once every started
+    job has ended."""
     stop = threading.Event()
     done: queue.Queue = queue.Queue()
     results: dict = {}
