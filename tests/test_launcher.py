@@ -48,6 +48,11 @@ def test_smoke_scenario_runs_both_controllers_and_leaves_no_process(tmp_path, ro
         assert status['acknowledged_s']['/imu'] < 1.0, status['acknowledged_s']
         assert (out / ctl / 'bag' / 'metadata.yaml').is_file()
         assert 'table1' in r
+        # lockstep default: plant and controller share one CPU, the launcher read the affinity back
+        where = json.loads((out / ctl / 'run_info.json').read_text())['placement']
+        assert where['mode'] == 'pair' and len(where['pair_cpus']) == 1, where
+    assert proc.stdout.count('placement pair: plant, controller on CPU') == 2
+    assert 'not applied' not in proc.stdout
     assert f'output in {out}' in proc.stdout
     assert proc.stdout.count('final attitude error') == 2
 

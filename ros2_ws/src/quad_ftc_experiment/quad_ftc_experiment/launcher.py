@@ -38,7 +38,7 @@ from pathlib import Path
 
 from quad_ftc_common.quaternion import angle_between_deg
 from quad_ftc_common.status import read_status
-from quad_ftc_experiment import domains, fastdds_profile, paths, procstat
+from quad_ftc_experiment import domains, fastdds_profile, paths, placement, procstat
 from quad_ftc_experiment.scenario import (NODES, ScenarioError, control_law, controller_names,
                                           effective_parameters, load_scenario, scenario_variants,
                                           variant_controllers, write_params_file)
@@ -80,13 +80,19 @@ class Child:
     tail: collections.deque = field(default_factory=lambda: collections.deque(maxlen=30))
     reader: threading.Thread | None = None
     rt_priority: int = 0     # > 0: SCHED_FIFO at this priority (real-time runs, plant and controller)
+    cpus: frozenset | None = None   # the CPUs it may use (quad_ftc_experiment.placement); None: any
 
     def start(self, env: dict, cwd: Path) -> None:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         prio = self.rt_priority
+        cpus = self.cpus
 
         def preexec():
             _die_with_parent()
+            try:   # before exec: inherited by every thread the node starts (DDS threads included)
+                placement.apply(cpus)
+            except OSError:
+                pass   # not permitted here: the launcher reads the affinity back and says so
             if prio > 0:
                 try:   # inherited by every thread the node starts (DDS threads included)
                     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
@@ -265,20 +271,25 @@ def build_children(run_dir: Path, params: dict, realtime: bool, recording: bool,
 
 
 def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, record: bool,
-            domain_id: int, stream=sys.stdout, rt_priority: int = 0, stop=None) -> RunResult:
-    """One run; ``stop`` (a threading.Event, --jobs): when set, the run is stopped with a LaunchError."""
+            domain_id: int, stream=sys.stdout, rt_priority: int = 0, stop=None,
+            where: placement.Placement | None = None) -> RunResult:
+    """One run; ``stop`` (a threading.Event, --jobs): when set, the run is stopped with a LaunchError;
+    ``where``: the CPUs of its processes (default: free, the scheduler's choice)."""
+    where = where or placement.Placement('free')
     recording = bool(record)
     status_path = run_dir / 'status' / 'plant.json'
     params = effective_parameters(scenario, controller, realtime, recording,
                                   extra={'plant': {'status_file': str(status_path)}})
     run_dir.mkdir(parents=True, exist_ok=True)
     status_path.unlink(missing_ok=True)
-    (run_dir / 'run_info.json').write_text(json.dumps(run_info(scenario, controller, params, realtime), indent=1))
+    info = run_info(scenario, controller, params, realtime)
+    info['placement'] = where.to_dict()
+    (run_dir / 'run_info.json').write_text(json.dumps(info, indent=1))
     children = build_children(run_dir, params, realtime, recording, controller)
-    if rt_priority > 0:
-        for c in children:
-            if c.name in RT_NODES:
-                c.rt_priority = rt_priority
+    for c in children:
+        c.cpus = where.cpus_for(c.name)
+        if rt_priority > 0 and c.name in RT_NODES:
+            c.rt_priority = rt_priority
     env = dict(os.environ)
     env['ROS_DOMAIN_ID'] = str(domain_id)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -301,6 +312,11 @@ def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, reco
             got = [c.name for c in children if c.rt_priority > 0 and _is_fifo(c.proc.pid)]
             stream.write(f'run_experiment: SCHED_FIFO priority {rt_priority} for {", ".join(got) or "none"}'
                          + ('' if got == rt else ' (not permitted: normal scheduling, expect jitter)') + '\n')
+        if where.mode != 'free':
+            wrong = [c.name for c in children if c.cpus is not None and placement.affinity_of(c.proc.pid) != c.cpus]
+            stream.write(f'run_experiment: placement {where.describe()}'
+                         + (f' (not applied to {", ".join(wrong)}: the scheduler places them)' if wrong else '')
+                         + '\n')
         while done is None:
             time.sleep(STATUS_POLL_S)
             status = read_status(status_path)
@@ -436,6 +452,11 @@ def parse_args(argv):
     ap.add_argument('--duration', type=float, help='sim time [s] (overrides the scenario)')
     ap.add_argument('--no-record', action='store_true', help='do not start the recorder')
     ap.add_argument('--no-report', action='store_true', help='do not write the report at the end')
+    ap.add_argument('--placement', choices=placement.MODES, default=None,
+                    help='pair: plant and controller share one CPU (a lockstep step is a chain: on a VM each '
+                         'hop between two vCPUs wakes a halted one), the other processes use the other CPUs; '
+                         'free: the scheduler places every process. Default: pair in lockstep, free with '
+                         '--realtime (its timing is measured so). The flight is the same either way.')
     ap.add_argument('--jobs', type=int, default=1, metavar='N',
                     help='run up to N of the runs at the same time, each on a ROS domain of its own (lockstep '
                          'flights are the same; every bag is checked for sequence gaps); default 1')
@@ -464,28 +485,35 @@ def write_report(out: Path, loaded: dict | None = None, workers: int = 1) -> int
 
 
 def run_plan_concurrently(plan: list, args, record: bool, first_domain: int, rt_priority: int,
-                          loaded: dict | None = None) -> list:
+                          loaded: dict | None = None, mode: str = 'free') -> list:
     """``--jobs N``: the plan's runs, up to N at once (quad_ftc_experiment.parallel), each on its own
-    domain (the first on the launcher's); summaries in plan order. A bag with sequence gaps fails."""
+    domain (the first on the launcher's) and its own placement slot (``mode`` pair: its own CPU for
+    plant and controller); summaries in plan order. A bag with sequence gaps fails."""
     import threading
 
     from quad_ftc_experiment import parallel
     lock = threading.Lock()
     stream = parallel.LineStream(sys.stdout, lock)
     free = [first_domain]
+    slots = min(args.jobs, len(plan))
+    free_slots = list(range(slots - 1, -1, -1))     # popped from the end: slot 0 first
+    allowed = placement.allowed_cpus()
     summaries = []
 
     def run(job, stop):
         variant, sc, ctl, run_dir = job
         with lock:
             domain = free.pop() if free else domains.allocate(*domains.LAUNCHER_RANGE)
+            slot = free_slots.pop()
         stream.write(f'run_experiment: {variant + ": " if variant else ""}{ctl} on ROS_DOMAIN_ID={domain}\n')
         try:
             return run_one(sc, ctl, run_dir, args.realtime, record, domain, stream=stream,
-                           rt_priority=rt_priority, stop=stop)
+                           rt_priority=rt_priority, stop=stop,
+                           where=placement.plan(mode, allowed, slot, slots))
         finally:
             with lock:
                 free.append(domain)
+                free_slots.append(slot)
 
     def done(i, result):
         import io
@@ -538,6 +566,7 @@ def main(argv=None) -> int:
           f'{scenario["seed"]}), controllers {", ".join(controllers)}, ROS_DOMAIN_ID={domain}', flush=True)
     signal.signal(signal.SIGTERM, _on_sigterm)
     rt_priority = args.rt_priority if args.rt_priority is not None else (RT_PRIORITY if args.realtime else 0)
+    placement_mode = args.placement or ('free' if args.realtime else 'pair')
     summaries = []
     loaded = {} if record and not args.no_report else None   # the summaries' bags, for the report
     code = 0
@@ -549,12 +578,14 @@ def main(argv=None) -> int:
             for ctl in variant_controllers(sc, controllers, from_command_line=bool(args.controller)):
                 plan.append((variant, sc, ctl, out / variant / ctl if variant else out / ctl))
         if args.jobs > 1 and len(plan) > 1:
-            summaries = run_plan_concurrently(plan, args, record, domain, rt_priority, loaded)
+            summaries = run_plan_concurrently(plan, args, record, domain, rt_priority, loaded, placement_mode)
         else:
+            where = placement.plan(placement_mode, placement.allowed_cpus())
             for variant, sc, ctl, run_dir in plan:
                 if variant is not None:
                     print(f'run_experiment: variant {variant}: {ctl}', flush=True)
-                result = run_one(sc, ctl, run_dir, args.realtime, record, domain, rt_priority=rt_priority)
+                result = run_one(sc, ctl, run_dir, args.realtime, record, domain, rt_priority=rt_priority,
+                                 where=where)
                 summaries.append(summarize(result, sc, loaded=loaded))
                 sys.stdout.flush()
     except (LaunchError, ScenarioError) as exc:

@@ -1,0 +1,92 @@
+"""Which CPUs a run's node processes may use: the launcher's ``--placement``.
+
+Why: a lockstep step is a strict chain (the plant publishes sample k, the controller answers it, the
+plant steps and publishes k+1): on that path the two processes never compute at the same time, so one
+CPU is enough for both (only the controller's telemetry, published after its answer, overlaps the
+plant's step: with the recorder listening the gain is smaller), and on a VM it makes every hand-over cheaper: across two vCPUs each DDS hop wakes a halted
+vCPU, on one CPU it is a context switch (on the 2-vCPU test VMs the raw ping-pong's hop is about half
+as long with both ends on one CPU, and lockstep about 1.6x faster: docs/performance.md, 2026-12-16
+fourth-session entry).
+
+``pair``: plant and controller share one CPU, and every other process of the run (injector, recorder)
+gets the remaining CPUs, so it does not take turns with the pair (with a single CPU all share it). The
+affinity is set in each child before it executes the node, so every thread the node starts (the DDS
+threads included) inherits it. ``free``: no affinity, the scheduler places everything (the behaviour
+before the option, and the default in real time, whose timing the bench measures so).
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+PAIR_NODES = ('plant', 'controller')   # the lockstep chain: one CPU for both
+MODES = ('pair', 'free')
+
+
+@dataclass(frozen=True)
+class Placement:
+    """CPU sets of one run: ``pair`` for PAIR_NODES, ``others`` for every other child (None: no
+    affinity set, the ``free`` mode)."""
+
+    mode: str
+    pair: frozenset | None = None
+    others: frozenset | None = None
+
+    def cpus_for(self, node: str) -> frozenset | None:
+        return self.pair if node in PAIR_NODES else self.others
+
+    def describe(self) -> str:
+        if self.mode == 'free':
+            return 'free (the scheduler places every process)'
+        return (f'pair: {", ".join(PAIR_NODES)} on CPU {_cpu_list(self.pair)}, '
+                f'the others on CPU {_cpu_list(self.others)}')
+
+    def to_dict(self) -> dict:
+        return {'mode': self.mode, 'pair_cpus': None if self.pair is None else sorted(self.pair),
+                'other_cpus': None if self.others is None else sorted(self.others)}
+
+
+def _cpu_list(cpus) -> str:
+    return ','.join(str(c) for c in sorted(cpus))
+
+
+def allowed_cpus() -> frozenset:
+    """The CPUs this process may run on (a user's ``taskset`` is respected)."""
+    return frozenset(os.sched_getaffinity(0))
+
+
+def plan(mode: str, allowed, slot: int = 0, slots: int = 1) -> Placement:
+    """The placement of run ``slot`` of ``slots`` running at once (``--jobs``) on the CPUs ``allowed``.
+
+    ``pair``: slot s gets the s-th CPU from the top as its pair's CPU (the highest first: CPU 0 takes
+    most of the device interrupts); the other processes get the CPUs that no slot's pair uses, or all
+    of ``allowed`` when the pairs use them all (two runs on two CPUs: each pair has a CPU, the rest
+    float). More slots than CPUs: pairs share CPUs in turn. ValueError for an unknown mode, no CPUs,
+    or a slot outside 0..slots-1."""
+    if mode not in MODES:
+        raise ValueError(f'placement {mode!r}: accepted: {", ".join(MODES)}')
+    if not 0 <= slot < slots:
+        raise ValueError(f'slot {slot} outside 0..{slots - 1}')
+    cpus = sorted(allowed)
+    if not cpus:
+        raise ValueError('no CPU allowed')
+    if mode == 'free':
+        return Placement('free')
+    top_down = cpus[::-1]
+    pair_cpus = {top_down[s % len(cpus)] for s in range(slots)}
+    rest = frozenset(cpus) - pair_cpus
+    return Placement('pair', frozenset({top_down[slot % len(cpus)]}), rest or frozenset(cpus))
+
+
+def apply(cpus) -> None:
+    """Restrict the calling process (a child between fork and exec) to ``cpus``; nothing for None."""
+    if cpus is not None:
+        os.sched_setaffinity(0, cpus)
+
+
+def affinity_of(pid: int) -> frozenset | None:
+    """The CPUs process ``pid`` may run on now (None if it is gone)."""
+    try:
+        return frozenset(os.sched_getaffinity(pid))
+    except OSError:
+        return None

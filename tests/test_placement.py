@@ -1,0 +1,74 @@
+"""Plumbing without ROS: quad_ftc_experiment.placement (the launcher's ``--placement``): which CPUs
+plant and controller share and where the other processes go, for one run and for ``--jobs`` slots; and
+that a launcher child really runs there, its later threads too (the DDS threads a node starts)."""
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+from quad_ftc_experiment import placement
+from quad_ftc_experiment.launcher import Child
+
+pytestmark = pytest.mark.unit
+
+
+def test_free_sets_no_affinity_for_any_node():
+    where = placement.plan('free', {0, 1})
+    assert where.mode == 'free'
+    assert all(where.cpus_for(n) is None for n in ('plant', 'controller', 'injector', 'recorder'))
+
+
+def test_pair_puts_plant_and_controller_on_the_top_cpu_and_the_rest_on_the_others():
+    where = placement.plan('pair', {0, 1})
+    assert where.cpus_for('plant') == where.cpus_for('controller') == {1}
+    assert where.cpus_for('injector') == where.cpus_for('recorder') == {0}
+    assert where.to_dict() == {'mode': 'pair', 'pair_cpus': [1], 'other_cpus': [0]}
+
+
+def test_one_cpu_is_shared_by_everything():
+    where = placement.plan('pair', {3})
+    assert where.cpus_for('plant') == where.cpus_for('recorder') == {3}
+
+
+@pytest.mark.parametrize('allowed,slots', [({0, 1}, 2), (set(range(8)), 3), ({2, 5, 9}, 2)])
+def test_concurrent_slots_get_distinct_pair_cpus_and_the_others_avoid_all_of_them(allowed, slots):
+    plans = [placement.plan('pair', allowed, s, slots) for s in range(slots)]
+    pair_cpus = [next(iter(p.pair)) for p in plans]
+    assert len(set(pair_cpus)) == slots and all(len(p.pair) == 1 for p in plans)
+    assert pair_cpus == sorted(allowed, reverse=True)[:slots]          # from the top down, slot 0 first
+    rest = set(allowed) - set(pair_cpus)
+    for p in plans:
+        assert p.others == (rest or set(allowed))      # no CPU left: the others float over all
+
+
+def test_more_slots_than_cpus_share_pair_cpus_in_turn():
+    plans = [placement.plan('pair', {0, 1}, s, 3) for s in range(3)]
+    assert [sorted(p.pair) for p in plans] == [[1], [0], [1]]
+    assert all(p.others == {0, 1} for p in plans)
+
+
+@pytest.mark.parametrize('args', [('spread', {0}), ('pair', set()), ('pair', {0}, 2, 2), ('pair', {0}, -1, 1)])
+def test_bad_plans_are_errors(args):
+    with pytest.raises(ValueError):
+        placement.plan(*args)
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason='needs two CPUs to tell a restriction apart')
+def test_a_launcher_child_and_the_threads_it_starts_run_on_its_cpus(tmp_path: Path):
+    cpu = max(os.sched_getaffinity(0))
+    script = ('import json, os, threading\n'
+              'seen = {}\n'
+              't = threading.Thread(target=lambda: seen.update(thread=sorted(os.sched_getaffinity(threading.get_native_id()))))\n'
+              't.start(); t.join()\n'
+              'print(json.dumps({"process": sorted(os.sched_getaffinity(0)), **seen}), flush=True)\n')
+    child = Child('plant', [sys.executable, '-c', script], tmp_path / 'plant.log', cpus=frozenset({cpu}))
+    child.start(dict(os.environ), tmp_path)
+    assert child.proc.wait(timeout=30) == 0
+    child.reader.join(timeout=5)
+    got = json.loads(child.log_path.read_text().strip().splitlines()[-1])
+    assert got == {'process': [cpu], 'thread': [cpu]}
+    assert os.sched_getaffinity(0) != {cpu}        # the launcher itself is not restricted
