@@ -6,7 +6,9 @@
     injector); (a2) the same with the recorder writing every topic, as ``run_experiment.py``
     does by default (a shorter run: the cost per step is stationary, so its RTF is that of the
     full run); (a3) as (a1) with plant and controller SCHED_FIFO (``--rt-priority 10``: other
-    processes on the machine no longer preempt the round trip; 40 s);
+    processes on the machine no longer preempt the round trip; 40 s); (a1)-(a3) with the launcher's
+    lockstep default ``--placement pair`` (plant and controller on one CPU), (a4) as (a1) with
+    ``--placement free`` (the scheduler places every process; 40 s): the placement's gain, same bench;
 (b) real-time mode at 500 Hz control, 60 s per controller (with the recorder, as run_experiment
     runs it; plant and controller SCHED_FIFO when permitted): achieved plant, IMU and control
     rates, control-period jitter (command inter-arrival at the plant minus 2 ms, and the plant's
@@ -20,8 +22,11 @@
 (d) controller step compute time per call (smc, iifc);
 (e) floor: one-way latency of an rclpy ping-pong between two processes (through the executor,
     and through a wait set as the lockstep nodes take their messages); the wait-set floor is measured
-    again right before and after every (a)/(b) run (SCHED_FIFO like the part's nodes), and each run is
-    read against its own adjacent floors (the floor moves by 2x within minutes on a shared machine);
+    again right before and after every (a)/(b) run (SCHED_FIFO like the part's nodes), in both
+    placements for (a): both ends on the CPU the launcher gives plant and controller (``pair``) and
+    left to the scheduler (``free``); each run is read against the adjacent floors of its own
+    placement, and of the other (the floor moves by 2x within minutes on a shared machine, and by 2x
+    between placements on a VM);
 (f) the platform's own scheduling floor: a compiled SCHED_FIFO 1 kHz loop (bench/cyclictest.c of this package,
     built with the machine's cc; skipped, and said so, without one), wake-up lateness over 60 s: what
     it shows late, no node can be on time for (the real-time target's floor).
@@ -45,7 +50,7 @@ import numpy as np
 
 from quad_ftc_common.quaternion import error_angle_deg
 from quad_ftc_common.status import read_status
-from quad_ftc_experiment import paths
+from quad_ftc_experiment import paths, placement
 
 EQ63 = [{'rotor': 3, 'pattern': 'loe', 'start': 80.0, 'lambda': 0.9},
         {'rotor': 2, 'pattern': 'loe', 'start': 125.0, 'lambda': 0.8}]
@@ -113,14 +118,16 @@ def bench_controller_step(n: int) -> dict:
     return out
 
 
-def bench_pingpong(n: int, mode: str = 'executor', rt_priority: int = 0) -> dict:
-    """Part (e): ``n`` pings; ``rt_priority`` > 0: both processes SCHED_FIFO (the floor of (a3))."""
+def bench_pingpong(n: int, mode: str = 'executor', rt_priority: int = 0, cpus=None) -> dict:
+    """Part (e): ``n`` pings; ``rt_priority`` > 0: both processes SCHED_FIFO (the floor of (a3));
+    ``cpus``: both restricted to them (the floor of a placement, see measure_floor)."""
     from quad_ftc_experiment import domains
     domain = domains.allocate(*domains.SWEEP_RANGE)
     script = [sys.executable, '-m', 'quad_ftc_experiment.pingpong']
     child_env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
 
     def fifo():
+        placement.apply(cpus)
         if rt_priority > 0:
             try:
                 os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
@@ -265,37 +272,53 @@ FLOOR_SAMPLES = 2000      # pings per adjacent floor (about 1 s of pinging, 3 s 
 STALL_MARGIN_MS = 4.0     # a command gap is the platform's if the watchers (or (f)) miss at most this of it
 
 
-def measure_floor(results: dict, label: str, rt_priority: int = 0, n: int = FLOOR_SAMPLES) -> dict:
+def measure_floor(results: dict, label: str, rt_priority: int = 0, n: int = FLOOR_SAMPLES,
+                  where: str = 'free') -> dict:
     """The two-hop floor now: a raw wait-set ping-pong (part (e)'s ``raw``: serialised bytes both ways,
     as the lockstep nodes send and take their per-step messages; SCHED_FIFO when the part's nodes are),
     kept in ``results['floors']``. (The message-converting ``waitset`` ping-pong is no floor for them:
-    since they read and write CDR bytes in place, lockstep ran faster than its bound, 1.04x.)"""
-    f = bench_pingpong(n, 'raw', rt_priority)
+    since they read and write CDR bytes in place, lockstep ran faster than its bound, 1.04x.)
+    ``where`` ``pair``: both ends on the CPU the launcher gives plant and controller (the floor of a
+    ``--placement pair`` run: every hop a context switch on one CPU); ``free``: the scheduler's choice
+    (mostly one end per CPU: every hop wakes the other CPU)."""
+    cpus = placement.plan(where, placement.allowed_cpus()).pair
+    f = bench_pingpong(n, 'raw', rt_priority, cpus)
     f.update(label=label, at_s=round(time.monotonic() - results['_t0'], 1), load=os.getloadavg()[0],
-             rt_priority=rt_priority)
+             rt_priority=rt_priority, placement=where)
     results['floors'].append(f)
     return f
 
 
 def bench_bracketed(results: dict, key: str, scenario: Path, tmp: Path, duration: float, extra: list,
-                    rt_priority: int = 0, controllers=('iifc', 'smc'), watch: bool = False) -> dict:
-    """One launcher run per controller, each between two floor measurements (the floor after one run
-    is the floor before the next): every (a)/(b) number is read against the floor of its own minutes."""
-    out = {'runs': {}, 'launcher_wall_s': 0.0}
+                    rt_priority: int = 0, controllers=('iifc', 'smc'), watch: bool = False,
+                    where: str = 'free', other: str | None = None) -> dict:
+    """One launcher run per controller (``--placement where``), each between two floor measurements
+    (the floor after one run is the floor before the next): every (a)/(b) number is read against the
+    floor of its own minutes and placement; ``other``: the floors of that placement too, beside."""
+    out = {'runs': {}, 'launcher_wall_s': 0.0, 'placement': where}
     s0 = cpu_ticks()
-    before = measure_floor(results, f'{key} before {controllers[0]}', rt_priority)
+    places = (where,) if other is None else (where, other)
+
+    def floors(label):
+        return [measure_floor(results, label, rt_priority, where=p) for p in places]
+
+    before = floors(f'{key} before {controllers[0]}')
     for i, ctl in enumerate(controllers):
         watcher = PlatformWatch(tmp) if watch else None
         try:
-            part = run_launcher(scenario, tmp / key / ctl, duration, ['--controller', ctl, *extra])
+            part = run_launcher(scenario, tmp / key / ctl, duration,
+                                ['--controller', ctl, '--placement', where, *extra])
         finally:
             watched = watcher.stop() if watcher is not None else None
-        after = measure_floor(results, f'{key} after {ctl}', rt_priority)
+        after = floors(f'{key} after {ctl}')
         x = part['runs'][ctl]
         if watched is not None:
             x['platform_watch'] = watched
-        x['floors_us'] = [before['p50_us'], after['p50_us']]
-        x['floor_means_us'] = [before['mean_us'], after['mean_us']]
+        x['floors_us'] = [before[0]['p50_us'], after[0]['p50_us']]
+        x['floor_means_us'] = [before[0]['mean_us'], after[0]['mean_us']]
+        if other is not None:
+            x['other_floors'] = {'placement': other, 'floors_us': [before[1]['p50_us'], after[1]['p50_us']],
+                                 'floor_means_us': [before[1]['mean_us'], after[1]['mean_us']]}
         out['runs'][ctl] = x
         out['launcher_wall_s'] += part['launcher_wall_s']
         out['fifo'] = part['fifo']
@@ -306,9 +329,10 @@ def bench_bracketed(results: dict, key: str, scenario: Path, tmp: Path, duration
 
 
 def bench_lockstep(results: dict, key: str, scenario: Path, tmp: Path, duration: float, record: bool,
-                   rt_priority: int = 0) -> dict:
+                   rt_priority: int = 0, where: str = 'pair') -> dict:
     extra = ['--rt-priority', str(rt_priority)] + ([] if record else ['--no-record'])
-    out = bench_bracketed(results, key, scenario, tmp, duration, extra, rt_priority)
+    out = bench_bracketed(results, key, scenario, tmp, duration, extra, rt_priority, where=where,
+                          other='free' if where == 'pair' else 'pair')
     out['recording'] = record
     out['rt_priority'] = rt_priority
     return out
@@ -362,6 +386,8 @@ def main(argv=None) -> int:
              tmp, 10.0 if args.quick else 40.0, True)
         part('a3_lockstep_fifo', '(a3) lockstep, no recorder, SCHED_FIFO', bench_lockstep, results, 'a3',
              scenario, tmp, 10.0 if args.quick else 40.0, False, 10)
+        part('a4_lockstep_free', '(a4) lockstep, no recorder, placement free', bench_lockstep, results, 'a4',
+             scenario, tmp, 10.0 if args.quick else 40.0, False, 0, 'free')
         for i in range(max(1, args.realtime_repeats)):
             key = 'b_realtime' + (f'_{i + 1}' if i else '')
             part(key, f'(b) real time{f" #{i + 1}" if args.realtime_repeats > 1 else ""}', bench_realtime,
@@ -462,7 +488,8 @@ def _faults(pf: dict | None) -> str:
 
 
 LOCKSTEP_PARTS = (('a1_lockstep', '(a1) lockstep, 3 node processes'), ('a2_lockstep_recorded', '(a2) lockstep + recorder'),
-                  ('a3_lockstep_fifo', '(a3) lockstep, plant + controller SCHED_FIFO'))
+                  ('a3_lockstep_fifo', '(a3) lockstep, plant + controller SCHED_FIFO'),
+                  ('a4_lockstep_free', '(a4) lockstep, 3 node processes, placement free'))
 
 
 def print_table(r: dict) -> None:
@@ -479,7 +506,12 @@ def print_table(r: dict) -> None:
                      if 'wait_us_per_step' in x else '')
             print(f"| {label} | `{ctl}` {x['sim_s']:.0f} s sim | RTF {x['rtf']:.2f} ({x['wall_s']:.1f} s wall, "
                   f"{x['steps_per_s']} steps/s{split}) |")
-            print(f"| {label} | `{ctl}` RTF / RTF bound of the adjacent floors | {_ratio(x)} |")
+            own = a.get('placement', 'free')
+            print(f"| {label} | `{ctl}` RTF / RTF bound of the adjacent floors ({own} placement, the run's) | {_ratio(x)} |")
+            o = x.get('other_floors')
+            if o:
+                print(f"| {label} | `{ctl}` RTF / RTF bound of the adjacent floors ({o['placement']} placement) | "
+                      f"{_ratio({'rtf': x['rtf'], **o})} |")
         print(f"| {label} | steal time, launcher wall (incl. start/stop) | {a['steal_pct']:.1f} %, "
               f"{a['launcher_wall_s']:.0f} s |")
     for key in sorted(k for k in r if k.startswith('b_realtime')):
@@ -534,12 +566,14 @@ def floor_ratios(r: dict) -> list[str]:
     no computation at all (the per-run ratios above use the floors measured right before and after each
     run); a real-time command is one hop after the IMU one. Also how much the floor moved."""
     rows = []
-    for fifo in (False, True):
-        floors = [f['p50_us'] for f in r.get('floors', []) if bool(f.get('rt_priority')) == fifo]
+    for fifo, where in ((fifo, where) for fifo in (False, True) for where in placement.MODES):
+        floors = [f['p50_us'] for f in r.get('floors', [])
+                  if bool(f.get('rt_priority')) == fifo and f.get('placement', 'free') == where]
         if floors:
-            rows.append(f"| floor (e) | adjacent floors{' (SCHED_FIFO)' if fifo else ''}: {len(floors)} over the bench, "
-                        f"one-way p50 min / median / max | {min(floors):.0f} / {float(np.median(floors)):.0f} / "
-                        f"{max(floors):.0f} us (max / min {max(floors) / min(floors):.2f}) |")
+            rows.append(f"| floor (e) | adjacent floors, {where} placement{' (SCHED_FIFO)' if fifo else ''}: "
+                        f"{len(floors)} over the bench, one-way p50 min / median / max | {min(floors):.0f} / "
+                        f"{float(np.median(floors)):.0f} / {max(floors):.0f} us (max / min "
+                        f"{max(floors) / min(floors):.2f}) |")
     e = r.get('e_pingpong_raw') or r.get('e_pingpong_waitset')
     if e and e.get('p50_us'):
         rows.append(f"| floor (e) | RTF bound of two {e['mode']} wait-set hops per 2 ms step, no computation (the start's (e)) | "
