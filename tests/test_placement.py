@@ -72,3 +72,39 @@ def test_a_launcher_child_and_the_threads_it_starts_run_on_its_cpus(tmp_path: Pa
     got = json.loads(child.log_path.read_text().strip().splitlines()[-1])
     assert got == {'process': [cpu], 'thread': [cpu]}
     assert os.sched_getaffinity(0) != {cpu}        # the launcher itself is not restricted
+
+
+def test_jobs_give_each_run_at_once_its_own_pair_cpu(monkeypatch, tmp_path: Path):
+    """run_experiment --jobs 2 on two CPUs: the two runs in flight never share a pair CPU (the slot
+    of a finished run goes to the next one), and their other processes float over both."""
+    import threading
+    import time
+    from types import SimpleNamespace
+
+    from quad_ftc_experiment import launcher
+
+    lock, active, overlaps, used = threading.Lock(), {}, [], []
+
+    def fake_run_one(sc, ctl, run_dir, realtime, record, domain, stream=None, rt_priority=0, stop=None,
+                     where=None):
+        with lock:
+            active[ctl] = where
+            used.append(where)
+            if len(active) > 1:
+                overlaps.append(list(active.values()))
+        time.sleep(0.02 * (1 + int(ctl[1:]) % 3))        # runs of unequal length: slots are reused out of order
+        with lock:
+            del active[ctl]
+        return SimpleNamespace(bag=None)
+
+    monkeypatch.setattr(launcher, 'run_one', fake_run_one)
+    monkeypatch.setattr(launcher, 'summarize', lambda result, sc, stream=None, loaded=None: {})
+    monkeypatch.setattr(launcher.placement, 'allowed_cpus', lambda: frozenset({0, 1}))
+    monkeypatch.setattr(launcher.domains, 'allocate', lambda lo, hi: 99)
+    plan = [(None, {}, f'c{i}', tmp_path / f'c{i}') for i in range(7)]
+    launcher.run_plan_concurrently(plan, SimpleNamespace(jobs=2, realtime=False), False, 98, 0, None, 'pair')
+    assert len(used) == 7 and overlaps
+    for pair in overlaps:
+        assert len(pair) == 2 and pair[0].pair != pair[1].pair, pair
+    assert {p.pair for p in used} == {frozenset({0}), frozenset({1})}
+    assert all(p.others == {0, 1} for p in used)
