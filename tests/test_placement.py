@@ -99,12 +99,43 @@ def test_jobs_give_each_run_at_once_its_own_pair_cpu(monkeypatch, tmp_path: Path
 
     monkeypatch.setattr(launcher, 'run_one', fake_run_one)
     monkeypatch.setattr(launcher, 'summarize', lambda result, sc, stream=None, loaded=None: {})
-    monkeypatch.setattr(launcher.placement, 'allowed_cpus', lambda: frozenset({0, 1}))
     monkeypatch.setattr(launcher.domains, 'allocate', lambda lo, hi: 99)
     plan = [(None, {}, f'c{i}', tmp_path / f'c{i}') for i in range(7)]
-    launcher.run_plan_concurrently(plan, SimpleNamespace(jobs=2, realtime=False), False, 98, 0, None, 'pair')
+    with placement.PairCpus('pair', 2, allowed={0, 1}, lock_dir=tmp_path) as cpus:
+        launcher.run_plan_concurrently(plan, SimpleNamespace(jobs=2, realtime=False), False, 98, 0, None, cpus)
     assert len(used) == 7 and overlaps
     for pair in overlaps:
         assert len(pair) == 2 and pair[0].pair != pair[1].pair, pair
     assert {p.pair for p in used} == {frozenset({0}), frozenset({1})}
     assert all(p.others == {0, 1} for p in used)
+
+
+def test_independent_launchers_hold_different_pair_cpus_and_the_last_one_places_freely(tmp_path: Path):
+    """Three launchers on two CPUs, one run each (the locks are per open file, so three holders in one
+    process behave as three processes would)."""
+    first = placement.PairCpus('pair', 1, allowed={0, 1}, lock_dir=tmp_path)
+    second = placement.PairCpus('pair', 1, allowed={0, 1}, lock_dir=tmp_path)
+    third = placement.PairCpus('pair', 1, allowed={0, 1}, lock_dir=tmp_path)
+    assert (first.cpus, second.cpus, third.cpus) == ([1], [0], [])
+    assert first.plan().to_dict() == {'mode': 'pair', 'pair_cpus': [1], 'other_cpus': [0]}
+    # the second avoids the first's pair CPU for its other processes too; none left: they float
+    assert second.plan().to_dict() == {'mode': 'pair', 'pair_cpus': [0], 'other_cpus': [0, 1]}
+    assert third.starved and third.plan().mode == 'free'
+    first.release()
+    again = placement.PairCpus('pair', 1, allowed={0, 1}, lock_dir=tmp_path)
+    assert again.cpus == [1] and not again.starved          # a released CPU is taken again
+    for holder in (second, third, again):
+        holder.release()
+
+
+def test_free_mode_holds_nothing_and_is_not_starved(tmp_path: Path):
+    with placement.PairCpus('free', 2, allowed={0, 1}, lock_dir=tmp_path) as cpus:
+        assert cpus.cpus == [] and not cpus.starved and cpus.plan().mode == 'free'
+    with placement.PairCpus('pair', 2, allowed={0, 1}, lock_dir=tmp_path) as both:
+        assert both.cpus == [1, 0]
+        assert [both.plan(s, 2).to_dict()['pair_cpus'] for s in (0, 1)] == [[1], [0]]
+
+
+def test_pair_cpus_outside_the_allowed_ones_are_an_error():
+    with pytest.raises(ValueError):
+        placement.plan('pair', {0, 1}, pair_cpus=[3])

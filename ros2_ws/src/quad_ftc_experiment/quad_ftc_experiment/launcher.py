@@ -485,10 +485,10 @@ def write_report(out: Path, loaded: dict | None = None, workers: int = 1) -> int
 
 
 def run_plan_concurrently(plan: list, args, record: bool, first_domain: int, rt_priority: int,
-                          loaded: dict | None = None, mode: str = 'free') -> list:
+                          loaded: dict | None = None, pair_cpus: placement.PairCpus | None = None) -> list:
     """``--jobs N``: the plan's runs, up to N at once (quad_ftc_experiment.parallel), each on its own
-    domain (the first on the launcher's) and its own placement slot (``mode`` pair: its own CPU for
-    plant and controller); summaries in plan order. A bag with sequence gaps fails."""
+    domain (the first on the launcher's) and its own placement slot (with ``pair_cpus`` holding CPUs:
+    its own CPU for plant and controller); summaries in plan order. A bag with sequence gaps fails."""
     import threading
 
     from quad_ftc_experiment import parallel
@@ -497,7 +497,7 @@ def run_plan_concurrently(plan: list, args, record: bool, first_domain: int, rt_
     free = [first_domain]
     slots = min(args.jobs, len(plan))
     free_slots = list(range(slots - 1, -1, -1))     # popped from the end: slot 0 first
-    allowed = placement.allowed_cpus()
+    pair_cpus = pair_cpus or placement.PairCpus('free', 0)
     summaries = []
 
     def run(job, stop):
@@ -509,7 +509,7 @@ def run_plan_concurrently(plan: list, args, record: bool, first_domain: int, rt_
         try:
             return run_one(sc, ctl, run_dir, args.realtime, record, domain, stream=stream,
                            rt_priority=rt_priority, stop=stop,
-                           where=placement.plan(mode, allowed, slot, slots))
+                           where=pair_cpus.plan(slot, slots))
         finally:
             with lock:
                 free.append(domain)
@@ -567,6 +567,7 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, _on_sigterm)
     rt_priority = args.rt_priority if args.rt_priority is not None else (RT_PRIORITY if args.realtime else 0)
     placement_mode = args.placement or ('free' if args.realtime else 'pair')
+    pair_cpus = None
     summaries = []
     loaded = {} if record and not args.no_report else None   # the summaries' bags, for the report
     code = 0
@@ -577,10 +578,16 @@ def main(argv=None) -> int:
                 sc['seed'] = args.seed
             for ctl in variant_controllers(sc, controllers, from_command_line=bool(args.controller)):
                 plan.append((variant, sc, ctl, out / variant / ctl if variant else out / ctl))
-        if args.jobs > 1 and len(plan) > 1:
-            summaries = run_plan_concurrently(plan, args, record, domain, rt_priority, loaded, placement_mode)
+        at_once = min(args.jobs, len(plan))
+        # the pair CPUs, held for the whole experiment so another launcher picks other ones
+        pair_cpus = placement.PairCpus(placement_mode, at_once)
+        if pair_cpus.starved:
+            print('run_experiment: placement free: every CPU is the pair CPU of another running launcher',
+                  flush=True)
+        if at_once > 1:
+            summaries = run_plan_concurrently(plan, args, record, domain, rt_priority, loaded, pair_cpus)
         else:
-            where = placement.plan(placement_mode, placement.allowed_cpus())
+            where = pair_cpus.plan()
             for variant, sc, ctl, run_dir in plan:
                 if variant is not None:
                     print(f'run_experiment: variant {variant}: {ctl}', flush=True)
@@ -594,6 +601,8 @@ def main(argv=None) -> int:
     except (KeyboardInterrupt, _Terminated):
         print('\nrun_experiment: interrupted; all nodes stopped', file=sys.stderr, flush=True)
         code = 130
+    if pair_cpus is not None:
+        pair_cpus.release()                # the runs are over: the report needs no pair CPU
     (out / 'summary.json').write_text(json.dumps({'scenario': scenario['name'], 'mode': mode,
                                                   'runs': summaries}, indent=2, default=str))
     if code == 0 and record and not args.no_report:

@@ -16,8 +16,11 @@ before the option, and the default in real time, whose timing the bench measures
 """
 from __future__ import annotations
 
+import fcntl
 import os
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 
 PAIR_NODES = ('plant', 'controller')   # the lockstep chain: one CPU for both
 MODES = ('pair', 'free')
@@ -55,27 +58,86 @@ def allowed_cpus() -> frozenset:
     return frozenset(os.sched_getaffinity(0))
 
 
-def plan(mode: str, allowed, slot: int = 0, slots: int = 1) -> Placement:
+def plan(mode: str, allowed, slot: int = 0, slots: int = 1, pair_cpus=None, avoid=()) -> Placement:
     """The placement of run ``slot`` of ``slots`` running at once (``--jobs``) on the CPUs ``allowed``.
 
-    ``pair``: slot s gets the s-th CPU from the top as its pair's CPU (the highest first: CPU 0 takes
-    most of the device interrupts); the other processes get the CPUs that no slot's pair uses, or all
-    of ``allowed`` when the pairs use them all (two runs on two CPUs: each pair has a CPU, the rest
-    float). More slots than CPUs: pairs share CPUs in turn. ValueError for an unknown mode, no CPUs,
-    or a slot outside 0..slots-1."""
+    ``pair``: slot s gets the s-th CPU of ``pair_cpus`` (default: all of ``allowed``) from the top as
+    its pair's CPU (the highest first: CPU 0 takes most of the device interrupts); the other processes
+    get the CPUs that neither a slot's pair nor ``avoid`` (other launchers' pairs) uses, or all of
+    ``allowed`` when none is left (two runs on two CPUs: each pair has a CPU, the rest float). More
+    slots than pair CPUs: pairs share CPUs in turn. ValueError for an unknown mode, no CPUs, pair CPUs
+    outside ``allowed``, or a slot outside 0..slots-1."""
     if mode not in MODES:
         raise ValueError(f'placement {mode!r}: accepted: {", ".join(MODES)}')
     if not 0 <= slot < slots:
         raise ValueError(f'slot {slot} outside 0..{slots - 1}')
-    cpus = sorted(allowed)
+    cpus = frozenset(allowed)
     if not cpus:
         raise ValueError('no CPU allowed')
     if mode == 'free':
         return Placement('free')
-    top_down = cpus[::-1]
-    pair_cpus = {top_down[s % len(cpus)] for s in range(slots)}
-    rest = frozenset(cpus) - pair_cpus
-    return Placement('pair', frozenset({top_down[slot % len(cpus)]}), rest or frozenset(cpus))
+    top_down = sorted(cpus if pair_cpus is None else pair_cpus, reverse=True)
+    if not top_down or not set(top_down) <= cpus:
+        raise ValueError(f'pair CPUs {top_down} are not some of the allowed {sorted(cpus)}')
+    pairs = {top_down[s % len(top_down)] for s in range(slots)}
+    rest = cpus - pairs - frozenset(avoid)
+    return Placement('pair', frozenset({top_down[slot % len(top_down)]}), rest or cpus)
+
+
+class PairCpus:
+    """The CPUs one launcher holds for the pairs of its runs, so that launchers started independently
+    on one machine do not all put their pairs on the highest CPU (two such runs measured on one CPU:
+    RTF 1.6-2.2 each, the other CPU idle). Each is held by an exclusive ``flock`` on
+    ``<tmp>/quad_ftc_hils-pair-cpu-<n>.lock``, as the ROS domains are (quad_ftc_experiment.domains),
+    until :meth:`release` or the process ends. Mode ``pair``: up to ``n`` CPUs of ``allowed`` (default:
+    this process's) from the top down that no other launcher holds; the CPUs another one holds are
+    kept free of this launcher's other processes too. None left (``starved``): free placement."""
+
+    def __init__(self, mode: str, n: int, allowed=None, lock_dir=None):
+        if mode not in MODES:
+            raise ValueError(f'placement {mode!r}: accepted: {", ".join(MODES)}')
+        self.mode, self.n = mode, n
+        self.allowed = frozenset(allowed_cpus() if allowed is None else allowed)
+        self.cpus: list[int] = []
+        self.elsewhere: set[int] = set()    # pair CPUs other launchers held when these were taken
+        self._locks = []
+        if mode != 'pair':
+            return
+        folder = Path(lock_dir or tempfile.gettempdir())
+        for cpu in sorted(self.allowed, reverse=True):
+            fh = open(folder / f'quad_ftc_hils-pair-cpu-{cpu}.lock', 'w')
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                fh.close()
+                self.elsewhere.add(cpu)
+                continue
+            if len(self.cpus) < n:
+                self.cpus.append(cpu)
+                self._locks.append(fh)
+            else:
+                fh.close()           # only looked: free, and left so
+
+    @property
+    def starved(self) -> bool:
+        """Pair placement asked for, but every CPU is another launcher's pair CPU."""
+        return self.mode == 'pair' and self.n > 0 and not self.cpus
+
+    def plan(self, slot: int = 0, slots: int = 1) -> Placement:
+        if not self.cpus:
+            return plan('free', self.allowed)
+        return plan('pair', self.allowed, slot, slots, pair_cpus=self.cpus, avoid=self.elsewhere)
+
+    def release(self) -> None:
+        for fh in self._locks:
+            fh.close()
+        self._locks, self.cpus = [], []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
 
 
 def apply(cpus) -> None:
