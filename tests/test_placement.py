@@ -62,7 +62,9 @@ def test_a_launcher_child_and_the_threads_it_starts_run_on_its_cpus(tmp_path: Pa
     cpu = max(os.sched_getaffinity(0))
     script = ('import json, os, threading\n'
               'seen = {}\n'
-              't = threading.Thread(target=lambda: seen.update(thread=sorted(os.sched_getaffinity(threading.get_native_id()))))\n'
+              'def look():\n'
+              '    seen.update(thread=sorted(os.sched_getaffinity(threading.get_native_id())))\n'
+              't = threading.Thread(target=look)\n'
               't.start(); t.join()\n'
               'print(json.dumps({"process": sorted(os.sched_getaffinity(0)), **seen}), flush=True)\n')
     child = Child('plant', [sys.executable, '-c', script], tmp_path / 'plant.log', cpus=frozenset({cpu}))

@@ -507,7 +507,8 @@ def print_table(r: dict) -> None:
             print(f"| {label} | `{ctl}` {x['sim_s']:.0f} s sim | RTF {x['rtf']:.2f} ({x['wall_s']:.1f} s wall, "
                   f"{x['steps_per_s']} steps/s{split}) |")
             own = a.get('placement', 'free')
-            print(f"| {label} | `{ctl}` RTF / RTF bound of the adjacent floors ({own} placement, the run's) | {_ratio(x)} |")
+            print(f"| {label} | `{ctl}` RTF / RTF bound of the adjacent floors ({own} placement, the run's) | "
+                  f"{_ratio(x)} |")
             o = x.get('other_floors')
             if o:
                 print(f"| {label} | `{ctl}` RTF / RTF bound of the adjacent floors ({o['placement']} placement) | "

@@ -3,16 +3,17 @@
 Why: a lockstep step is a strict chain (the plant publishes sample k, the controller answers it, the
 plant steps and publishes k+1): on that path the two processes never compute at the same time, so one
 CPU is enough for both (only the controller's telemetry, published after its answer, overlaps the
-plant's step: with the recorder listening the gain is smaller), and on a VM it makes every hand-over cheaper: across two vCPUs each DDS hop wakes a halted
-vCPU, on one CPU it is a context switch (on the 2-vCPU test VMs the raw ping-pong's hop is about half
-as long with both ends on one CPU, and lockstep about 1.6x faster: docs/performance.md, 2026-12-16
-fourth-session entry).
+plant's step: with the recorder listening the gain is smaller), and on a VM it makes every hand-over
+cheaper: across two vCPUs each DDS hop wakes a halted vCPU, on one CPU it is a context switch (on the
+2-vCPU test VMs the raw ping-pong's hop is about half as long with both ends on one CPU, and lockstep
+about 1.6x faster: docs/performance.md, 2026-12-16 fourth-session entry).
 
 ``pair``: plant and controller share one CPU, and every other process of the run (injector, recorder)
 gets the remaining CPUs, so it does not take turns with the pair (with a single CPU all share it). The
 affinity is set in each child before it executes the node, so every thread the node starts (the DDS
-threads included) inherits it. ``free``: no affinity, the scheduler places everything (the behaviour
-before the option, and the default in real time, whose timing the bench measures so).
+threads included) inherits it. A launcher holds its pair CPUs (:class:`PairCpus`), so launchers
+started independently take different ones. ``free``: no affinity, the scheduler places everything
+(the behaviour before the option, and the default in real time, whose timing the bench measures so).
 """
 from __future__ import annotations
 
@@ -86,8 +87,8 @@ def plan(mode: str, allowed, slot: int = 0, slots: int = 1, pair_cpus=None, avoi
 
 class PairCpus:
     """The CPUs one launcher holds for the pairs of its runs, so that launchers started independently
-    on one machine do not all put their pairs on the highest CPU (two such runs measured on one CPU:
-    RTF 1.6-2.2 each, the other CPU idle). Each is held by an exclusive ``flock`` on
+    on one machine do not all put their pairs on the highest CPU (two such runs shared it, at less than
+    half their speed, the other CPU idle: docs/performance.md). Each is held by an exclusive ``flock`` on
     ``<tmp>/quad_ftc_hils-pair-cpu-<n>.lock``, as the ROS domains are (quad_ftc_experiment.domains),
     until :meth:`release` or the process ends. Mode ``pair``: up to ``n`` CPUs of ``allowed`` (default:
     this process's) from the top down that no other launcher holds; the CPUs another one holds are
@@ -105,7 +106,11 @@ class PairCpus:
             return
         folder = Path(lock_dir or tempfile.gettempdir())
         for cpu in sorted(self.allowed, reverse=True):
-            fh = open(folder / f'quad_ftc_hils-pair-cpu-{cpu}.lock', 'w')
+            try:   # a lock file of another user's launcher cannot be opened: that CPU counts as held
+                fh = open(folder / f'quad_ftc_hils-pair-cpu-{cpu}.lock', 'w')
+            except OSError:
+                self.elsewhere.add(cpu)
+                continue
             try:
                 fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError:
