@@ -185,7 +185,7 @@ class PlatformWatch:
         exe = build_cyclictest(tmp)
         self.skipped = None if isinstance(exe, Path) else exe
         if self.skipped is None:
-            for cpu in range(os.cpu_count() or 1):
+            for cpu in sorted(placement.allowed_cpus()):   # the CPUs the nodes may run on
                 self.procs.append(subprocess.Popen([str(exe), '1300', '1000000', str(WATCH_EVENT_NS), str(cpu)],
                                                    stdout=subprocess.PIPE, text=True, start_new_session=True))
 

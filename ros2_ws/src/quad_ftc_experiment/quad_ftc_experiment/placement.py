@@ -54,6 +54,11 @@ def _cpu_list(cpus) -> str:
     return ','.join(str(c) for c in sorted(cpus))
 
 
+def _check_mode(mode: str) -> None:
+    if mode not in MODES:
+        raise ValueError(f'placement {mode!r}: accepted: {", ".join(MODES)}')
+
+
 def allowed_cpus() -> frozenset:
     """The CPUs this process may run on (a user's ``taskset`` is respected)."""
     return frozenset(os.sched_getaffinity(0))
@@ -68,8 +73,7 @@ def plan(mode: str, allowed, slot: int = 0, slots: int = 1, pair_cpus=None, avoi
     ``allowed`` when none is left (two runs on two CPUs: each pair has a CPU, the rest float). More
     slots than pair CPUs: pairs share CPUs in turn. ValueError for an unknown mode, no CPUs, pair CPUs
     outside ``allowed``, or a slot outside 0..slots-1."""
-    if mode not in MODES:
-        raise ValueError(f'placement {mode!r}: accepted: {", ".join(MODES)}')
+    _check_mode(mode)
     if not 0 <= slot < slots:
         raise ValueError(f'slot {slot} outside 0..{slots - 1}')
     cpus = frozenset(allowed)
@@ -95,8 +99,7 @@ class PairCpus:
     kept free of this launcher's other processes too. None left (``starved``): free placement."""
 
     def __init__(self, mode: str, n: int, allowed=None, lock_dir=None):
-        if mode not in MODES:
-            raise ValueError(f'placement {mode!r}: accepted: {", ".join(MODES)}')
+        _check_mode(mode)
         self.mode, self.n = mode, n
         self.allowed = frozenset(allowed_cpus() if allowed is None else allowed)
         self.cpus: list[int] = []
