@@ -256,8 +256,11 @@ def run_launcher(scenario: Path, out: Path, duration: float, extra: list) -> dic
         if 'realtime' in st:
             r['realtime'] = st['realtime']
         stop = out / ctl / 'logs' / 'stop.json'
-        if stop.is_file():     # the launcher's per-child page faults while stepping (procstat)
-            r['page_faults'] = json.loads(stop.read_text()).get('page_faults_during_run')
+        if stop.is_file():     # the launcher's per-child page faults and CPU time while stepping (procstat)
+            stopped = json.loads(stop.read_text())
+            r['page_faults'] = stopped.get('page_faults_during_run')
+            if 'lockstep_us_per_step' in st and stopped.get('cpu_during_run'):
+                r['cpu'] = cpu_per_step(stopped['cpu_during_run'], st['wall_s'], st['steps'])
         rec = out / ctl / 'logs' / 'recorder.log'
         if rec.is_file():
             lines = [ln for ln in rec.read_text().splitlines() if 'recorder: wrote' in ln]
@@ -266,6 +269,19 @@ def run_launcher(scenario: Path, out: Path, duration: float, extra: list) -> dic
     steal = 100.0 * (s1[0] - s0[0]) / max(1, s1[1] - s0[1])
     return {'runs': runs, 'launcher_wall_s': wall_total, 'steal_pct': steal, 'load_after': list(os.getloadavg()),
             'fifo': 'SCHED_FIFO priority' in res.stdout}
+
+
+def cpu_per_step(cpu_run: dict, wall_s: float, steps: int) -> dict:
+    """Each process's CPU per lockstep step: its share of one CPU over the launcher's stepping window
+    (procstat, 0.1 s poll at either end) times the plant's own wall time per step. ``pair_us``: plant
+    + controller, which share one CPU in the pair placement, so no step can be shorter than that."""
+    window = cpu_run['window_s']
+    step_us = 1e6 * wall_s / steps
+    share = {n: s / window for n, s in cpu_run['cpu_s'].items()}
+    per_step = {n: round(v * step_us, 1) for n, v in share.items()}
+    return {'share_of_one_cpu': {n: round(v, 3) for n, v in share.items()}, 'us_per_step': per_step,
+            'step_us': round(step_us, 1), 'total_us': round(sum(per_step.values()), 1),
+            'pair_us': round(per_step.get('plant', 0.0) + per_step.get('controller', 0.0), 1)}
 
 
 FLOOR_SAMPLES = 2000      # pings per adjacent floor (about 1 s of pinging, 3 s with process start)
@@ -509,6 +525,13 @@ def print_table(r: dict) -> None:
             own = a.get('placement', 'free')
             print(f"| {label} | `{ctl}` RTF / RTF bound of the adjacent floors ({own} placement, the run's) | "
                   f"{_ratio(x)} |")
+            c = x.get('cpu')
+            if c:
+                each = ', '.join(f"{n} {v:.0f}" for n, v in sorted(c['us_per_step'].items()))
+                print(f"| {label} | `{ctl}` CPU per step, every thread of each process (procstat) | {each}; "
+                      f"total {c['total_us']:.0f} us (on {m['cores']} CPUs no step under "
+                      f"{c['total_us'] / m['cores']:.0f} us); plant + controller {c['pair_us']:.0f} us of the "
+                      f"{c['step_us']:.0f} us step |")
             o = x.get('other_floors')
             if o:
                 print(f"| {label} | `{ctl}` RTF / RTF bound of the adjacent floors ({o['placement']} placement) | "

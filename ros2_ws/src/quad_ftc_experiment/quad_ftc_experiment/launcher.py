@@ -302,7 +302,8 @@ def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, reco
                         float(scenario['duration']), stream)
     wall0 = time.monotonic()
     done = None
-    faults0 = faults1 = None               # page faults per child: stepping start, end (procstat)
+    faults0 = faults1 = None               # page faults, CPU time per child: stepping start, end (procstat)
+    t_faults0 = t_faults1 = None
     plant = next(c for c in children if c.name == 'plant')
     try:
         for c in children:
@@ -322,6 +323,7 @@ def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, reco
             status = read_status(status_path)
             if faults0 is None and status is not None and status['phase'] in ('running', 'done'):
                 faults0 = procstat.snapshot(children)
+                t_faults0 = time.monotonic()
             if status is not None and status['phase'] == 'running' and status.get('t', 0.0) > 0.0:
                 progress.update(status)        # (t = 0: peers ready, not stepping yet)
             elif status is not None and status['phase'] == 'done':
@@ -339,6 +341,7 @@ def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, reco
                     break
                 raise LaunchError(_death_message(c, code))
         faults1 = procstat.snapshot(children)
+        t_faults1 = time.monotonic()
         progress.update(done, force=True)
         progress.finish()
         try:                                   # let the plant exit by itself (it is done)
@@ -367,7 +370,9 @@ def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, reco
         (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
         (run_dir / 'logs' / 'stop.json').write_text(json.dumps(
             {'stop_wall_s': round(time.monotonic() - t_stop, 2), 'children': ended,
-             'page_faults_during_run': procstat.during(faults0, faults1 or {})}, indent=2))
+             'page_faults_during_run': procstat.during(faults0, faults1 or {}),
+             'cpu_during_run': procstat.cpu_during(faults0, faults1 or {},
+                                                   (t_faults1 or 0.0) - (t_faults0 or 0.0))}, indent=2))
     rec = next((c for c in children if c.name == 'recorder'), None)
     if rec is not None and rec.proc.returncode not in (0, None):
         raise LaunchError(_death_message(rec, rec.proc.returncode, 'failed while closing the bag'))
