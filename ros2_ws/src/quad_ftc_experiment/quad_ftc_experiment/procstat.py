@@ -17,27 +17,22 @@ import os
 CLOCK_TICKS_PER_S = os.sysconf('SC_CLK_TCK') if hasattr(os, 'sysconf') else 100
 
 
-def _stat_fields(pid: int) -> list[str] | None:
-    """The fields of ``/proc/<pid>/stat`` after "pid (comm) " (state is [0]), or None."""
+def counts(pid: int) -> tuple[int, int, float] | None:
+    """(major faults, minor faults, user + system CPU [s]) of process ``pid`` so far, its threads
+    included (CPU at clock-tick resolution, 10 ms at the usual 100 Hz), or None."""
     try:
         with open(f'/proc/{pid}/stat') as f:
             text = f.read()
     except OSError:
         return None
-    return text[text.rfind(')') + 2:].split()     # comm may hold spaces and parentheses
-
-
-def faults(pid: int) -> tuple[int, int] | None:
-    """(major, minor) page faults of process ``pid`` so far (its threads included), or None."""
-    fields = _stat_fields(pid)
-    return None if fields is None else (int(fields[9]), int(fields[7]))
+    fields = text[text.rfind(')') + 2:].split()     # after "pid (comm) " (comm may hold ')'); state is [0]
+    return int(fields[9]), int(fields[7]), (int(fields[11]) + int(fields[12])) / CLOCK_TICKS_PER_S
 
 
 def cpu_seconds(pid: int) -> float | None:
-    """User + system CPU time of process ``pid`` so far [s] (its threads included; clock-tick
-    resolution, 10 ms at the usual 100 Hz), or None."""
-    fields = _stat_fields(pid)
-    return None if fields is None else (int(fields[11]) + int(fields[12])) / CLOCK_TICKS_PER_S
+    """User + system CPU time of process ``pid`` so far [s] (its threads included), or None."""
+    got = counts(pid)
+    return None if got is None else got[2]
 
 
 def snapshot(children) -> dict:
@@ -45,10 +40,9 @@ def snapshot(children) -> dict:
     out = {}
     for c in children:
         if c.proc is not None and c.proc.poll() is None:
-            fields = _stat_fields(c.proc.pid)
-            if fields is not None:
-                out[c.name] = (int(fields[9]), int(fields[7]),
-                               (int(fields[11]) + int(fields[12])) / CLOCK_TICKS_PER_S)
+            got = counts(c.proc.pid)
+            if got is not None:
+                out[c.name] = got
     return out
 
 
