@@ -9,6 +9,9 @@
     processes on the machine no longer preempt the round trip; 40 s); (a1)-(a3) with the launcher's
     lockstep default ``--placement pair`` (plant and controller on one CPU), (a4) as (a1) with
     ``--placement free`` (the scheduler places every process; 40 s): the placement's gain, same bench;
+    (a5), (a6) as (a1), (a2) (40 s) with the cores removed (bench/sitecustomize.py of this package: the
+    control law, the plant's integration and IMU model give their first result again): the most that
+    compiling the cores could buy. Beside each run, the CPU per step of every process;
 (b) real-time mode at 500 Hz control, 60 s per controller (with the recorder, as run_experiment
     runs it; plant and controller SCHED_FIFO when permitted): achieved plant, IMU and control
     rates, control-period jitter (command inter-arrival at the plant minus 2 ms, and the plant's
@@ -229,14 +232,15 @@ def paper_scenario(tmp: Path) -> Path:
     return path
 
 
-def run_launcher(scenario: Path, out: Path, duration: float, extra: list) -> dict:
-    """``run_experiment SCENARIO --duration D --out OUT --no-report EXTRA``; per-controller numbers
-    from each plant's status file (the plant's own wall time and RTF of the stepping loop)."""
+def run_launcher(scenario: Path, out: Path, duration: float, extra: list, env: dict | None = None) -> dict:
+    """``run_experiment SCENARIO --duration D --out OUT --no-report EXTRA`` (in ``env``, default this
+    process's); per-controller numbers from each plant's status file (the plant's own wall time and
+    RTF of the stepping loop)."""
     cmd = [str(paths.executable('quad_ftc_experiment', 'run_experiment')), str(scenario), '--duration',
            f'{duration:g}', '--out', str(out), '--no-report', *extra]
     s0 = cpu_ticks()
     t0 = time.monotonic()
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=1200)
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=1200, env=env)
     wall_total = time.monotonic() - t0
     s1 = cpu_ticks()
     if res.returncode != 0:
@@ -307,10 +311,11 @@ def measure_floor(results: dict, label: str, rt_priority: int = 0, n: int = FLOO
 
 def bench_bracketed(results: dict, key: str, scenario: Path, tmp: Path, duration: float, extra: list,
                     rt_priority: int = 0, controllers=('iifc', 'smc'), watch: bool = False,
-                    where: str = 'free', other: str | None = None) -> dict:
-    """One launcher run per controller (``--placement where``), each between two floor measurements
-    (the floor after one run is the floor before the next): every (a)/(b) number is read against the
-    floor of its own minutes and placement; ``other``: the floors of that placement too, beside."""
+                    where: str = 'free', other: str | None = None, env: dict | None = None) -> dict:
+    """One launcher run per controller (``--placement where``, in ``env``), each between two floor
+    measurements (the floor after one run is the floor before the next): every (a)/(b) number is read
+    against the floor of its own minutes and placement; ``other``: the floors of that placement too,
+    beside."""
     out = {'runs': {}, 'launcher_wall_s': 0.0, 'placement': where}
     s0 = cpu_ticks()
     places = (where,) if other is None else (where, other)
@@ -323,7 +328,7 @@ def bench_bracketed(results: dict, key: str, scenario: Path, tmp: Path, duration
         watcher = PlatformWatch(tmp) if watch else None
         try:
             part = run_launcher(scenario, tmp / key / ctl, duration,
-                                ['--controller', ctl, '--placement', where, *extra])
+                                ['--controller', ctl, '--placement', where, *extra], env)
         finally:
             watched = watcher.stop() if watcher is not None else None
         after = floors(f'{key} after {ctl}')
@@ -345,13 +350,29 @@ def bench_bracketed(results: dict, key: str, scenario: Path, tmp: Path, duration
 
 
 def bench_lockstep(results: dict, key: str, scenario: Path, tmp: Path, duration: float, record: bool,
-                   rt_priority: int = 0, where: str = 'pair') -> dict:
+                   rt_priority: int = 0, where: str = 'pair', cores_removed: bool = False) -> dict:
     extra = ['--rt-priority', str(rt_priority)] + ([] if record else ['--no-record'])
     out = bench_bracketed(results, key, scenario, tmp, duration, extra, rt_priority, where=where,
-                          other='free' if where == 'pair' else 'pair')
+                          other='free' if where == 'pair' else 'pair',
+                          env=cores_removed_env() if cores_removed else None)
     out['recording'] = record
     out['rt_priority'] = rt_priority
+    out['cores_removed'] = cores_removed
     return out
+
+
+CORES_REMOVED_ENV = 'QUAD_FTC_BENCH_CORES_REMOVED'
+
+
+def cores_removed_env(environ=None) -> dict:
+    """The environment of a "cores removed" run (parts (a5), (a6)): the package's bench/sitecustomize.py
+    first on ``PYTHONPATH`` and switched on, so plant and controller run with their cores replaced by
+    their first result (that module says how); everything else as shipped."""
+    env = dict(os.environ if environ is None else environ)
+    hook = str(paths.share('quad_ftc_experiment') / 'bench')
+    env['PYTHONPATH'] = hook + (os.pathsep + env['PYTHONPATH'] if env.get('PYTHONPATH') else '')
+    env[CORES_REMOVED_ENV] = '1'
+    return env
 
 
 def bench_realtime(results: dict, key: str, scenario: Path, tmp: Path, duration: float, record: bool) -> dict:
@@ -404,6 +425,11 @@ def main(argv=None) -> int:
              scenario, tmp, 10.0 if args.quick else 40.0, False, 10)
         part('a4_lockstep_free', '(a4) lockstep, no recorder, placement free', bench_lockstep, results, 'a4',
              scenario, tmp, 10.0 if args.quick else 40.0, False, 0, 'free')
+        # the bound of compiling the cores: the same runs with update(), step() and measure() removed
+        part('a5_cores_removed', '(a5) lockstep, no recorder, cores removed', bench_lockstep, results, 'a5',
+             scenario, tmp, 10.0 if args.quick else 40.0, False, 0, 'pair', True)
+        part('a6_cores_removed_recorded', '(a6) lockstep with recorder, cores removed', bench_lockstep, results,
+             'a6', scenario, tmp, 10.0 if args.quick else 40.0, True, 0, 'pair', True)
         for i in range(max(1, args.realtime_repeats)):
             key = 'b_realtime' + (f'_{i + 1}' if i else '')
             part(key, f'(b) real time{f" #{i + 1}" if args.realtime_repeats > 1 else ""}', bench_realtime,
@@ -505,7 +531,9 @@ def _faults(pf: dict | None) -> str:
 
 LOCKSTEP_PARTS = (('a1_lockstep', '(a1) lockstep, 3 node processes'), ('a2_lockstep_recorded', '(a2) lockstep + recorder'),
                   ('a3_lockstep_fifo', '(a3) lockstep, plant + controller SCHED_FIFO'),
-                  ('a4_lockstep_free', '(a4) lockstep, 3 node processes, placement free'))
+                  ('a4_lockstep_free', '(a4) lockstep, 3 node processes, placement free'),
+                  ('a5_cores_removed', '(a5) as (a1), cores removed'),
+                  ('a6_cores_removed_recorded', '(a6) as (a2), cores removed'))
 
 
 def print_table(r: dict) -> None:
