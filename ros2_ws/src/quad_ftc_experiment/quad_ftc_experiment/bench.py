@@ -275,16 +275,21 @@ def run_launcher(scenario: Path, out: Path, duration: float, extra: list, env: d
             'fifo': 'SCHED_FIFO priority' in res.stdout}
 
 
-def cpu_per_step(cpu_run: dict, wall_s: float, steps: int) -> dict:
+def cpu_per_step(cpu_run: dict, wall_s: float, steps: int, cpus: int | None = None) -> dict:
     """Each process's CPU per lockstep step: its share of one CPU over the launcher's stepping window
     (procstat, 0.1 s poll at either end) times the plant's own wall time per step. ``pair_us``: plant
-    + controller, which share one CPU in the pair placement, so no step can be shorter than that."""
+    + controller, which share one CPU in the pair placement, so no step can be shorter than that;
+    ``min_step_us``: all of it spread evenly over the ``cpus`` the run may use (default: this
+    process's), the shortest step any placement could give."""
+    cpus = cpus or len(placement.allowed_cpus())
     window = cpu_run['window_s']
     step_us = 1e6 * wall_s / steps
     share = {n: s / window for n, s in cpu_run['cpu_s'].items()}
     per_step = {n: round(v * step_us, 1) for n, v in share.items()}
+    total = sum(per_step.values())
     return {'share_of_one_cpu': {n: round(v, 3) for n, v in share.items()}, 'us_per_step': per_step,
-            'step_us': round(step_us, 1), 'total_us': round(sum(per_step.values()), 1),
+            'step_us': round(step_us, 1), 'total_us': round(total, 1), 'cpus': cpus,
+            'min_step_us': round(total / cpus, 1),
             'pair_us': round(per_step.get('plant', 0.0) + per_step.get('controller', 0.0), 1)}
 
 
@@ -557,8 +562,8 @@ def print_table(r: dict) -> None:
             if c:
                 each = ', '.join(f"{n} {v:.0f}" for n, v in sorted(c['us_per_step'].items()))
                 print(f"| {label} | `{ctl}` CPU per step, every thread of each process (procstat) | {each}; "
-                      f"total {c['total_us']:.0f} us (on {m['cores']} CPUs no step under "
-                      f"{c['total_us'] / m['cores']:.0f} us); plant + controller {c['pair_us']:.0f} us of the "
+                      f"total {c['total_us']:.0f} us (on {c['cpus']} CPUs no step under "
+                      f"{c['min_step_us']:.0f} us); plant + controller {c['pair_us']:.0f} us of the "
                       f"{c['step_us']:.0f} us step |")
             o = x.get('other_floors')
             if o:
