@@ -45,14 +45,29 @@ def test_cpu_seconds_matches_the_process_own_cpu_time_and_not_its_sleep():
     assert procstat.cpu_seconds(proc.pid) is None      # gone
 
 
-def test_cpu_during_is_the_difference_of_two_snapshots():
-    before = {'plant': (1, 100, 2.00), 'controller': (0, 50, 3.00), 'recorder': (0, 10, 1.0)}
-    after = {'plant': (1, 140, 5.00), 'controller': (2, 90, 6.50)}     # the recorder had gone
-    got = procstat.cpu_during(before, after, 10.0)
-    assert got == {'window_s': 10.0, 'cpu_s': {'plant': 3.0, 'controller': 3.5}}
-    assert procstat.cpu_during(None, after, 10.0) == {}
+def test_cpu_during_is_the_difference_of_two_snapshots_over_the_time_between_them():
+    before = procstat.Snapshot(100.0, {'plant': (1, 100, 2.00), 'controller': (0, 50, 3.00), 'recorder': (0, 10, 1.0)})
+    after = procstat.Snapshot(110.0, {'plant': (1, 140, 5.00), 'controller': (2, 90, 6.50)})   # the recorder had gone
+    assert procstat.cpu_during(before, after) == {'window_s': 10.0, 'cpu_s': {'plant': 3.0, 'controller': 3.5}}
     assert procstat.during(before, after) == {'plant': {'major': 0, 'minor': 40},
                                               'controller': {'major': 2, 'minor': 40}}
+    for missing in ((None, after), (before, None)):      # a run that failed before or while stepping
+        assert procstat.cpu_during(*missing) == {} and procstat.during(*missing) == {}
+
+
+def test_snapshot_reads_each_live_child_and_the_clock():
+    from types import SimpleNamespace
+    live = SimpleNamespace(name='plant', proc=subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(30)']))
+    gone = SimpleNamespace(name='recorder', proc=subprocess.Popen([sys.executable, '-c', 'pass']))
+    gone.proc.wait(timeout=10)
+    try:
+        snap = procstat.snapshot([live, gone, SimpleNamespace(name='injector', proc=None)], clock=lambda: 42.0)
+    finally:
+        live.proc.kill()
+        live.proc.wait(timeout=10)
+    assert snap.at_s == 42.0 and list(snap.counts) == ['plant']
+    major, minor, cpu = snap.counts['plant']
+    assert major >= 0 and minor > 0 and cpu >= 0.0     # a started interpreter has touched pages
 
 
 def test_cpu_per_step_scales_each_share_of_one_cpu_by_the_plant_wall_per_step():

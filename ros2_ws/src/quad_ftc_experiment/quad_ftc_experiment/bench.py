@@ -39,6 +39,7 @@ bench.json. Speed is measured here, never in a test.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import platform
@@ -623,7 +624,7 @@ def floor_ratios(r: dict) -> list[str]:
     no computation at all (the per-run ratios above use the floors measured right before and after each
     run); a real-time command is one hop after the IMU one. Also how much the floor moved."""
     rows = []
-    for fifo, where in ((fifo, where) for fifo in (False, True) for where in placement.MODES):
+    for fifo, where in itertools.product((False, True), placement.MODES):
         floors = [f['p50_us'] for f in r.get('floors', [])
                   if bool(f.get('rt_priority')) == fifo and f.get('placement', 'free') == where]
         if floors:

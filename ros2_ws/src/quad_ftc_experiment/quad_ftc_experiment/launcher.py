@@ -302,8 +302,7 @@ def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, reco
                         float(scenario['duration']), stream)
     wall0 = time.monotonic()
     done = None
-    faults0 = faults1 = None               # page faults, CPU time per child: stepping start, end (procstat)
-    t_faults0 = t_faults1 = None
+    stat0 = stat1 = None                   # page faults, CPU time per child: stepping start, end (procstat)
     plant = next(c for c in children if c.name == 'plant')
     try:
         for c in children:
@@ -321,9 +320,8 @@ def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, reco
         while done is None:
             time.sleep(STATUS_POLL_S)
             status = read_status(status_path)
-            if faults0 is None and status is not None and status['phase'] in ('running', 'done'):
-                faults0 = procstat.snapshot(children)
-                t_faults0 = time.monotonic()
+            if stat0 is None and status is not None and status['phase'] in ('running', 'done'):
+                stat0 = procstat.snapshot(children)
             if status is not None and status['phase'] == 'running' and status.get('t', 0.0) > 0.0:
                 progress.update(status)        # (t = 0: peers ready, not stepping yet)
             elif status is not None and status['phase'] == 'done':
@@ -340,8 +338,7 @@ def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, reco
                     done = status          # exited right after writing it
                     break
                 raise LaunchError(_death_message(c, code))
-        faults1 = procstat.snapshot(children)
-        t_faults1 = time.monotonic()
+        stat1 = procstat.snapshot(children)
         progress.update(done, force=True)
         progress.finish()
         try:                                   # let the plant exit by itself (it is done)
@@ -370,9 +367,8 @@ def run_one(scenario: dict, controller: str, run_dir: Path, realtime: bool, reco
         (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
         (run_dir / 'logs' / 'stop.json').write_text(json.dumps(
             {'stop_wall_s': round(time.monotonic() - t_stop, 2), 'children': ended,
-             'page_faults_during_run': procstat.during(faults0, faults1 or {}),
-             'cpu_during_run': procstat.cpu_during(faults0, faults1 or {},
-                                                   (t_faults1 or 0.0) - (t_faults0 or 0.0))}, indent=2))
+             'page_faults_during_run': procstat.during(stat0, stat1),
+             'cpu_during_run': procstat.cpu_during(stat0, stat1)}, indent=2))
     rec = next((c for c in children if c.name == 'recorder'), None)
     if rec is not None and rec.proc.returncode not in (0, None):
         raise LaunchError(_death_message(rec, rec.proc.returncode, 'failed while closing the bag'))

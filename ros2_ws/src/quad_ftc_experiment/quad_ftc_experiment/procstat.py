@@ -13,6 +13,8 @@ shorter than the CPU those two spend on it, whatever the transport's floor (docs
 from __future__ import annotations
 
 import os
+import time
+from dataclasses import dataclass
 
 CLOCK_TICKS_PER_S = os.sysconf('SC_CLK_TCK') if hasattr(os, 'sysconf') else 100
 
@@ -35,29 +37,38 @@ def cpu_seconds(pid: int) -> float | None:
     return None if got is None else got[2]
 
 
-def snapshot(children) -> dict:
-    """``{name: (major, minor, cpu_s)}`` of the launcher's children that are still there."""
+@dataclass(frozen=True)
+class Snapshot:
+    """The counts of a run's children at one moment."""
+
+    at_s: float      # time.monotonic() when taken [s]
+    counts: dict     # {name: (major, minor, cpu_s)} of the children still there
+
+
+def snapshot(children, clock=time.monotonic) -> Snapshot:
+    """The counts of the launcher's children that are still there, and when they were read."""
     out = {}
     for c in children:
         if c.proc is not None and c.proc.poll() is None:
             got = counts(c.proc.pid)
             if got is not None:
                 out[c.name] = got
-    return out
+    return Snapshot(clock(), out)
 
 
-def during(before: dict | None, after: dict) -> dict:
-    """``{name: {'major': n, 'minor': m}}`` between two snapshots (names in both)."""
-    if not before:
+def during(before: Snapshot | None, after: Snapshot | None) -> dict:
+    """``{name: {'major': n, 'minor': m}}`` between two snapshots (names in both; empty without both)."""
+    if before is None or after is None:
         return {}
-    return {n: {'major': after[n][0] - before[n][0], 'minor': after[n][1] - before[n][1]}
-            for n in after if n in before}
+    b, a = before.counts, after.counts
+    return {n: {'major': a[n][0] - b[n][0], 'minor': a[n][1] - b[n][1]} for n in a if n in b}
 
 
-def cpu_during(before: dict | None, after: dict, window_s: float) -> dict:
-    """CPU time of each child between two snapshots ``window_s`` [s wall] apart:
-    ``{'window_s': w, 'cpu_s': {name: s}}`` (names in both; empty without a first snapshot)."""
-    if not before or window_s <= 0:
+def cpu_during(before: Snapshot | None, after: Snapshot | None) -> dict:
+    """CPU time of each child between two snapshots: ``{'window_s': w, 'cpu_s': {name: s}}`` (names
+    in both; empty without both)."""
+    if before is None or after is None or after.at_s <= before.at_s:
         return {}
-    return {'window_s': round(window_s, 3),
-            'cpu_s': {n: round(after[n][2] - before[n][2], 3) for n in after if n in before}}
+    b, a = before.counts, after.counts
+    return {'window_s': round(after.at_s - before.at_s, 3),
+            'cpu_s': {n: round(a[n][2] - b[n][2], 3) for n in a if n in b}}
