@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 import yaml
 
+from quad_ftc_control import builtin_controllers
+from quad_ftc_control.plugin import Registration
 from quad_ftc_experiment.config import scenario
 from quad_ftc_experiment.sweep.case import fly_headless
 from quad_ftc_experiment.sweep.spec import (
@@ -139,10 +141,18 @@ def test_a_range_is_the_listed_grid_with_both_ends(tmp_path):
 
 
 def test_the_shipped_specs_make_the_cases_their_axes_say():
-    loe = generate_cases(load_spec(str(SWEEPS / 'loe_severity.yaml')))
-    # ideal: 4 rotors x 12 lambdas x 2 onsets x 2 controllers, once (no noise: seed-independent);
-    # rig: the same x 5 seeds
-    assert len(loe) == 4 * 12 * 2 * 2 * 1 + 4 * 12 * 2 * 2 * 5
+    loe_spec = load_spec(str(SWEEPS / 'loe_severity.yaml'))
+    loe = generate_cases(loe_spec)
+    # its controller axis: every built-in controller (setup.py's entry points), each by its name
+    builtin = [v for v in vars(builtin_controllers).values() if isinstance(v, Registration)]
+    names = [registration.name for registration in builtin]
+    assert sorted(loe_spec.controllers) == sorted(names)
+    assert all(over == {'controller': name} for name, over in loe_spec.controllers.items())
+    n_ctl = len(names)
+    # ideal: 4 rotors x 12 lambdas x 2 onsets x n_ctl controllers, once (no noise:
+    # seed-independent); rig: the same x 5 seeds
+    assert len(loe) == 4 * 12 * 2 * n_ctl * 1 + 4 * 12 * 2 * n_ctl * 5
+    assert {c['law'] for c in loe} == set(loe_spec.controllers)
     assert {c['axes']['seed'] for c in loe if c['axes']['profile'] == 'ideal'} == {1}
     assert all(not c['seed_dependent'] for c in loe if c['axes']['profile'] == 'ideal')
     assert all(c['seed_dependent'] for c in loe if c['axes']['profile'] == 'rig')

@@ -321,3 +321,25 @@ def test_the_mismatch_table_counts_the_pairs_each_model_wins_and_says_where_it_w
     ]
     (line,) = beats_ranges(table, 'smc')
     assert 'beats smc in every pair at factors 1, 2 (of 0.5, 1, 2)' in line
+
+
+def test_the_recovery_curve_is_the_median_over_cases_with_the_never_recovered_counted():
+    from quad_ftc_experiment.sweep.report import recovery_curve
+
+    times = {0.5: [0.2, 3.0, math.inf], 0.9: [0.1, 0.4, 0.3, 0.2], 0.3: [math.inf, math.inf, 1.0]}
+    rows = [
+        {'profile': 'rig', 'controller': 'pid', 'fault_lambda': lam, 'recovery_time_s': x}
+        for lam, xs in times.items()
+        for x in xs
+    ]
+    rows.append(
+        {'profile': 'ideal', 'controller': 'pid', 'fault_lambda': 0.5, 'recovery_time_s': 9}
+    )
+    rows.append({'profile': 'rig', 'controller': 'smc', 'fault_lambda': 0.5, 'recovery_time_s': 9})
+    curve = recovery_curve(rows, 'rig', 'pid')
+    # sorted by lambda; middle values by hand: (0.2, 3, inf) -> 3; (0.1, 0.2, 0.3, 0.4) -> 0.25;
+    # (1, inf, inf) -> inf (more than half never back)
+    assert list(curve) == [0.3, 0.5, 0.9]
+    assert curve[0.5] == (3.0, 1, 3)
+    assert curve[0.9][0] == pytest.approx(0.25) and curve[0.9][1:] == (0, 4)
+    assert curve[0.3] == (math.inf, 2, 3)

@@ -134,6 +134,21 @@ def success_curve(rows, profile: str, controller: str) -> dict:
     return out
 
 
+def recovery_curve(rows, profile: str, controller: str) -> dict:
+    """{lambda: (median recovery time [s], cases not recovered, n)} over rotors, onsets and
+    seeds; a case that is not back inside the band for good by the end has an infinite recovery
+    time, which the median keeps (inf when more than half are not)."""
+    key = _lam_key(rows)
+    cells = defaultdict(list)
+    for r in rows:
+        if r['profile'] == profile and r['controller'] == controller:
+            cells[key(r)].append(float(r['recovery_time_s']))
+    return {
+        lam: (float(np.median(v)), sum(not math.isfinite(x) for x in v), len(v))
+        for lam, v in sorted(cells.items())
+    }
+
+
 def difference_map(rows, profile: str, pair: list, columns: list) -> dict:
     """{(rotor, lambda): median over paired cases of max error (pair[0]) - max error (pair[1])}."""
     key = _lam_key(rows)
@@ -598,6 +613,25 @@ def _success_table_lines(sev, profile: str, ctls: list, lams: list) -> list[str]
     return lines
 
 
+def _recovery_table_lines(sev, profile: str, ctls: list, lams: list) -> list[str]:
+    """Median recovery time and the count not recovered per controller and lambda."""
+    lines = [
+        '| controller | ' + ' | '.join(f'{x:g}' for x in lams) + ' |',
+        '|---|' + '---|' * len(lams),
+    ]
+    for c in ctls:
+        curve = recovery_curve(sev, profile, c)
+        cells = []
+        for x in lams:
+            if x not in curve:
+                cells.append('n/a')
+                continue
+            median, never, n = curve[x]
+            cells.append(f'{_fmt(median)}' + (f' ({never}/{n} never)' if never else ''))
+        lines.append(_table_row([c, *cells]))
+    return lines
+
+
 def _profile_lines(spec, sev, profile: str, columns: list, out: Path) -> list[str]:
     """One profile's robustness map, success rates and (for the compared pair) difference map."""
     ctls = [
@@ -621,6 +655,14 @@ def _profile_lines(spec, sev, profile: str, columns: list, out: Path) -> list[st
         '',
     ]
     lines += _success_table_lines(sev, profile, ctls, lams)
+    lines += [
+        '',
+        'Recovery time [s]: from the last fault until the error is back inside the recovery '
+        'band for good, median over rotors, onsets and seeds ("inf": more than half never '
+        'back by the end; in brackets the cases never back):',
+        '',
+    ]
+    lines += _recovery_table_lines(sev, profile, ctls, lams)
     lines.append('')
     if spec.compare and all(c in ctls for c in spec.compare):
         a, b = spec.compare
