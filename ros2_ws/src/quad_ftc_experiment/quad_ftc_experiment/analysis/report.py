@@ -676,10 +676,16 @@ def _table_lines(results: dict, ctrls: list, key: str) -> list[str]:
     return lines
 
 
+def first_second(rows: dict, what: str) -> str:
+    """'1st / 2nd' of a kind of Table 1 row (``what``: 'MAX offset', ...) from
+    ``{row name: text}``."""
+    return f'{rows.get(f"1st {what}", "n/a")} / {rows.get(f"2nd {what}", "n/a")}'
+
+
 def summary_lines(results: dict) -> list[str]:
     """Table 1 as one row per run (Markdown): the Table 1 source's values, then the measured
-    attitude's MAX offsets beside them. The same table heads report.md and is printed by
-    analyze_bag, so a document can quote it verbatim."""
+    attitude's MAX offsets beside them; the paper's two rows last. The same table heads
+    report.md and is printed by analyze_bag, so a document can quote it verbatim."""
     head = (
         '| run | variant | 1st / 2nd MAX offset | 1st / 2nd RMS errors | 1st / 2nd regulating '
         'time | measured 1st / 2nd MAX offset |'
@@ -689,15 +695,20 @@ def summary_lines(results: dict) -> list[str]:
         base, _, variant = key.partition('-')
         txt = {row['name']: row['text'] for row in r['table1']}
         meas = {row['name']: row['text'] for row in r['table1_measured']}
-
-        def pair(rows, what):
-            return f'{rows.get(f"1st {what}", "n/a")} / {rows.get(f"2nd {what}", "n/a")}'
-
-        measured = pair(meas, 'MAX offset') if meas else 'n/a'
+        measured = first_second(meas, 'MAX offset') if meas else 'n/a'
         lines.append(
-            f'| {base} | {variant or "-"} | {pair(txt, "MAX offset")} '
-            f'| {pair(txt, "RMS errors")} | {pair(txt, "Regulating time")} '
+            f'| {base} | {variant or "-"} | {first_second(txt, "MAX offset")} '
+            f'| {first_second(txt, "RMS errors")} | {first_second(txt, "Regulating time")} '
             f'| {measured} |'
+        )
+    # the paper's two rows beside every run: the reference for whichever controllers flew (it
+    # flew only these two; the other controllers' columns of Table 1 below have no paper number)
+    for law, paper_name in metrics.PAPER_CONTROLLER_NAMES.items():
+        printed = {name: value[2] for name, value in metrics.PAPER_TABLE1[law].items()}
+        lines.append(
+            f'| paper: {paper_name} | Table 1 | {first_second(printed, "MAX offset")} '
+            f'| {first_second(printed, "RMS errors")} '
+            f'| {first_second(printed, "Regulating time")} | – |'
         )
     return lines
 
