@@ -84,11 +84,7 @@ class ControllerParams(ParamsBase):
         need = self._need
         need(self.controller in LAWS, 'controller', ' | '.join(LAWS))
         need(self.sign_mode in SIGN_MODES, 'sign_mode', ' | '.join(SIGN_MODES))
-        need(
-            all(j > 0 for j in self.inertia),
-            'inertia',
-            'three positive moments of inertia [kg m^2]',
-        )
+        check_inertia(self, need)
         need(all(k > 0 for k in self.k_s), 'k_s', 'three gains > 0')
         need(all(g > 0 for g in self.gamma_s), 'gamma_s', 'three gains > 0')
         need(self.rho0 >= 0, 'rho0', '>= 0 N m')
@@ -121,17 +117,7 @@ class ControllerParams(ParamsBase):
             'observer_beta',
             "'held_thrust' with sign_mode 'sign' ('control_law' needs sign_mode 'boundary_layer')",
         )
-        need(self.actuator_time_constant >= 0, 'actuator_time_constant', '>= 0 s')
-        need(
-            self.actuator_time_constant_down < 0 or self.actuator_time_constant > 0,
-            'actuator_time_constant_down',
-            '< 0 (same as spin-up), or > 0 with actuator_time_constant > 0',
-        )
-        need(
-            isinstance(self.actuator_delay_steps, int) and 0 <= self.actuator_delay_steps <= 100,
-            'actuator_delay_steps',
-            'an integer in [0, 100]',
-        )
+        check_actuator_model(self, need)
         need(
             0 < self.lambda_hat_min <= 1 <= self.lambda_hat_max,
             'lambda_hat_min',
@@ -150,6 +136,31 @@ def requirement(params):
             )
 
     return need
+
+
+def check_inertia(params, need) -> None:
+    """The model's J: three positive principal moments (the diagonal of eq. 1's J)."""
+    need(
+        all(j > 0 for j in params.inertia),
+        'inertia',
+        'three positive moments of inertia [kg m^2]',
+    )
+
+
+def check_actuator_model(params, need) -> None:
+    """The first-order rotor model with delay that the iifc regressor and INDI share
+    (:class:`quad_ftc_control.controller.ActuatorModel`): its lags and its delay."""
+    need(params.actuator_time_constant >= 0, 'actuator_time_constant', '>= 0 s')
+    need(
+        params.actuator_time_constant_down < 0 or params.actuator_time_constant > 0,
+        'actuator_time_constant_down',
+        '< 0 (same as spin-up), or > 0 with actuator_time_constant > 0',
+    )
+    need(
+        isinstance(params.actuator_delay_steps, int) and 0 <= params.actuator_delay_steps <= 100,
+        'actuator_delay_steps',
+        'an integer in [0, 100]',
+    )
 
 
 def check_vehicle_model(params, need) -> None:

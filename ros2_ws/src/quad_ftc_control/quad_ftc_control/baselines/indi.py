@@ -52,7 +52,12 @@ from quad_ftc_control.allocation import Allocator
 from quad_ftc_control.baselines.core import BaselineCore, attitude_error, rotation_vector_small
 from quad_ftc_control.baselines.filters import Butterworth2
 from quad_ftc_control.controller import ActuatorModel
-from quad_ftc_control.params import check_vehicle_model, requirement
+from quad_ftc_control.params import (
+    check_actuator_model,
+    check_inertia,
+    check_vehicle_model,
+    requirement,
+)
 
 Vec = NDArray[np.float64]
 
@@ -81,11 +86,7 @@ class INDIParams(ParamsBase):
 
     def validate(self) -> None:
         need = requirement(self)
-        need(
-            all(j > 0 for j in self.inertia),
-            'inertia',
-            'three positive moments of inertia [kg m^2]',
-        )
+        check_inertia(self, need)
         check_vehicle_model(self, need)
         need(
             0 < self.filter_cutoff_hz < 250,
@@ -94,17 +95,7 @@ class INDIParams(ParamsBase):
         )
         need(all(k >= 0 for k in self.attitude_gain), 'attitude_gain', 'three gains >= 0 [1/s]')
         need(all(k >= 0 for k in self.rate_gain), 'rate_gain', 'three gains >= 0 [1/s]')
-        need(self.actuator_time_constant >= 0, 'actuator_time_constant', '>= 0 s')
-        need(
-            self.actuator_time_constant_down < 0 or self.actuator_time_constant > 0,
-            'actuator_time_constant_down',
-            '< 0 (same as spin-up), or > 0 with actuator_time_constant > 0',
-        )
-        need(
-            isinstance(self.actuator_delay_steps, int) and 0 <= self.actuator_delay_steps <= 100,
-            'actuator_delay_steps',
-            'an integer in [0, 100]',
-        )
+        check_actuator_model(self, need)
 
 
 class INDIOutput(NamedTuple):
