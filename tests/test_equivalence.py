@@ -6,7 +6,9 @@ the headless one within 1e-9 rad at every control step, and so do the thrust com
 the
 plumbing drops, reorders and delays no step. The rig profile is used so that lag, delay, seeded
 noise
-and the actuator-model observer are all in play.
+and the actuator-model observer are all in play. The oracle flies the same test: in lockstep
+each of its samples waits for the injector's ``fault/lambda`` of its stamp, so the node's oracle
+has the lambda the headless loop gives it (``Plant.true_lambda``) at every sample.
 """
 
 from helpers import run_experiment
@@ -14,9 +16,8 @@ import numpy as np
 import pytest
 import yaml
 
-from quad_ftc_control.controller import AttitudeController
 from quad_ftc_experiment.bags.reader import load_run
-from quad_ftc_experiment.config.scenario import core_parameters
+from quad_ftc_experiment.config.scenario import controller_core, core_parameters
 from quad_ftc_sim.closed_loop import run_closed_loop
 from quad_ftc_sim.plant import Plant
 
@@ -36,30 +37,32 @@ SCENARIO = {
 }
 
 
-def test_ros_lockstep_and_headless_paths_fly_the_same_flight(tmp_path, ros_domain):
+@pytest.mark.parametrize('controller', ['iifc', 'oracle'])
+def test_ros_lockstep_and_headless_paths_fly_the_same_flight(tmp_path, ros_domain, controller):
     scenario = tmp_path / 'equivalence.yaml'
-    scenario.write_text(yaml.safe_dump(SCENARIO))
+    scenario.write_text(yaml.safe_dump({**SCENARIO, 'controllers': [controller]}))
     out = tmp_path / 'out'
     res = run_experiment([scenario, '--out', out], ros_domain)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
-    run = load_run(out / 'iifc' / 'bag')
+    run = load_run(out / controller / 'bag')
     # the headless flight from the configuration the bag carries (every node's effective
     # parameters)
     params = run.run_info['parameters']
+    given = yaml.safe_load((out / controller / 'params' / 'controller.yaml').read_text())
     assert (
-        yaml.safe_load((out / 'iifc' / 'params' / 'controller.yaml').read_text())['controller'][
-            'ros__parameters'
-        ]
-        == params['controller']
+        given['controller']['ros__parameters'] == params['controller']
     )  # what the node was given
     plant_params, ctrl_params, schedule = core_parameters(params)
     assert (
         plant_params.motor_time_constant > 0 and plant_params.gyro_noise_density > 0
     )  # rig in play
-    assert ctrl_params.observer_regressor == 'actuator_model' and ctrl_params.controller == 'iifc'
+    assert ctrl_params.observer_regressor == 'actuator_model'
+    assert params['controller']['controller'] == controller
     rate = float(params['plant']['control_rate'])
     plant = Plant(plant_params, schedule)
-    flight = run_closed_loop(plant, AttitudeController(ctrl_params), SCENARIO['duration'], rate)
+    flight = run_closed_loop(plant, controller_core(params), SCENARIO['duration'], rate)
+    if controller == 'oracle':  # it had the fault's lambda (the headless loop gives it exact)
+        assert np.any(flight['ctrl_lambda_true'][:, 2] == 0.9)
 
     imu = run.imu
     n = len(flight['t'])

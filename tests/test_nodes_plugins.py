@@ -137,6 +137,51 @@ def test_the_node_gives_the_oracle_the_true_lambda_of_fault_lambda(ros_context):
     assert len(heard['control/sliding_surface']) == 4
 
 
+def test_in_stamped_mode_a_sample_waits_for_the_lambda_in_force_at_its_stamp(ros_context):
+    """``true_lambda_stamped`` (the launcher's lockstep setting for the oracle): no answer until a
+    fault/lambda stamped at or after the sample has come; the answer uses the one stamped at or
+    before it (not the newest), as the core gives it."""
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from quad_ftc_control.controller_node import ControllerNode
+
+    overrides = [P('controller', 'oracle'), P('true_lambda_stamped', True)]
+    ctl = ControllerNode(context=ros_context, parameter_overrides=overrides)
+    probe = Node('probe', context=ros_context)
+    cmds = []
+    qos.subscription(probe, 'rotors/thrust_cmd', cmds.append)
+    imu_pub = qos.publisher(probe, 'imu')
+    lambda_pub = qos.publisher(probe, 'fault/lambda')
+
+    def send_lambda(sec, nanosec, lam):
+        msg = JointState(name=[f'rotor_{i}' for i in range(1, 5)], position=lam)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+        lambda_pub.publish(msg)
+
+    ex = make_executor(ros_context, ctl, probe)
+    try:
+        assert spin_until(ex, lambda: imu_pub.get_subscription_count() >= 1, 5.0)
+        assert spin_until(ex, lambda: lambda_pub.get_subscription_count() >= 1, 5.0)
+        sample = SAMPLES[1]  # t = 1.002 s
+        imu_pub.publish(imu_msg(*sample))
+        assert not spin_until(ex, lambda: len(cmds) > 0, 0.5)  # held: no lambda known at 1.002
+        send_lambda(1, 0, TRUE_LAMBDA)  # in force from 1.000 s
+        assert not spin_until(ex, lambda: len(cmds) > 0, 0.5)  # still: one of 1.002 may come
+        send_lambda(1, 4_000_000, [0.3, 0.3, 0.3, 0.3])  # from 1.004 s: the sample is known now
+        assert spin_until(ex, lambda: len(cmds) == 1, 5.0)
+        assert (cmds[0].header.stamp.sec, cmds[0].header.stamp.nanosec) == sample[:2]
+        core = registry.resolve('oracle').build()
+        core.set_true_lambda(TRUE_LAMBDA)
+        _, t, q, w = imu_checked(imu_msg(*sample), QUATERNION_NORM_TOLERANCE, 1000.0)
+        np.testing.assert_array_equal(np.array(cmds[0].effort), core.update(t, q, w).thrust)
+        assert ctl.true_lambda_late == 0
+    finally:
+        ex.shutdown()
+        ctl.destroy_node()
+        probe.destroy_node()
+
+
 def test_a_bad_name_or_bad_core_parameters_stop_the_node_with_one_line(ros_context):
     from quad_ftc_control.controller_node import ControllerNode
 

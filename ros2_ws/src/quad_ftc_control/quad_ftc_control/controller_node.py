@@ -14,11 +14,14 @@ Event-driven: each ``imu`` message -> ``core.update`` (t = IMU stamp, q wxyz, bo
 core's registration lists (``control/*``, ``observer/*``: :data:`quad_ftc_common.topics.
 TELEMETRY_TOPICS`); a topic the core does not give has no publisher. A core that takes the true
 lambda (``set_true_lambda``, the ``oracle``) is given each ``fault/lambda`` message the injector
-publishes, taken ahead of the samples waiting with it. Each sample's stamp is judged by the
-lockstep contract's controller half (:class:`quad_ftc_common.lockstep.StampPolicy`): a re-sent
-sample (same stamp, a lockstep plant) gets the identical command without stepping the controller
-again, an older one is ignored and one too far ahead of the clock rejected (both counted as
-rejections). Run with ``use_sim_time:=true``.
+publishes, taken ahead of the samples waiting with it; with ``true_lambda_stamped`` (what the
+launcher sets in lockstep) a sample waits for the message stamped at or after it and the core gets
+the one in force at its stamp (:class:`~quad_ftc_control.supervisor.TrueLambdaFeed`).
+
+Each sample's stamp is judged by the lockstep contract's controller half
+(:class:`quad_ftc_common.lockstep.StampPolicy`): a re-sent sample (same stamp, a lockstep plant)
+gets the identical command without stepping the controller again, an older one is ignored and one
+too far ahead of the clock rejected (both counted as rejections). Run with ``use_sim_time:=true``.
 
 Safe behaviour (docs/robustness.md): a bad sample is rejected, counted per reason
 (:data:`quad_ftc_common.conversions.REJECT_REASONS`) and never reaches the core; no valid sample
@@ -42,6 +45,7 @@ from quad_ftc_common.lockstep import IGNORE, REPEAT, STEP, StampPolicy
 from quad_ftc_common.node_main import lock_memory, run_node, running_fifo
 from quad_ftc_common.params import ParamError, declare_parameters, plain, read_parameters
 from quad_ftc_common.quaternion import error_angle_deg
+from quad_ftc_common.stamps import NS_PER_S
 from quad_ftc_common.topics import TELEMETRY_TOPICS
 from quad_ftc_common.waitset import spin_fast_path
 from quad_ftc_control import registry
@@ -50,6 +54,7 @@ from quad_ftc_control.params import ControllerParams
 from quad_ftc_control.plugin import NAME_PARAMETER
 from quad_ftc_control.supervisor import (
     ImuWatchdog,
+    TrueLambdaFeed,
     WarningThrottle,
     safe_output_allowed,
 )
@@ -105,6 +110,12 @@ class ControllerNode(Node):
             if self.registration.takes_true_lambda
             else None
         )
+        # stamped mode (lockstep): a sample waits for the lambda in force at its stamp
+        self._lambda_feed = (
+            TrueLambdaFeed() if self._sub_lambda is not None and s.true_lambda_stamped else None
+        )
+        self._waiting_sample: tuple | None = None  # (stamp ns, the _on_sample arguments)
+        self.true_lambda_late = 0  # samples answered without their lambda (none came in time)
         # The future-stamp check reads sim time from /clock taken in the same wait set as the
         # samples: rclpy's node clock moves only when the executor runs its best-effort /clock
         # callback, which the fast loop lets it do only every SERVICE_PERIOD_S of wall time, so in
@@ -195,15 +206,28 @@ class ControllerNode(Node):
         self._on_sample(*conv.imu_sample_from_cdr(data), answer=False)
 
     def _on_lambda_cdr(self, data: bytes) -> None:
-        """fault/lambda (raw): the true lambda for a core that takes it, from the next sample."""
+        """fault/lambda (raw): the true lambda for a core that takes it: in stamped mode to the
+        feed (a sample waiting for it goes on), else in force from the next sample."""
         parsed = conv.joint_state_from_cdr(data)
         if parsed is None:
             from rclpy.serialization import deserialize_message
             from sensor_msgs.msg import JointState
 
-            lam = list(deserialize_message(data, JointState).position)
+            msg = deserialize_message(data, JointState)
+            sec, nanosec, lam = msg.header.stamp.sec, msg.header.stamp.nanosec, list(msg.position)
         else:
-            lam = parsed[3]
+            sec, nanosec, lam = parsed[0], parsed[1], parsed[3]
+        if self._lambda_feed is not None:
+            self._lambda_feed.add(sec * NS_PER_S + nanosec, lam)
+            waiting = self._waiting_sample
+            if waiting is not None and self._lambda_feed.ready(waiting[0]):
+                self._waiting_sample = None
+                self._on_sample(*waiting[1])
+            return
+        self._give_true_lambda(lam)
+
+    def _give_true_lambda(self, lam: list) -> None:
+        """The core's true lambda from the next sample on; a bad one is ignored (warned)."""
         try:
             self.controller.set_true_lambda(lam)
         except ValueError as exc:
@@ -223,6 +247,7 @@ class ControllerNode(Node):
         self._on_sample(*conv.imu_values_from_msg(msg))
 
     def _on_sample(self, sec: int, nanosec: int, q: list, w: list, answer: bool = True) -> None:
+        arguments = (sec, nanosec, q, w, answer)
         try:
             ns, t, q, w = conv.imu_values_checked(
                 sec, nanosec, q, w, QUATERNION_NORM_TOLERANCE, self.max_rate
@@ -236,6 +261,8 @@ class ControllerNode(Node):
         decision = self.stamps.decide(ns, now_ns)
         if decision != STEP:
             self._not_stepped(decision, ns, now_ns, answer)
+            return
+        if self._lambda_feed is not None and not self._true_lambda_at(ns, arguments):
             return
         try:
             out = self.controller.update(t, q, w)
@@ -259,6 +286,28 @@ class ControllerNode(Node):
         if (self.counters['answered'] - 1) % self.telemetry_every or not self._telemetry_heard():
             return
         self._publish_telemetry(ns, out)
+
+    def _true_lambda_at(self, ns: int, arguments: tuple) -> bool:
+        """Stamped mode: give the core the lambda in force at the sample and return True, or hold
+        the sample until it comes (False). The plant re-sending a held sample means none came in
+        its re-send period (a dead injector, or one publishing slower than the control rate): the
+        sample then goes on with the newest lambda known, warned and counted."""
+        feed = self._lambda_feed
+        if not feed.ready(ns):
+            waiting = self._waiting_sample
+            if waiting is None or waiting[0] != ns:
+                self._waiting_sample = (ns, arguments)
+                return False
+            self._waiting_sample = None
+            self.true_lambda_late += 1
+            self.get_logger().warning(
+                f'no fault/lambda stamped at or after t={ns * 1e-9:.6f} s came before the '
+                f're-send ({self.true_lambda_late} samples so far): the oracle uses the newest '
+                f'it has (injector publish_rate below the control rate, or no injector?)',
+                throttle_duration_sec=WARN_PERIOD_S,
+            )
+        self._give_true_lambda(feed.at(ns))
+        return True
 
     def _check_output_fields(self, out) -> None:
         """The first output has the telemetry fields the core's registration lists; one it lacks

@@ -1,4 +1,5 @@
-"""The controller node's supervision (pure): settings, stale-IMU watchdog, warning throttle.
+"""The controller node's supervision (pure): settings, stale-IMU watchdog, warning throttle, the
+stamped true-lambda feed of an oracle core.
 
 No rclpy: the clock is injected (``time.monotonic`` by default), so the rules are tested by moving
 a fake clock. The node wires them to its timers, its log and its ``diagnostics``.
@@ -6,6 +7,7 @@ a fake clock. The node wires them to its timers, its log and its ``diagnostics``
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 import math
@@ -32,6 +34,9 @@ class ControllerNodeSettings(ParamsBase):
     imu_future_tolerance_s: float = FUTURE_TOLERANCE_S  # reject imu stamped further ahead of the
     #   newest /clock [s]
     max_angular_rate: float = 1000.0  # reject imu with a body rate component beyond this [rad/s]
+    true_lambda_stamped: bool = False  # a core that takes the true lambda (the oracle): answer a
+    #   sample only once a fault/lambda stamped at or after it has come, and give the core the
+    #   one stamped at or before it (TrueLambdaFeed); false: each message as it arrives
 
     def validate(self) -> None:
         w = 'controller'
@@ -139,3 +144,43 @@ class WarningThrottle:
             return self._suppressed.pop(key, 0)
         self._suppressed[key] = self._suppressed.get(key, 0) + 1
         return None
+
+
+class TrueLambdaFeed:
+    """The true lambda a core that takes it (the oracle) is given at a sample, in stamped mode:
+    the newest ``fault/lambda`` stamped at or before the sample's stamp (1 for every rotor before
+    the first), the rule of the offline re-run (quad_ftc_experiment.analysis.rerun.RecordedLambda).
+
+    Why a sample waits: in lockstep nothing orders the injector's ``fault/lambda`` of sim time t
+    against the plant's sample of t, so taking each message as it arrives gives an oracle flight
+    that changes from run to run around every fault onset. With the injector publishing at every
+    control sample (the launcher sets its ``publish_rate`` to the control rate and ``/clock`` at
+    every step), a sample is :meth:`ready` once a message stamped at or after it has come: the
+    lambda in force at the sample is then known, the same in every run and the same as the
+    headless loop's ``Plant.true_lambda``. Messages come in stamp order (one publisher, reliable).
+    """
+
+    def __init__(self):
+        self._received: deque = deque()  # (stamp ns, lambda), ascending stamps
+        self.newest_ns: int | None = None
+
+    def add(self, ns: int, lam: list) -> None:
+        """A ``fault/lambda`` message; one not newer than the newest is ignored."""
+        if self.newest_ns is not None and ns <= self.newest_ns:
+            return
+        self._received.append((ns, lam))
+        self.newest_ns = ns
+
+    def ready(self, ns: int) -> bool:
+        """A message stamped at or after ``ns`` has come."""
+        return self.newest_ns is not None and self.newest_ns >= ns
+
+    def at(self, ns: int) -> list:
+        """The lambda stamped at or before ``ns``; older entries are dropped (samples come in
+        stamp order)."""
+        received = self._received
+        while len(received) > 1 and received[1][0] <= ns:
+            received.popleft()
+        if not received or received[0][0] > ns:
+            return [1.0, 1.0, 1.0, 1.0]
+        return list(received[0][1])

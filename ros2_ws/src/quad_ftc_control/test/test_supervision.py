@@ -8,6 +8,7 @@ import pytest
 from quad_ftc_control.supervisor import (
     ControllerNodeSettings,
     ImuWatchdog,
+    TrueLambdaFeed,
     WarningThrottle,
     safe_output_allowed,
 )
@@ -83,3 +84,20 @@ def test_node_settings_are_validated_by_name(field, value):
 
     with pytest.raises(ParamError, match=f'controller: {field}='):
         ControllerNodeSettings(**{field: value}).validate()
+
+
+def test_the_lambda_feed_gives_the_newest_stamped_at_or_before_the_sample_once_it_is_known():
+    ms = 1_000_000
+    feed = TrueLambdaFeed()
+    assert not feed.ready(0) and feed.at(0) == [1.0, 1.0, 1.0, 1.0]  # before any message
+    feed.add(0, [1.0, 1.0, 1.0, 1.0])
+    assert feed.ready(0) and not feed.ready(2 * ms)
+    feed.add(2 * ms, [1.0, 1.0, 0.9, 1.0])  # the fault from 2 ms on
+    feed.add(2 * ms, [0.1, 0.1, 0.1, 0.1])  # not newer: ignored
+    feed.add(1 * ms, [0.2, 0.2, 0.2, 0.2])  # older: ignored
+    feed.add(4 * ms, [1.0, 0.8, 0.9, 1.0])
+    assert feed.ready(4 * ms) and not feed.ready(4 * ms + 1)
+    assert feed.at(1 * ms) == [1.0, 1.0, 1.0, 1.0]  # in force at 1 ms: the one of 0
+    assert feed.at(2 * ms) == [1.0, 1.0, 0.9, 1.0]  # a stamp equal to the sample's counts
+    assert feed.at(3 * ms) == [1.0, 1.0, 0.9, 1.0]
+    assert feed.at(5 * ms) == [1.0, 0.8, 0.9, 1.0]  # the newest, also past it

@@ -64,6 +64,9 @@ class InjectorSettings(ParamsBase):
     schedule_file: str = ''  # path of a schedule YAML; '' = the installed eq. (63) default
     schedule_yaml: str = ''  # inline schedule YAML text; wins when non-empty
     publish_rate: float = 50.0  # fault/lambda and fault/state rate [Hz] on the node clock
+    publish_at_start: bool = False  # on sim time, publish at t = 0 too (else first at one
+    #   period, as an rcl timer): the launcher sets it for an oracle whose samples wait for the
+    #   fault/lambda of their stamp (quad_ftc_control.supervisor.TrueLambdaFeed), t = 0 included
 
     def validate(self) -> None:
         require(
@@ -78,11 +81,12 @@ class InjectorSettings(ParamsBase):
 class SimTimeTicker:
     """When a periodic task on sim time is due, from the clock's ticks: at the first tick at or
     after each multiple of ``period_ns`` (a tick that skips several periods fires once), as an rcl
-    timer on ROS time does; a clock that goes back by more than a period starts the count again."""
+    timer on ROS time does (from the first period on; from 0 with ``at_start``); a clock that goes
+    back by more than a period starts the count again."""
 
-    def __init__(self, period_ns: int):
+    def __init__(self, period_ns: int, at_start: bool = False):
         self.period_ns = int(period_ns)
-        self.next_ns = self.period_ns
+        self.next_ns = 0 if at_start else self.period_ns  # at_start: the multiple 0 counts too
 
     def due(self, now_ns: int) -> bool:
         if now_ns < self.next_ns - 2 * self.period_ns:  # the clock went back (a new run)

@@ -110,7 +110,7 @@ class InjectorNode(Node):
         self.ticks = 0
         period_ns = int(round(1e9 / self.settings.publish_rate))
         if self.get_parameter('use_sim_time').value:
-            self.ticker = SimTimeTicker(period_ns)
+            self.ticker = SimTimeTicker(period_ns, self.settings.publish_at_start)
             self._clock_sub = qos.subscription(self, '/clock', self._on_clock, raw=True)
         else:
             self.ticker = self._clock_sub = None

@@ -122,3 +122,7 @@ def test_sim_time_ticker_fires_once_per_period_like_an_rcl_timer():
     ]
     assert t.due(10_000 * ms) and not t.due(10_001 * ms)  # a long jump: once
     assert not t.due(0) and t.due(20 * ms)  # back to 0: a new run
+    # at_start: the multiple 0 counts too (the first tick at or after 0), the rest as before
+    t = SimTimeTicker(20 * ms, at_start=True)
+    fired = [k * 10 * ms for k in range(0, 21) if t.due(k * 10 * ms)]
+    assert fired == [k * 20 * ms for k in range(0, 11)]

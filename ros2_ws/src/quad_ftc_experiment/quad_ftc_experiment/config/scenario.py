@@ -362,6 +362,11 @@ def run_overrides(
       unless the scenario sets it. Nothing needs it faster (control, the bag's analysis and the
       equivalence use the header stamps; the injector's 50 Hz truth timer and the 1 Hz diagnostics
       fire on it), and every sim-time node wakes up for each tick.
+    * a controller that takes the true lambda (the oracle), in lockstep: ``true_lambda_stamped``
+      (unless the scenario sets it), and with it ``/clock`` at every control step and the
+      injector's ``fault/lambda`` at the control rate from t = 0, so that each sample gets the
+      lambda in force at its stamp (quad_ftc_control.supervisor.TrueLambdaFeed): the same flight
+      in every run, and the headless loop's.
     * real time: the plant applies each command one control period after the sample it answers, so
       a controller with an observer regressor (``observer_regressor``) gets ``observer_regressor:
       actuator_model`` and one more ``actuator_delay_steps`` than its profile has, unless the
@@ -391,6 +396,13 @@ def run_overrides(
         ctl['observer_regressor'] = 'actuator_model'
         ctl['actuator_delay_steps'] = int(value('controller', 'actuator_delay_steps', 0)) + 1
     inj = dict(nodes.get('injector') or {})
+    if not realtime and registry.resolve(ctl['controller']).takes_true_lambda:
+        ctl.setdefault('true_lambda_stamped', True)
+    if ctl.get('true_lambda_stamped'):  # its samples wait for fault/lambda of their stamp
+        rate = float(value('plant', 'control_rate', node_defaults('plant')['control_rate']))
+        plant['clock_every'] = 1
+        inj['publish_rate'] = rate
+        inj['publish_at_start'] = True
     if 'fault_schedule' in scenario:
         inj['schedule_yaml'] = yaml.safe_dump(scenario['fault_schedule'], sort_keys=False)
     elif 'fault_schedule_file' in scenario:
