@@ -33,6 +33,7 @@ from quad_ftc_experiment.bags.cdr import (
 from quad_ftc_experiment.bags.run_info import (
     custom_data,
     decode_controller,
+    decode_hosts,
     decode_namespace,
     decode_run_info,
     decode_sequence_gaps,
@@ -151,6 +152,12 @@ class Run:
         """The run's configuration the launcher stored in the bag (scenario, every node's effective
         parameters, seed, code version), or None for a bag without it."""
         return decode_run_info(custom_data(self.metadata))
+
+    @property
+    def hosts(self) -> dict | None:
+        """Where its nodes ran: ``{'mode': 'local' | 'split', 'sides': {process: side}, ...}``
+        (``--hosts split``: also namespaces, interfaces, addresses), None for a bag without it."""
+        return decode_hosts(custom_data(self.metadata))
 
     @property
     def t_end(self) -> float:

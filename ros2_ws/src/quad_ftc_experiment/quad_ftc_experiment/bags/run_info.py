@@ -24,6 +24,10 @@ RUN_INFO_ENCODING = 'json+zlib+base64'
 # Fields of the run's configuration also stored as keys of their own, readable at a glance.
 GLANCE_FIELDS = ('scenario', 'variant', 'seed', 'code_version')
 
+# Where the nodes ran (JSON, the run configuration's ``hosts``): ``mode`` local | split, ``sides``
+# {process: local | plant | controller}; for split hosts also the namespaces, interfaces,
+# addresses and transport (quad_ftc_experiment.host.netns.hosts_record).
+HOSTS_KEY = PREFIX + 'hosts'
 NAMESPACE_KEY = PREFIX + 'namespace'  # the run's namespace, absolute ('/' for none)
 CONTROLLER_KEY = PREFIX + 'controller'  # iifc | smc ('' when not given)
 MODE_KEY = PREFIX + 'mode'  # lockstep | realtime ('' when not given)
@@ -58,10 +62,13 @@ def encode_run_info(info: dict) -> str:
 
 def run_info_entries(info: dict) -> dict[str, str]:
     """The custom data of a run's configuration: the encoded whole, its encoding, and the
-    :data:`GLANCE_FIELDS` as text (``'None'`` for a missing one)."""
+    :data:`GLANCE_FIELDS` as text (``'None'`` for a missing one); :data:`HOSTS_KEY` too when
+    ``info`` says where the nodes ran."""
     entries = {RUN_INFO_KEY: encode_run_info(info), RUN_INFO_ENCODING_KEY: RUN_INFO_ENCODING}
     for name in GLANCE_FIELDS:
         entries[glance_key(name)] = str(info.get(name))
+    if info.get('hosts') is not None:
+        entries[HOSTS_KEY] = json.dumps(info['hosts'], sort_keys=True)
     return entries
 
 
@@ -74,6 +81,16 @@ def decode_run_info(custom: dict) -> dict | None:
     if custom.get(RUN_INFO_ENCODING_KEY) == RUN_INFO_ENCODING:
         text = zlib.decompress(base64.b64decode(text)).decode()
     return json.loads(text)
+
+
+def decode_hosts(custom: dict) -> dict | None:
+    """Where the run's nodes ran (what :data:`HOSTS_KEY` holds, else the run configuration's
+    ``hosts``), or None when the bag does not say (bags from before split hosts: all local)."""
+    text = custom.get(HOSTS_KEY)
+    if text:
+        return json.loads(text)
+    info = decode_run_info(custom)
+    return None if info is None else info.get('hosts')
 
 
 # -- namespace and controller ---------------------------------------------------------------------

@@ -71,7 +71,11 @@ SCENARIO_KEYS = {
     'startup_timeout',
     'variants',
     'controller_variants',
+    'hosts',
 }
+# where the nodes run: all on one host, or the controller in a network namespace of its own
+# joined to the plant's side by a veth pair (quad_ftc_experiment.host.netns)
+HOSTS_MODES = ('local', 'split')
 # A variant replaces these keys of the scenario for its runs; its ``controllers`` narrows the
 # scenario's list (a variant that only makes sense for one controller).
 VARIANT_KEYS = {'description', 'seed', 'params_files', 'nodes', 'controllers'}
@@ -194,6 +198,9 @@ def load_scenario(name_or_path: str) -> dict:
     doc.setdefault('record', True)
     doc.setdefault('nodes', {})
     doc.setdefault('startup_timeout', 60.0)
+    doc.setdefault('hosts', 'local')
+    if doc['hosts'] not in HOSTS_MODES:
+        raise ScenarioError(f'{path}: hosts: {doc["hosts"]!r}; accepted: {", ".join(HOSTS_MODES)}')
     if not isinstance(doc['nodes'], dict) or set(doc['nodes']) - set(NODE_NAMES):
         raise ScenarioError(
             f'{path}: nodes must map plant/controller/injector to parameter overrides'

@@ -25,12 +25,14 @@ from __future__ import annotations
 
 import argparse
 import collections
+import contextlib
 from dataclasses import dataclass, field
 import datetime as _dt
 import json
 import math
 import os
 from pathlib import Path
+import shutil
 import signal
 import subprocess
 import sys
@@ -41,6 +43,7 @@ from quad_ftc_common.quaternion import angle_between_deg
 from quad_ftc_common.status import read_status
 from quad_ftc_experiment.config import paths
 from quad_ftc_experiment.config.scenario import (
+    HOSTS_MODES,
     NODES,
     ScenarioError,
     controller_names,
@@ -52,7 +55,14 @@ from quad_ftc_experiment.config.scenario import (
     variant_controllers,
     write_params_file,
 )
-from quad_ftc_experiment.host import domains, fastdds_profile, placement, processes, procstat
+from quad_ftc_experiment.host import (
+    domains,
+    fastdds_profile,
+    netns,
+    placement,
+    processes,
+    procstat,
+)
 from quad_ftc_experiment.host.realtime import RT_NODES, RT_PRIORITY, child_setup, is_fifo
 
 GRACE_INT = 10.0  # s after SIGINT (the recorder closes its bag) before SIGTERM
@@ -79,28 +89,38 @@ class Child:
     reader: threading.Thread | None = None
     rt_priority: int = 0  # > 0: SCHED_FIFO at this priority (real-time runs, plant, controller)
     cpus: frozenset | None = None  # the CPUs it may use (host.placement); None: any
+    side: str = netns.LOCAL_SIDE  # --hosts split: the side it runs on (host.netns.SIDE_OF)
+    namespace: str | None = None  # --hosts split: the network namespace of its side
 
     def start(self, env: dict, cwd: Path) -> None:
-        """Start it in a process group of its own, told to stop when the launcher dies."""
+        """Start it in a process group of its own, told to stop when the launcher dies, in its
+        side's network namespace (split hosts)."""
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         setup = child_setup(self.cpus, self.rt_priority)
+        ns_fd = netns.open_namespace(self.namespace) if self.namespace else None
 
         def preexec():
             processes.die_with_parent()
+            if ns_fd is not None:
+                netns.enter(ns_fd)
             setup()
 
-        self.proc = processes.start(
-            self.cmd,
-            preexec,
-            env=env,
-            cwd=cwd,
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            bufsize=1,
-            errors='replace',
-        )
+        try:
+            self.proc = processes.start(
+                self.cmd,
+                preexec,
+                env=env,
+                cwd=cwd,
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+                bufsize=1,
+                errors='replace',
+            )
+        finally:
+            if ns_fd is not None:
+                os.close(ns_fd)
         self.reader = threading.Thread(target=self._read, daemon=True)
         self.reader.start()
 
@@ -246,17 +266,55 @@ def build_children(
     return children
 
 
-def child_env(domain_id: int, run_dir: Path) -> dict:
+def child_env(domain_id: int, run_dir: Path, side: str | None = None, address: str | None = None):
     """The children's environment: the run's domain, localhost discovery, unbuffered output, and
     the rig's Fast DDS writer profile (quick repair of a lost sample) unless the user configured a
-    profile of their own (see fastdds_profile)."""
+    profile of their own (see fastdds_profile).
+
+    Split hosts (``side`` and its veth ``address``): the side's profile
+    (``fastdds_profile_<side>.xml``) binds its one UDPv4 transport to ``address`` with the builtin
+    transports (shared memory) off, and replaces the user's; discovery range SUBNET (with
+    LOCALHOST rmw_fastrtps would replace the profile's transports by its own localhost ones)
+    reaches no further than the veth, the side's namespace having no other interface but its
+    loopback."""
     env = dict(os.environ)
     env['ROS_DOMAIN_ID'] = str(domain_id)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST' if side is None else 'SUBNET'
     env['PYTHONUNBUFFERED'] = '1'
     env.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
-    fastdds_profile.apply(env, path=run_dir / 'fastdds_profile.xml')
+    if side is None:
+        fastdds_profile.apply(env, path=run_dir / 'fastdds_profile.xml')
+        return env
+    for var in ('ROS_STATIC_PEERS', 'ROS_LOCALHOST_ONLY', 'ROS_DISCOVERY_SERVER'):
+        env.pop(var, None)  # peers or servers outside the namespaces cannot be reached
+    path = run_dir / f'fastdds_profile_{side}.xml'
+    fastdds_profile.apply(env, path=path, interface_address=address)
     return env
+
+
+def side_envs(domain_id: int, run_dir: Path, topo: netns.SplitTopology | None) -> dict:
+    """``{side: environment}`` of the run's children (:func:`child_env`): one, local, or one per
+    side of the split topology ``topo``."""
+    if topo is None:
+        return {netns.LOCAL_SIDE: child_env(domain_id, run_dir)}
+    return {
+        side: child_env(domain_id, run_dir, side, address)
+        for side, address in topo.addresses.items()
+    }
+
+
+@contextlib.contextmanager
+def hosts_topology(scenario: dict, domain_id: int):
+    """The run's split-hosts topology (host.netns), removed however the run ends; None with
+    ``hosts: local``. A LaunchError when it cannot be made."""
+    if scenario.get('hosts', 'local') != 'split':
+        yield None
+        return
+    try:
+        with netns.split_topology(domain_id) as topo:
+            yield topo
+    except netns.TopologyError as exc:
+        raise LaunchError(f'--hosts split: {exc}') from None
 
 
 @dataclass
@@ -277,9 +335,10 @@ def prepare_run(
     recording: bool,
     rt_priority: int,
     where: placement.Placement,
+    topo: netns.SplitTopology | None = None,
 ) -> list[Child]:
     """The run directory (``run_info.json``, params files, no stale status) and its children,
-    each with its CPUs and, for RT_NODES, its real-time priority."""
+    each with its CPUs, for RT_NODES its real-time priority, and (split hosts) its side."""
     status_path = run_dir / 'status' / 'plant.json'
     params = effective_parameters(
         scenario,
@@ -292,22 +351,26 @@ def prepare_run(
     status_path.unlink(missing_ok=True)
     info = run_info(scenario, controller, params, realtime_mode)
     info['placement'] = where.to_dict()
-    (run_dir / 'run_info.json').write_text(json.dumps(info, indent=1))
     children = build_children(run_dir, params, realtime_mode, recording, controller)
     for c in children:
         c.cpus = where.cpus_for(c.name)
         if rt_priority > 0 and c.name in RT_NODES:
             c.rt_priority = rt_priority
+        if topo is not None:
+            c.side = netns.SIDE_OF[c.name]
+            c.namespace = topo.namespaces[c.side]
+    info['hosts'] = netns.hosts_record(topo, [c.name for c in children])
+    (run_dir / 'run_info.json').write_text(json.dumps(info, indent=1))
     return children
 
 
 def start_children(
-    children: list[Child], env: dict, rt_priority: int, where: placement.Placement, stream
+    children: list[Child], envs: dict, rt_priority: int, where: placement.Placement, stream
 ) -> None:
-    """Start every child; say which got SCHED_FIFO and the placement, and what was not
-    permitted."""
+    """Start every child (``envs``: the environment of each side, :func:`side_envs`); say which
+    got SCHED_FIFO and the placement, and what was not permitted."""
     for c in children:
-        c.start(env, paths.project_root())
+        c.start(envs[c.side], paths.project_root())
     wanted = [c.name for c in children if c.rt_priority > 0]
     if wanted:
         got = [c.name for c in children if c.rt_priority > 0 and is_fifo(c.proc.pid)]
@@ -421,24 +484,30 @@ def run_one(
     LaunchError; ``where``: the CPUs of its processes (default: free, the scheduler's choice)."""
     where = where or placement.Placement('free')
     recording = bool(record)
-    children = prepare_run(scenario, controller, run_dir, realtime, recording, rt_priority, where)
     variant = scenario.get('variant')
     label = controller if variant is None else f'{variant}/{controller}'
     progress = Progress(label, float(scenario['duration']), stream)
     wall0 = time.monotonic()
     watch = RunWatch()
-    try:
-        start_children(children, child_env(domain_id, run_dir), rt_priority, where, stream)
-        follow_run(children, run_dir / 'status' / 'plant.json', progress, watch, stop, controller)
-        watch.stat1 = procstat.snapshot(children)
-        progress.update(watch.done, force=True)
-        progress.finish()
-        wait_plant_exit(next(c for c in children if c.name == 'plant'))
-    finally:
-        failed = watch.done is None
-        stop_run(children, run_dir, watch, stream)
-        if failed:
+    # split hosts: the namespaces go only after every child is stopped (stop_run)
+    with hosts_topology(scenario, domain_id) as topo:
+        children = prepare_run(
+            scenario, controller, run_dir, realtime, recording, rt_priority, where, topo
+        )
+        try:
+            envs = side_envs(domain_id, run_dir, topo)
+            start_children(children, envs, rt_priority, where, stream)
+            status_path = run_dir / 'status' / 'plant.json'
+            follow_run(children, status_path, progress, watch, stop, controller)
+            watch.stat1 = procstat.snapshot(children)
+            progress.update(watch.done, force=True)
             progress.finish()
+            wait_plant_exit(next(c for c in children if c.name == 'plant'))
+        finally:
+            failed = watch.done is None
+            stop_run(children, run_dir, watch, stream)
+            if failed:
+                progress.finish()
     rec = next((c for c in children if c.name == 'recorder'), None)
     if rec is not None and rec.proc.returncode not in (0, None):
         raise LaunchError(death_message(rec, rec.proc.returncode, 'failed while closing the bag'))
@@ -541,6 +610,15 @@ def parse_args(argv):
     ap.add_argument('--seed', type=int, help='plant noise seed (overrides the scenario)')
     ap.add_argument('--duration', type=float, help='sim time [s] (overrides the scenario)')
     ap.add_argument('--no-record', action='store_true', help='do not start the recorder')
+    ap.add_argument(
+        '--hosts',
+        choices=HOSTS_MODES,
+        default=None,
+        help="split: the controller in a network namespace of its own, joined to the plant's "
+        '(plant, injector, recorder) by a veth pair, DDS over UDPv4 on it only (needs root or '
+        'CAP_NET_ADMIN and CAP_SYS_ADMIN); local: every node on this host. Default: the '
+        "scenario's hosts key (local). The flight is the same either way.",
+    )
     ap.add_argument('--no-report', action='store_true', help='do not write the report at the end')
     ap.add_argument(
         '--placement',
@@ -660,6 +738,21 @@ def check_args(args, scenario: dict) -> list | None:
     return controllers
 
 
+def split_hosts_possible() -> bool:
+    """Whether this process may make network namespaces; else a one-line error (exit code 2)."""
+    missing = netns.missing_capabilities()
+    if missing:
+        _error(
+            f'--hosts split needs root or {" and ".join(missing)} (network namespaces and a veth '
+            f'pair); run as root, or with --hosts local'
+        )
+        return False
+    if shutil.which('ip') is None:
+        _error('--hosts split needs the ip command (iproute2); run with --hosts local')
+        return False
+    return True
+
+
 def _error(text: str) -> None:
     print(f'run_experiment: error: {text}', file=sys.stderr, flush=True)
 
@@ -712,6 +805,10 @@ def experiment(args) -> int:
     controllers = check_args(args, scenario)
     if controllers is None:
         return 2
+    if args.hosts is not None:
+        scenario['hosts'] = args.hosts
+    if scenario['hosts'] == 'split' and not split_hosts_possible():
+        return 2
     stamp = _dt.datetime.now().strftime('%Y%m%d-%H%M%S')
     out = Path(args.out) if args.out else paths.runs_dir() / f'{scenario["name"]}-{stamp}'
     out.mkdir(parents=True, exist_ok=True)
@@ -722,10 +819,12 @@ def experiment(args) -> int:
         _error(str(exc))
         return 2
     mode = 'realtime' if args.realtime else 'lockstep'
+    split = scenario['hosts'] == 'split'
     print(
         f'run_experiment: scenario {scenario["name"]} ({scenario["duration"]:g} s, {mode}, '
         f'seed {scenario["seed"]}), controllers {", ".join(controllers)}, '
-        f'ROS_DOMAIN_ID={domain}',
+        f'ROS_DOMAIN_ID={domain}'
+        + (', hosts split (controller in a network namespace of its own)' if split else ''),
         flush=True,
     )
     summaries = []
