@@ -5,9 +5,9 @@ between them (quad_ftc_experiment.host.netns).
 Without the capabilities the launcher refuses in one line (simulated as root by dropping them from
 the bounding set with ``setpriv``). As root: a short lockstep flight across the link is the local
 one bit for bit; while a run goes every node is on its side, with no Fast DDS shared memory mapped;
-and after a normal end, Ctrl-C of the launcher and a node's death no namespace, link or process of
-the run is left. The run's namespaces and links carry its ROS domain id (``-d<domain>-``), which
-the ``ros_domain`` fixture holds for the test alone.
+and after a normal end, Ctrl-C or SIGTERM of the launcher and a node's death no namespace, link or
+process of the run is left. The run's namespaces and links carry its ROS domain id
+(``-d<domain>-``), which the ``ros_domain`` fixture holds for the test alone.
 """
 
 from __future__ import annotations
@@ -169,18 +169,19 @@ def assert_on_their_sides(out, ros_domain: int, launcher_pid: int) -> None:
 
 
 @needs_caps
-def test_ctrl_c_of_a_split_run_removes_namespaces_links_and_processes(tmp_path, ros_domain):
-    out = tmp_path / 'sigint'
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['ctrl-c', 'sigterm'])
+def test_a_signalled_split_run_removes_namespaces_links_and_processes(tmp_path, ros_domain, sig):
+    out = tmp_path / 'signalled'
     proc = start_split_run(tmp_path, ros_domain, out)
     try:
         assert_on_their_sides(out, ros_domain, proc.pid)
-        os.kill(proc.pid, signal.SIGINT)
+        os.kill(proc.pid, sig)
         stdout, stderr = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-    assert proc.returncode == 130, stdout + stderr
+    assert proc.returncode == 128 + sig, stdout + stderr
     assert left_behind(ros_domain, out) == NOTHING
 
 

@@ -11,7 +11,9 @@ For each controller (and variant) of the scenario it starts, as separate process
   (:func:`quad_ftc_experiment.config.scenario.effective_parameters`, also in ``<run>/params/``);
 
 each in its own process group (:mod:`quad_ftc_experiment.host.processes`), on a ROS domain of its
-own (:mod:`quad_ftc_experiment.host.domains`) with localhost-only discovery. It follows the plant's
+own (:mod:`quad_ftc_experiment.host.domains`) with localhost-only discovery; with ``--hosts
+split`` the controller in a network namespace of its own and the others in the plant side's, DDS
+over the veth pair between them (:mod:`quad_ftc_experiment.host.netns`). It follows the plant's
 status file (``<run>/status/plant.json``, :mod:`quad_ftc_common.status`) for progress and the end
 of the run, shows progress on one line, and stops everything when the plant is done: the recorder
 first (the others' reliable writers still deliver to it), SIGINT to each process group, SIGTERM
