@@ -372,7 +372,10 @@ def start_children(
     """Start every child (``envs``: the environment of each side, :func:`side_envs`); say which
     got SCHED_FIFO and the placement, and what was not permitted."""
     for c in children:
-        c.start(envs[c.side], paths.project_root())
+        try:
+            c.start(envs[c.side], paths.project_root())
+        except (OSError, subprocess.SubprocessError) as exc:  # e.g. its side's namespace is gone
+            raise LaunchError(f'node {c.name!r} could not be started: {exc}') from None
     wanted = [c.name for c in children if c.rt_priority > 0]
     if wanted:
         got = [c.name for c in children if c.rt_priority > 0 and is_fifo(c.proc.pid)]
