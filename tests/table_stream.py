@@ -117,7 +117,19 @@ def make_messages(i: int, t: float):
             )
         ]
         out[name] = d
+    out['link/events'] = link_event(st, i, t)
     return out
+
+
+def link_event(st: TimeMsg, i: int, t: float):
+    """A link/events message: sample i relayed after 2 ms."""
+    from sensor_msgs.msg import JointState
+
+    ev = JointState()
+    ev.header.stamp, ev.header.frame_id = st, 'imu'
+    ev.name = ['delay', 'drawn_delay', 'received', 'seq']
+    ev.position = [0.002, 0.002, t, float(i)]
+    return ev
 
 
 class TablePublishers:

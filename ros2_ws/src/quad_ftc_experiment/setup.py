@@ -41,6 +41,7 @@ setup(
             'sweep = quad_ftc_experiment.sweep.engine:main',
             'compare = quad_ftc_experiment.analysis.compare:main',
             'conform = quad_ftc_experiment.conform.kit:main',
+            'link_node = quad_ftc_experiment.nodes.link:main',
         ],
     },
 )

@@ -69,7 +69,8 @@ class TopicSpec:
     msgtype : str
         ROS 2 type string, e.g. ``sensor_msgs/msg/Imu``.
     publisher : str
-        Node that publishes it (``plant``, ``controller``, ``injector``; ``all`` for diagnostics).
+        Node that publishes it (``plant``, ``controller``, ``injector``, ``link``; ``all`` for
+        diagnostics).
     qos : QosSpec
         QoS class of publisher and subscribers.
     content : str
@@ -81,6 +82,9 @@ class TopicSpec:
         for it only then.
     lockstep_only : bool
         Only in lockstep mode (``/clock`` is also published in real time, but not waited for).
+    optional : bool
+        Published only by a node that a run may leave out (the link node's ``link/events``): the
+        recorder records it when it appears and never waits for it.
     """
 
     name: str
@@ -90,6 +94,7 @@ class TopicSpec:
     content: str
     field: str = ''
     lockstep_only: bool = False
+    optional: bool = False
 
     @property
     def latched(self) -> bool:
@@ -228,6 +233,17 @@ TOPICS: tuple[TopicSpec, ...] = (
         'all',
         DIAGNOSTICS,
         'counters (rejected input, clamped commands), stale flags, per node',
+    ),
+    TopicSpec(
+        'link/events',
+        'sensor_msgs/msg/JointState',
+        'link',
+        STREAM,
+        "one per message the link node relayed or lost: stamp = the message's own stamp, "
+        'frame_id = its topic (`imu` or `rotors/thrust_cmd`), name [delay, drawn_delay, '
+        'received, seq], position = [delay as released [s] (NaN: lost), delay drawn [s] (NaN: '
+        "lost), reception [s on the link node's steady clock], sequence number in its direction]",
+        optional=True,
     ),
 )
 

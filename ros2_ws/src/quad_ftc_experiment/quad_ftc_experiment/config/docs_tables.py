@@ -7,7 +7,8 @@ rewrites the marked blocks of the file); tests/test_packaging.py checks the docs
   the comment of its line in the source (units and meaning are written there, once); the
   controller node's with its default core (iifc: ControllerParams, also smc's and oracle's);
 * one table per built-in core with a params dataclass of its own (:data:`CORE_TABLES`: pid,
-  indi): the parameters the controller node declares instead of ControllerParams' for it.
+  indi): the parameters the controller node declares instead of ControllerParams' for it;
+* the link node's parameters (:func:`link_parameter_table`).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import inspect
 import re
 
+from quad_ftc_common.link import DIRECTIONS, LinkParams, LinkRelaySettings
 from quad_ftc_common.params import defaults
 from quad_ftc_common.topics import markdown_table
 from quad_ftc_control import registry
@@ -81,6 +83,22 @@ def core_parameter_table(controller: str) -> str:
     )
 
 
+def link_parameter_table() -> str:
+    """The link node's parameters: its settings, then each LinkParams field once for both
+    directions (``imu.<field>`` and ``thrust_cmd.<field>``, each with its own value)."""
+    lines = ['| parameter | default | meaning |', '|---|---|---|']
+    for cls, prefixes in (
+        (LinkRelaySettings, ('',)),
+        (LinkParams, tuple(f'{prefix}.' for prefix, *_ in DIRECTIONS)),
+    ):
+        comments = field_comments(cls)
+        for name, value in defaults(cls).items():
+            names = ' / '.join(f'`{prefix}{name}`' for prefix in prefixes)
+            text = comments.get(name, '').replace('|', '\\|')
+            lines.append(f'| {names} | {_default_text(value)} | {text} ({cls.__name__}) |')
+    return '\n'.join(lines) + '\n'
+
+
 def blocks() -> dict[str, str]:
     """``{marker name: table}`` of every generated block of docs/interfaces.md."""
     out = {'topic table': markdown_table()}
@@ -88,6 +106,7 @@ def blocks() -> dict[str, str]:
         out[f'{node} parameters'] = parameter_table(node)
     for controller in CORE_TABLES:
         out[f'{controller} parameters'] = core_parameter_table(controller)
+    out['link parameters'] = link_parameter_table()
     return out
 
 

@@ -31,8 +31,9 @@ subscription is created first; only when each topic we wait for has a matched pu
 then ``recorder: ready`` is printed on stdout. Which topics are waited for: all of the table, minus
 the controller telemetry topics whose field the core of ``--controller`` does not give (its
 registration's ``telemetry``, :mod:`quad_ftc_control.registry`; a name that does not resolve
-gives none, its node's telemetry is unknown), minus ``/clock`` with ``--mode realtime``;
-``--wait-for`` overrides the set. Every topic of the table is recorded whether waited for or not.
+gives none, its node's telemetry is unknown), minus ``/clock`` with ``--mode realtime``, minus the
+optional topics (``link/events``: the link node may not run); ``--wait-for`` overrides the set.
+Every topic of the table is recorded whether waited for or not.
 
 Crash safety: the open MCAP chunk is closed and the file flushed every ``--flush-period`` s (wall,
 default 0.5) and whenever the chunk reaches 1 MiB, so ``kill -9`` loses at most the messages
@@ -130,6 +131,8 @@ def default_wait_set(controller: str | None, mode: str | None) -> list[str]:
         if spec.field and telemetry is not None and spec.field not in telemetry:
             continue
         if spec.lockstep_only and mode == 'realtime':
+            continue
+        if spec.optional:  # its node may not run (the link node)
             continue
         names.append(spec.name)
     return names
