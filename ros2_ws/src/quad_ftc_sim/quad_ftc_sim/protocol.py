@@ -48,7 +48,8 @@ class PlantNodeSettings(ParamsBase):
     wait_for_fault_schedule: bool = True  # hold the first step until fault/schedule arrived
     min_imu_subscribers: int = 1  # matching before the first step (2 with a recorder)
     lockstep_resend_s: float = 0.5  # re-publish an unanswered IMU sample after this wall
-    #                                      time [s]
+    #                                      time [s]; a sample or command lost on a link costs
+    #                                      about this much wall time
     lockstep_timeout_s: float = 10.0  # give up waiting for a command after this wall time [s]
     startup_timeout_s: float = 60.0  # give up waiting for schedule / matching [s]
     frame_id: str = 'base_link'  # Imu header.frame_id (body frame, FLU)

@@ -139,6 +139,8 @@ def test_realtime_summary_from_known_samples():
     [
         ('time_mode', 'fast'),
         ('control_rate', 0.0),
+        ('lockstep_resend_s', 0.0),
+        ('lockstep_resend_s', -0.5),
         ('duration', -1.0),
         ('clock_every', 0),
         ('min_imu_subscribers', -1),
