@@ -22,8 +22,8 @@ and the flight is unchanged; a lost sample or command is recovered by the plant'
 unanswered sample after ``lockstep_resend_s`` (which passes the link again).
 
 Records: every relayed message (when released) and every lost one (when received) is one message
-on ``link/events`` (the topic table's entry says its layout), and the counters of both directions
-go on ``diagnostics`` every ``diagnostics_period_s``.
+on ``link/events`` (the topic table's entry says its layout; written while a reader listens), and
+the counters of both directions go on ``diagnostics`` every ``diagnostics_period_s``.
 
 Bypass: with neither direction impaired the node refuses to start (a one-line error, exit 2):
 without impairment the plant and the controller talk directly, no link node is started; set
@@ -56,7 +56,7 @@ from quad_ftc_common.params import (
     fill_dataclass,
     read_parameters,
 )
-from quad_ftc_common.qos import profile, publisher
+from quad_ftc_common.qos import ListenerCheck, profile, publisher
 from quad_ftc_common.topics import message_class, spec
 
 EVENT_NAMES = ('delay', 'drawn_delay', 'received', 'seq')  # the positions of a link/events message
@@ -129,8 +129,10 @@ class Relay:
         self.last_stamp_ns = max(self.last_stamp_ns, stamp_ns)
         arrival = self.link.transmit(now)
         if arrival is None:
-            nan = float('nan')
-            node.events.publish(self.event.pack(stamp_ns, [nan, nan, now - node.t0, float(seq)]))
+            if node.events_heard():
+                nan = float('nan')
+                record = [nan, nan, now - node.t0, float(seq)]
+                node.events.publish(self.event.pack(stamp_ns, record))
             return
         if self.immediate:
             self.release(now, (data, now, arrival, stamp_ns, seq))
@@ -145,8 +147,9 @@ class Relay:
         delay = now - received
         self.delay_sum_s += delay
         self.delay_max_s = max(self.delay_max_s, delay)
-        event = [delay, arrival - received, received - self.node.t0, float(seq)]
-        self.node.events.publish(self.event.pack(stamp_ns, event))
+        if self.node.events_heard():
+            record = [delay, arrival - received, received - self.node.t0, float(seq)]
+            self.node.events.publish(self.event.pack(stamp_ns, record))
 
     def status(self):
         counters = self.link.counters
@@ -183,6 +186,9 @@ class LinkNode(Node):
         self.t0 = clock()
         self.queue = TimedQueue()
         self.events = publisher(self, 'link/events')
+        # a write costs about as much with no reader: records only while someone listens (the
+        # recorder matches before the plant's first step)
+        self.events_heard = ListenerCheck([self.events])
         self._pub_diag = publisher(self, 'diagnostics')
         control = dataclasses.replace(spec('imu').qos, reliable=s.control_qos == 'reliable')
         seeds = direction_seeds(s.seed)
