@@ -2,7 +2,8 @@
 between the plant's and the controller's prefixes with the configured delay and loss (the lost
 messages the very ones its seeded model loses), records each message on link/events and its
 counters on diagnostics, refuses to start without impairment, and a lockstep plant recovers a lost
-command by re-sending its sample after ``lockstep_resend_s``."""
+command by re-sending its sample after ``lockstep_resend_s``; with the shipped controller node
+behind a link lossy both ways the lockstep flight is the headless one, bit for bit."""
 
 from __future__ import annotations
 
@@ -114,6 +115,18 @@ def spin_link(link, executor, predicate, timeout: float) -> bool:
             return bool(predicate())
         link.spin_once(executor)
     return True
+
+
+def relay_thread(link, executor):
+    """A thread (not started) running the link node's loop on ``executor`` until the event
+    returned with it is set."""
+    stop = threading.Event()
+
+    def loop():
+        while not stop.is_set():
+            link.spin_once(executor)
+
+    return threading.Thread(target=loop, daemon=True), stop
 
 
 def event_table(events, topic: str) -> dict:
@@ -289,13 +302,7 @@ def test_a_lost_command_is_recovered_by_the_plants_resend_after_its_period(ros_c
     qos.subscription(plant, 'link/events', events.append)
     link_ex = make_executor(ros_context, link)
     plant_ex = make_executor(ros_context, plant, ctrl.node)
-    stop = threading.Event()
-
-    def relay_loop():
-        while not stop.is_set():
-            link.spin_once(link_ex)
-
-    thread = threading.Thread(target=relay_loop, daemon=True)
+    thread, stop = relay_thread(link, link_ex)
     try:
         assert spin_link(link, link_ex, lambda: matched(link), 10.0)
         spin_until(plant_ex, lambda: ctrl.sub.get_publisher_count() >= 1, 10.0)
@@ -360,3 +367,63 @@ def test_the_executable_reads_nested_direction_parameters_and_names_a_bad_one(
         'link_node: error: link: thrust_cmd.loss_prob=1.5 is invalid; accepted: a probability '
         'in [0, 1]'
     ]
+
+
+def test_lockstep_through_a_lossy_link_flies_the_headless_flight_bit_for_bit(ros_context):
+    """The plant node, the shipped controller node and the link node losing both ways: every loss
+    is recovered by a re-send (the controller answers a repeated stamp without stepping), and the
+    plant's state after the run is the headless lockstep loop's, bit for bit."""
+    from quad_ftc_control import registry
+    from quad_ftc_control.controller_node import ControllerNode
+    from quad_ftc_control.params import ControllerParams
+    from quad_ftc_sim.closed_loop import run_closed_loop
+    from quad_ftc_sim.plant import Plant, PlantParams
+
+    ns, steps, q0 = '/lnk_eq', 100, [0.9990482215818578, 0.043619387365336, 0.0, 0.0]
+    plant = plant_node(ros_context, ns, q0)
+    ctl = ControllerNode(namespace=f'{ns}/{CONTROLLER_PREFIX}', context=ros_context)
+    lossy = {'loss_model': 'bernoulli', 'loss_prob': 0.1}
+    link = link_node(
+        ros_context,
+        ns,
+        seed=2,
+        **{f'{d}.{k}': v for d in ('imu', 'thrust_cmd') for k, v in lossy.items()},
+    )
+    link_ex, plant_ex = make_executor(ros_context, link), make_executor(ros_context, plant, ctl)
+    thread, stop = relay_thread(link, link_ex)
+    try:
+        assert spin_link(link, link_ex, lambda: matched(link), 10.0)
+        thread.start()
+        spin_until(plant_ex, lambda: False, 0.3)
+        plant.wait_for_peers(plant_ex, timeout=10.0)
+        plant.run_lockstep(plant_ex, max_steps=steps)
+    finally:
+        stop.set()
+        thread.join(timeout=5.0)
+        link_ex.shutdown()
+        plant_ex.shutdown()
+        for node in (link, ctl, plant):
+            node.destroy_node()
+    lost = [r.link.counters['lost'] for r in link.relays]
+    assert min(lost) >= 1  # both directions lost messages
+    assert plant.counters['imu_resent'] == sum(lost)
+    headless = Plant(PlantParams(initial_attitude_wxyz=q0))
+    core = registry.resolve('iifc').build(ControllerParams())
+    flight = run_closed_loop(headless, core, steps / 500.0, 500.0)
+    np.testing.assert_array_equal(plant.plant.true_state, headless.true_state)
+    assert len(flight['t']) == steps + 1
+
+
+def plant_node(context, namespace: str, q0):
+    from quad_ftc_sim.plant_node import PlantNode
+
+    return PlantNode(
+        namespace=namespace,
+        context=context,
+        parameter_overrides=[
+            P('wait_for_fault_schedule', False),
+            P('lockstep_resend_s', 0.1),
+            P('progress_period', 0.0),
+            P('initial_attitude_wxyz', q0),
+        ],
+    )
