@@ -18,8 +18,12 @@ sample when it arrives, older than the newest it stepped excepted (ignored, as
 :class:`quad_ftc_common.lockstep.StampPolicy` does), and the answer crosses the command direction.
 At each deadline t_k the plant applies the newest command (by the stamp of its sample) received by
 t_k (within a nanosecond), and otherwise holds the last one; before any, ``initial_rotor_thrust``.
-A delay d thus holds a command ceil(d / T) control periods late, and a link with neither delay nor
-loss flies the lockstep flight exactly.
+A round-trip delay d (both directions) thus makes a command act ceil(d / T) control periods late,
+and a link with neither delay nor loss flies the lockstep flight exactly. (The real-time plant node
+latches only the answer to sample k-1 at D_k and never a later one: across a link with a round trip
+longer than a period it would miss every deadline. This loop is the rule extended to link delay,
+the newest command received; the node's latch has to take the same rule before a real-time run
+over the link can be replayed here.)
 
 The controller is duck-typed (``update(t, q_wxyz, omega)`` returning an object with ``thrust``):
 the simulator never imports the controller package. A controller with ``set_true_lambda`` (the
