@@ -8,6 +8,7 @@ behind a link lossy both ways the lockstep flight is the headless one, bit for b
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
 
@@ -172,7 +173,10 @@ def rig(ros_context):
 
 def test_both_directions_are_delayed_and_every_message_is_recorded(rig):
     made, start = rig
-    link, ex = start(**{'imu.delay_s': 0.020, 'thrust_cmd.delay_s': 0.010})
+    # diagnostics only when asked for below (not every second meanwhile)
+    link, ex = start(
+        **{'imu.delay_s': 0.020, 'thrust_cmd.delay_s': 0.010, 'diagnostics_period_s': 1e3}
+    )
     plant = made['plant']
     sent = {}
     for k in range(10):
@@ -427,3 +431,53 @@ def plant_node(context, namespace: str, q0):
             P('initial_attitude_wxyz', q0),
         ],
     )
+
+
+def test_the_executable_relays_on_its_wait_set_path_and_ends_on_sigterm(ros_context, ros_domain):
+    import signal
+    import subprocess
+
+    from helpers import ros_env
+
+    from quad_ftc_experiment.config import paths
+
+    ns = '/lnk_exe'
+    plant = PlantSide(ros_context, ns)
+    ctrl = ControllerSide(ros_context, f'{ns}/{CONTROLLER_PREFIX}')
+    exe = paths.executable('quad_ftc_experiment', 'link_node')
+    proc = subprocess.Popen(
+        [str(exe), '--ros-args', '-r', f'__ns:={ns}', '-p', 'imu.delay_s:=0.02'],
+        env=ros_env(ros_domain),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    ex = make_executor(ros_context, plant.node, ctrl.node)
+    try:
+        assert spin_until(
+            ex,
+            lambda: (
+                plant.pub.get_subscription_count() >= 1 and ctrl.pub.get_subscription_count() >= 1
+            ),
+            30.0,
+        ), 'the link node never matched'
+        spin_until(ex, lambda: False, 0.5)
+        for k in range(5):
+            sent = plant.publish(k)
+            assert spin_until(ex, lambda k=k: len(plant.cmds) > k, 10.0), k
+            assert plant.cmds[k][0] - sent >= 0.02
+        assert spin_until(ex, lambda: len(plant.events) >= 10, 5.0)
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            _out, err = proc.communicate(timeout=20)
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+        ex.shutdown()
+        plant.node.destroy_node()
+        ctrl.node.destroy_node()
+    assert proc.returncode == 0, err[-2000:]
+    assert 'Traceback' not in err

@@ -61,6 +61,7 @@ from quad_ftc_common.topics import message_class, spec
 
 EVENT_NAMES = ('delay', 'drawn_delay', 'received', 'seq')  # the positions of a link/events message
 IDLE_WAIT_S = 0.05  # longest wait of the loop with nothing due [s wall]
+SERVICE_PERIOD_S = 0.05  # fast path: the executor serviced (parameters, ...) this often [s wall]
 
 
 def load_parameters(node) -> tuple[LinkRelaySettings, dict[str, LinkParams]]:
@@ -121,7 +122,8 @@ class Relay:
         self.delay_sum_s = 0.0  # of the released messages [s wall], for the mean
         self.delay_max_s = 0.0
 
-    def on_message(self, data: bytes) -> None:
+    def on_message(self, data: bytes, _info=None) -> None:
+        """A message of the sending side (``_info``: the message info a wait set passes)."""
         node = self.node
         now = node.clock()
         seq = self.link.counters['sent']
@@ -211,20 +213,51 @@ class LinkNode(Node):
         stamp = conv.stamp_from_ns(max(r.last_stamp_ns for r in self.relays))
         self._pub_diag.publish(conv.diagnostic_array(stamp, [r.status() for r in self.relays]))
 
-    def spin_once(self, executor) -> None:
-        """One turn of the node's loop: wait on ``executor`` (which holds this node) until the
-        next held message is due or a message comes in, release what is due, and publish the
-        diagnostics when their period has passed."""
-        now = self.clock()
-        wait = IDLE_WAIT_S
+    def next_wait(self) -> float:
+        """How long the loop may wait for messages before a held one is due [s wall]."""
         arrival = self.queue.next_arrival()
-        if arrival is not None:
-            wait = min(wait, max(0.0, arrival - now))
-        executor.spin_once(timeout_sec=wait)
+        if arrival is None:
+            return IDLE_WAIT_S
+        return min(IDLE_WAIT_S, max(0.0, arrival - self.clock()))
+
+    def after_wait(self) -> None:
+        """Release what is due; the diagnostics when their period has passed."""
         self.release_due()
         if self.clock() >= self._next_diagnostics:
             self.publish_diagnostics()
             self._next_diagnostics += self.settings.diagnostics_period_s
+
+    def spin_once(self, executor) -> None:
+        """One turn of the node's loop on ``executor`` (which holds this node, maybe with
+        others): wait until the next held message is due or a message comes in, then
+        :meth:`after_wait`."""
+        executor.spin_once(timeout_sec=self.next_wait())
+        self.after_wait()
+
+    def spin_fast(self, executor) -> None:
+        """The node's loop alone in ``executor``: its two subscriptions taken through a wait set
+        (quad_ftc_common.waitset: an executor turn costs several times a relayed message), the
+        executor serviced every SERVICE_PERIOD_S for the rest. Returns when the context shuts
+        down."""
+        from quad_ftc_common.node_main import freeze_startup_objects, lower_dds_event_threads
+        from quad_ftc_common.waitset import SubscriptionSet
+
+        waiting = SubscriptionSet(self.context)
+        for relay in self.relays:
+            waiting.add(relay.sub)
+        freeze_startup_objects()
+        lower_dds_event_threads()
+        context, next_service = self.context, self.clock()
+        try:
+            while context.ok():
+                waiting.wait_and_take_all(int(self.next_wait() * 1e9))
+                self.after_wait()
+                if self.clock() >= next_service:
+                    executor.spin_once(timeout_sec=0)
+                    next_service = self.clock() + SERVICE_PERIOD_S
+        except Exception:  # noqa: BLE001 - the wait fails once the context is shut down (SIGINT)
+            if context.ok():
+                raise
 
 
 def run(node: LinkNode, executor) -> int:
@@ -239,7 +272,9 @@ def run(node: LinkNode, executor) -> int:
             f'({p.jitter_distribution}), loss {p.loss_model} (rate {p.loss_rate():g}), '
             f'{"reorder" if p.reorder else "fifo"}, qos {s.control_qos}'
         )
-    while rclpy.ok(context=node.context):
+    if list(executor.get_nodes()) == [node]:
+        node.spin_fast(executor)
+    while rclpy.ok(context=node.context):  # (in-process with other nodes: the executor's turn)
         node.spin_once(executor)
     return 0
 
