@@ -255,3 +255,45 @@ def test_timed_queue_releases_in_arrival_order_then_push_order():
     assert q.pop_due(2.0) == [(1.0, 'a'), (2.0, 'b1'), (2.0, 'b2')]
     assert q.next_arrival() == 3.0 and q.pop_due(10.0) == [(3.0, 'c')]
     assert q.next_arrival() is None and len(q) == 0
+
+
+# ----- the link node's settings (pure) ----------------------------------------------------------
+def test_prefixes_are_ros_namespaces_and_join_table_topics():
+    from quad_ftc_common.link import prefixed, valid_prefix
+
+    for good in ('', '/', 'link/controller', '/ctrl', '_a/b2'):
+        assert valid_prefix(good), good
+    for bad in ('a//b', 'ns/', '2ns', 'a b', 'a/-b'):
+        assert not valid_prefix(bad), bad
+    assert prefixed('', 'imu') == 'imu'  # relative: under the node's namespace
+    assert prefixed('/', 'imu') == '/imu'
+    assert prefixed('link/controller', 'rotors/thrust_cmd') == 'link/controller/rotors/thrust_cmd'
+    assert prefixed('/ctrl', 'imu') == '/ctrl/imu'
+
+
+@pytest.mark.parametrize(
+    ('mapping', 'match'),
+    [
+        ({'controller_prefix': ''}, r"controller_prefix='' .*other than plant_prefix=''"),
+        ({'plant_prefix': 'x/'}, r"plant_prefix='x/' is invalid"),
+        ({'control_qos': 'fast'}, r"control_qos='fast' .*'reliable' or 'best_effort'"),
+        ({'seed': -1}, r'seed=-1 is invalid'),
+        ({'diagnostics_period_s': 0.0}, r'diagnostics_period_s=0\.0 is invalid'),
+    ],
+)
+def test_relay_settings_are_validated_in_one_line(mapping, match):
+    from quad_ftc_common.link import LinkRelaySettings
+
+    with pytest.raises(ParamError, match=match) as info:
+        LinkRelaySettings.from_mapping(mapping)
+    assert '\n' not in str(info.value)
+
+
+def test_each_direction_has_its_own_stream_of_the_seed():
+    from quad_ftc_common.link import direction_seeds
+
+    lossy = LinkParams(loss_model='bernoulli', loss_prob=0.5)
+    imu_a, cmd_a = (send(lossy, seed=s, n=200)[1] for s in direction_seeds(5))
+    imu_b, _ = (send(lossy, seed=s, n=200)[1] for s in direction_seeds(5))
+    np.testing.assert_array_equal(imu_a, imu_b)  # deterministic
+    assert not np.array_equal(np.isnan(imu_a), np.isnan(cmd_a))  # not the same draws
