@@ -19,6 +19,17 @@ from quad_ftc_experiment.bags.writer import write_bag
 pytestmark = pytest.mark.integration
 
 
+def check_paper_rows_end_the_summary(report: str) -> None:
+    """The paper's two rows follow the runs, as the paper prints them (Table 1)."""
+    summary = report.split('## Summary')[1].split('## Table 1')[0]
+    assert summary.index('| smc | - |') < summary.index('| paper: Proposed controller |')
+    for row in (
+        '| paper: Proposed controller | Table 1 | 7° / 22° | 0.7350° / 2.1701° | 3 s / >10 s |',
+        '| paper: Standard SMC | Table 1 | 15° / 25° | 2.0677° / 3.7611° | 8 s / >10 s |',
+    ):
+        assert row in summary
+
+
 def test_analyze_two_controllers_report_metrics_and_figures(tmp_path):
     run_dir = tmp_path / 'paperlike_run'
     truth = {}
@@ -68,14 +79,7 @@ def test_analyze_two_controllers_report_metrics_and_figures(tmp_path):
     # above)
     assert '| iifc | - | 1.00° / 1.00° |' in report and '| 2.00° / 2.00° |' in report
     assert '| smc | - | 3.00° / 3.00° |' in report and '| 6.00° / 6.00° |' in report
-    # ... and the paper's two rows after the runs, as the paper prints them (Table 1)
-    summary = report.split('## Summary')[1].split('## Table 1')[0]
-    assert summary.index('| smc | - |') < summary.index('| paper: Proposed controller |')
-    for row in (
-        '| paper: Proposed controller | Table 1 | 7° / 22° | 0.7350° / 2.1701° | 3 s / >10 s |',
-        '| paper: Standard SMC | Table 1 | 15° / 25° | 2.0677° / 3.7611° | 8 s / >10 s |',
-    ):
-        assert row in summary
+    check_paper_rows_end_the_summary(report)
     truth_part, measured_part = report.split('## Table 1, from the measured attitude')
     assert '| 1st MAX offset | 1.00° | 7° | 3.00° | 15° |' in truth_part
     assert '| 1st MAX offset | 2.00° | 7° | 6.00° | 15° |' in measured_part
