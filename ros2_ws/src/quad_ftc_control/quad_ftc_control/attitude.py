@@ -44,3 +44,20 @@ def rotation_error(e_wxyz: Vec) -> Vec:
 def omega_error(omega: Vec, r_tilde: Vec, omega_desired: Vec) -> Vec:
     """omega~ = omega - R~ omega_d (eq. 15 in its consistent reading; see the module docstring)."""
     return omega - r_tilde @ omega_desired
+
+
+def desired_to_body_floats(e_wxyz, v) -> tuple:
+    """R~ v of eq. (14) on plain floats: a vector ``v`` expressed in {B_d} (omega_d, omega_d')
+    expressed in {B}, e the error quaternion of eq. (12) (wxyz). The same arithmetic as
+    :func:`quad_ftc_control.smc.sliding_mode_law`'s: (e0^2 - ev.ev) v + 2 ev (ev.v) - 2 e0 ev x v.
+    """
+    e0, e1, e2, e3 = e_wxyz
+    v0, v1, v2 = v
+    c = e0 * e0 - (e1 * e1 + e2 * e2 + e3 * e3)
+    te0, te1, te2, te3 = 2.0 * e0, 2.0 * e1, 2.0 * e2, 2.0 * e3
+    dot = e1 * v0 + e2 * v1 + e3 * v2
+    return (
+        c * v0 + te1 * dot - te0 * (e2 * v2 - e3 * v1),
+        c * v1 + te2 * dot - te0 * (e3 * v0 - e1 * v2),
+        c * v2 + te3 * dot - te0 * (e1 * v1 - e2 * v0),
+    )

@@ -5,7 +5,9 @@ Contract: ``AttitudeController(params).update(t, q_wxyz, omega) -> ControlOutput
 IMU sample (event-driven: the control period is the IMU period). A repeated sample time returns the
 previous output without stepping any state (lockstep re-sends); an older time raises ValueError.
 The parameters and the thrust map are in quad_ftc_control.params; the observers meet the controller
-through quad_ftc_control.observer.LambdaObserver.
+through quad_ftc_control.observer.LambdaObserver. The law tracks the reference q_d(t), omega_d(t),
+omega_d'(t) of quad_ftc_control.reference at each sample time (eqs. 12-15, 52-58 with the omega_d
+terms); the constant one (the default) keeps q_desired_wxyz and omega_desired.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from quad_ftc_control.allocation import Allocator
 from quad_ftc_control.observer import IIObserver, LambdaObserver, ObserverGains, as_floats
 from quad_ftc_control.observer_control_law import ControlLaw, ControlLawObserver
 from quad_ftc_control.params import ControllerParams
+from quad_ftc_control.reference import AttitudeReference
 from quad_ftc_control.smc import sliding_mode_law
 
 Vec = NDArray[np.float64]
@@ -110,6 +113,12 @@ class AttitudeController:
         self._q_desired = self.q_desired.tolist()
         self._omega_desired = self.omega_desired.tolist()
         self._omega_desired_dot = [0.0, 0.0, 0.0]
+        # a moving q_d(t) (None: the constant q_d and omega_d above, the paper's Section 4)
+        self.reference = (
+            None
+            if params.reference_kind == 'constant'
+            else AttitudeReference(params, params.q_desired_wxyz)
+        )
         self._inertia = self.inertia.tolist()
         self._k_s = self.k_s.tolist()
         self._gamma_s = self.gamma_s.tolist()
@@ -130,6 +139,8 @@ class AttitudeController:
             if t < last.t:
                 raise ValueError(f'sample time {t} s is older than the last one {last.t} s')
         p = self.params
+        if self.reference is not None:
+            self._track(t)
         if self.use_observer:
             f_interval = self._observer_step(t, q, w, last)
             lam = self.observer.lambda_floats
@@ -172,6 +183,18 @@ class AttitudeController:
         out = self._output(t, law, lam, f, saturated, f_interval)
         self._last = out
         return out
+
+    def _track(self, t: float) -> None:
+        """q_d, omega_d and omega_d' of the reference at the sample time t [s], for the law of
+        eqs. (52)-(58) and for an observer whose beta goes through that law (X of Definition 1:
+        X_k+1 is formed at this sample)."""
+        ref = self.reference.at(t)
+        self._q_desired = list(ref.q_wxyz)
+        self._omega_desired = list(ref.omega)
+        self._omega_desired_dot = list(ref.omega_dot)
+        set_reference = getattr(self.observer, 'set_reference', None)
+        if set_reference is not None:
+            set_reference(ref.q_wxyz, ref.omega, ref.omega_dot)
 
     def _observer_step(self, t: float, q: list, w: list, last: ControlOutput | None):
         """Reset the observer on the first sample, else update it over the interval just ended;

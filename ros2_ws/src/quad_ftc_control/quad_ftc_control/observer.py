@@ -93,7 +93,9 @@ class LambdaObserver(Protocol):
     :meth:`reset` at the first sample, then :meth:`update` over each control interval. The
     controller's per-sample path uses the plain-float forms: :meth:`update_floats` and the
     ``*_floats`` lists, which are the state itself (read them, never assign or mutate them), so a
-    step builds no array.
+    step builds no array. Optional: ``set_reference(q_d, omega_d, omega_d_dot)``, for an observer
+    whose beta goes through the law (ControlLawObserver); the controller calls it with a moving
+    reference at each sample, before :meth:`reset` or :meth:`update`.
     """
 
     gains: ObserverGains

@@ -11,9 +11,10 @@ Pieces (numbers refer to the paper):
 
 * F(omega, X) = diag(f(omega, X)), f = the allocation (allocation.py) of tau(omega, X) = -u(omega,
   X), the SMC law of smc.sliding_mode_law at body rate omega with the attitude held. X = (q at the
-  sample, lambda_alloc = lambda_hat at the sample clipped to the box; q_d, omega_d and omega_d' are
-  the controller's constants). B(omega, X) = gamma (J^-1 L F)^T (Assumption 3): column j B_j =
-  gamma f(omega, X) * L[j, :] / J_j.
+  sample, lambda_alloc = lambda_hat at the sample clipped to the box; q_d, omega_d and omega_d' at
+  the sample: the controller's constants, or its moving reference, ``set_reference``).
+  B(omega, X) = gamma (J^-1 L F)^T (Assumption 3): column j B_j = gamma f(omega, X) * L[j, :] /
+  J_j.
 * beta(omega, omega_hat, X) = W_1 + W_2 + W_3 (29), W_j = int_0^omega_j B_j(sigma at j, omega_hat
   elsewhere) d sigma (30)-(31). Along one axis u is affine in sigma between the two boundary-layer
   kinks (the gyroscopic term is bilinear in *different* components) and the allocation is
@@ -111,6 +112,13 @@ class ControlLaw:
         self.omega_d_dot = (0.0, 0.0, 0.0)  # AttitudeController's, constant
         jx, jy, jz = self.J
         self.gyro = (jy - jz, jz - jx, jx - jy)
+
+    def set_reference(self, q_d, omega_d, omega_d_dot) -> None:
+        """q_d (unit, wxyz), omega_d [rad/s] and omega_d' [rad/s^2] of the reference at the next
+        sample: the X of the states formed from now on (:meth:`state`)."""
+        self.q_d = tuple(float(x) for x in q_d)
+        self.omega_d = tuple(float(x) for x in omega_d)
+        self.omega_d_dot = tuple(float(x) for x in omega_d_dot)
 
     # --- X ------------------------------------------------------------------------------------
     def state(self, q, lambda_hat, omega) -> LawState:
@@ -557,6 +565,12 @@ class ControlLawObserver:
         self.mismatch_bound = 0.0
         self.increment_omega_hat = np.zeros(4)
         self.increment_X = np.zeros(4)
+
+    def set_reference(self, q_d, omega_d, omega_d_dot) -> None:
+        """The reference at the sample the next :meth:`update` (or :meth:`reset`) ends at: part of
+        X_k+1, so a moving q_d(t) enters beta through the re-anchoring of xi (the d beta/dX term
+        of (23)), as the attitude does."""
+        self.law.set_reference(q_d, omega_d, omega_d_dot)
 
     def update(self, omega_next, q_next, h: float, thrust) -> None:
         """Advance over one control interval of length h [s] during which ``thrust`` (4,) [N]

@@ -6,7 +6,8 @@ paper's law achieves when the estimate is perfect and instantaneous, so the gap 
 and ``oracle`` is what estimating lambda costs.
 
 Per sample: the law of eqs. (12), (15), (52), (56), (58)
-(:func:`quad_ftc_control.smc.sliding_mode_law`) gives the desired torque tau, and the allocation
+(:func:`quad_ftc_control.smc.sliding_mode_law`, with the reference q_d(t) of
+:mod:`quad_ftc_control.reference` when it moves) gives the desired torque tau, and the allocation
 (:class:`quad_ftc_control.allocation.Allocator`) solves L diag(lambda) f = tau with the collective
 thrust T, lambda clipped to [lambda_hat_min, lambda_hat_max] as iifc clips lambda-hat (the guard
 of the division f_i = u_i / lambda_i). It is what :class:`quad_ftc_control.controller.
@@ -31,6 +32,7 @@ from quad_ftc_common.rotor_geometry import thrust_map
 from quad_ftc_control.allocation import Allocator
 from quad_ftc_control.controller import validate_measurement
 from quad_ftc_control.params import ControllerParams
+from quad_ftc_control.reference import AttitudeReference
 from quad_ftc_control.smc import sliding_mode_law
 
 Vec = NDArray[np.float64]
@@ -63,6 +65,13 @@ class OracleController:
         q_d = np.array(params.q_desired_wxyz) / np.linalg.norm(params.q_desired_wxyz)
         self._q_desired = q_d.tolist()
         self._omega_desired = list(map(float, params.omega_desired))
+        self._omega_desired_dot = (0.0, 0.0, 0.0)  # omega_d is constant
+        # a moving q_d(t) (None: the constant q_d and omega_d above), as AttitudeController
+        self.reference = (
+            None
+            if params.reference_kind == 'constant'
+            else AttitudeReference(params, params.q_desired_wxyz)
+        )
         self._inertia = list(map(float, params.inertia))
         self._k_s = list(map(float, params.k_s))
         self._gamma_s = list(map(float, params.gamma_s))
@@ -86,12 +95,15 @@ class OracleController:
             if t < last.t:
                 raise ValueError(f'sample time {t} s is older than the last one {last.t} s')
         p = self.params
+        if self.reference is not None:
+            ref = self.reference.at(t)
+            self._q_desired, self._omega_desired, self._omega_desired_dot = ref
         e, w_tilde, s, tau = sliding_mode_law(
             q,
             w,
             self._q_desired,
             self._omega_desired,
-            (0.0, 0.0, 0.0),  # omega_d is constant
+            self._omega_desired_dot,
             self._inertia,
             self._k_s,
             self._gamma_s,

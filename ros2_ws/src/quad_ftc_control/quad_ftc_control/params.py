@@ -15,7 +15,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_ftc_common.params import ParamError, ParamsBase
+from quad_ftc_common.params import ParamError
+from quad_ftc_control.reference import ReferenceParams
 
 Vec = NDArray[np.float64]
 LAWS = ('iifc', 'smc')  # the proposed I&I fault-tolerant SMC and the standard SMC
@@ -25,8 +26,9 @@ SIGN_MODES = ('boundary_layer', 'sign')
 
 
 @dataclass(frozen=True)
-class ControllerParams(ParamsBase):
-    """Controller parameters; defaults are the paper's Section 4 values where it gives them."""
+class ControllerParams(ReferenceParams):
+    """Controller parameters; defaults are the paper's Section 4 values where it gives them. The
+    reference q_d(t) the law tracks: ReferenceParams' fields about ``q_desired_wxyz``."""
 
     WHAT = 'controller'
 
@@ -44,7 +46,8 @@ class ControllerParams(ParamsBase):
     thrust_min: float = 0.0  # lower rotor limit used by the allocation [N]
     thrust_max: float = 8.0  # upper rotor limit used by the allocation [N]
     q_desired_wxyz: tuple = (1.0, 0.0, 0.0, 0.0)  # q_d (Section 4: [1 0 0 0])
-    omega_desired: tuple = (0.0, 0.0, 0.0)  # omega_d in {B_d} [rad/s] (constant)
+    omega_desired: tuple = (0.0, 0.0, 0.0)  # omega_d in {B_d} [rad/s] with reference_kind
+    #   'constant' (then held with q_d; a moving q_d sets its own omega_d)
     observer_gamma: float = 1.0  # gamma (Section 4)
     observer_c: float = 2.5  # c (Section 4)
     observer_p: float = 1.0  # p (Section 4)
@@ -75,6 +78,13 @@ class ControllerParams(ParamsBase):
     def validate(self) -> None:
         self._validate_law()
         self._validate_observer()
+        self.validate_reference()
+        # a moving reference has its own omega_d (consistent with q_d, eq. 11)
+        self._need(
+            self.reference_kind == 'constant' or not any(self.omega_desired),
+            'omega_desired',
+            "[0, 0, 0] unless reference_kind is 'constant' (the reference gives omega_d(t))",
+        )
 
     def _need(self, ok: bool, name: str, accepted: str) -> None:
         requirement(self)(ok, name, accepted)

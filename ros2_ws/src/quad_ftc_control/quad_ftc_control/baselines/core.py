@@ -16,7 +16,9 @@ from __future__ import annotations
 import math
 
 from quad_ftc_common.quaternion import quat_conjugate_floats, quat_multiply_floats
+from quad_ftc_control.attitude import desired_to_body_floats
 from quad_ftc_control.controller import validate_measurement
+from quad_ftc_control.reference import AttitudeReference
 
 
 def attitude_error(q: tuple, q_desired: tuple) -> tuple:
@@ -30,6 +32,30 @@ def rotation_vector_small(e: tuple) -> tuple:
     [rad]."""
     s = 2.0 if e[0] >= 0.0 else -2.0
     return (s * e[1], s * e[2], s * e[3])
+
+
+def moving_reference(params) -> AttitudeReference | None:
+    """The reference q_d(t) of a baseline's params (ReferenceParams' fields about its
+    ``q_desired_wxyz``), or None for the constant one (the regulation path, kept as it was)."""
+    if params.reference_kind == 'constant':
+        return None
+    return AttitudeReference(params, params.q_desired_wxyz)
+
+
+def feed_forward(e: tuple, omega_d: tuple, omega_d_dot: tuple, omega: tuple) -> tuple:
+    """(b, b') with b = R~ omega_d, the desired rate in the body frame (eq. 15: omega~ = omega -
+    b), and b' its time derivative in body components, d/dt (R~ omega_d) = -omega~ x b +
+    R~ omega_d' = b x omega + R~ omega_d' (eq. 51's J (S(omega~) R~ omega_d - R~ omega_d')
+    term: the angular acceleration that keeps omega~ = 0). ``e`` the error of eq. (12) (wxyz),
+    ``omega`` the body rate [rad/s]."""
+    b = desired_to_body_floats(e, omega_d)
+    a = desired_to_body_floats(e, omega_d_dot)
+    w0, w1, w2 = omega
+    return b, (
+        a[0] + (b[1] * w2 - b[2] * w1),
+        a[1] + (b[2] * w0 - b[0] * w2),
+        a[2] + (b[0] * w1 - b[1] * w0),
+    )
 
 
 class BaselineCore:

@@ -30,7 +30,9 @@ nu = K_rate (rate_sp - omega), phi = 2 sign(e0) e_v the attitude error of eq. (1
 vector, omega the unfiltered gyro; gains STABILIZATION_INDI_REF_ERR (5 1/s) and REF_RATE
 (24 1/s): nu = -K_rate K_att phi - K_rate omega, a closed attitude loop s^2 + 24 s + 120 (poles
 -7.1 and -16.9 rad/s) once the inner loop follows nu. Gains of 0 leave the inner loop alone
-(nu = 0: what the disturbance-rejection analysis looks at).
+(nu = 0: what the disturbance-rejection analysis looks at). A moving reference
+(:mod:`quad_ftc_control.reference`) adds its feed-forward: rate_sp = -K_att phi + R~ omega_d,
+nu = K_rate (rate_sp - omega) + d/dt (R~ omega_d) (``INDIController._acceleration_reference``).
 
 The torque L f_f + J (nu - omega'_f) goes to the rig's allocation (all lambda_hat = 1) with the
 collective thrust held: the increment Delta f solves J (nu - omega'_f) = L Delta f in the torque
@@ -46,19 +48,25 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_ftc_common.params import ParamsBase
 from quad_ftc_common.rotor_geometry import thrust_map
 from quad_ftc_control.allocation import Allocator
-from quad_ftc_control.baselines.core import BaselineCore, attitude_error, rotation_vector_small
+from quad_ftc_control.baselines.core import (
+    BaselineCore,
+    attitude_error,
+    feed_forward,
+    moving_reference,
+    rotation_vector_small,
+)
 from quad_ftc_control.baselines.filters import Butterworth2
 from quad_ftc_control.controller import ActuatorModel
 from quad_ftc_control.params import check_vehicle_model, requirement
+from quad_ftc_control.reference import ReferenceParams
 
 Vec = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
-class INDIParams(ParamsBase):
+class INDIParams(ReferenceParams):
     """Parameters of the ``indi`` baseline (config/controller_indi.yaml gives each one's source).
     The actuator model fields have the names and meaning of the controller's ``actuator_model``
     regressor (ControllerParams)."""
@@ -87,6 +95,7 @@ class INDIParams(ParamsBase):
             'three positive moments of inertia [kg m^2]',
         )
         check_vehicle_model(self, need)
+        self.validate_reference()
         need(
             0 < self.filter_cutoff_hz < 250,
             'filter_cutoff_hz',
@@ -130,10 +139,37 @@ class INDIController(BaselineCore):
         self._L_rows = tuple(tuple(row) for row in self.L.tolist())
         self.allocator = Allocator(self.L, params.thrust_min, params.thrust_max)
         self._q_desired = tuple(params.q_desired_wxyz)
+        self.reference = moving_reference(params)  # None: q_d constant
         self._hover = [0.25 * params.collective_thrust] * 4
         self._gyro = Butterworth2(params.filter_cutoff_hz, [0.0] * 3)
         self._thrust = Butterworth2(params.filter_cutoff_hz, self._hover)
         self.actuator_model = ActuatorModel(params)
+
+    def _acceleration_reference(self, t: float, q: tuple, omega: tuple) -> tuple:
+        """(e of eq. 12, nu [rad/s^2]) at t [s]. With a moving reference the cascade follows it as
+        INDI does (Smeur et al.: nu = omega_ref' + K (omega_ref - omega)): rate_sp = -K_att phi +
+        b with b = R~ omega_d the desired rate in the body frame (eq. 15), and nu adds b', the
+        angular acceleration that keeps omega~ = 0 (eq. 51; baselines.core.feed_forward)."""
+        p = self.params
+        if self.reference is None:
+            e = attitude_error(q, self._q_desired)
+            phi = rotation_vector_small(e)
+            nu = [
+                k_rate * (-k_att * angle - w)
+                for k_rate, k_att, angle, w in zip(p.rate_gain, p.attitude_gain, phi, omega)
+            ]
+            return e, nu
+        ref = self.reference.at(t)
+        e = attitude_error(q, ref.q_wxyz)
+        phi = rotation_vector_small(e)
+        b, b_dot = feed_forward(e, ref.omega, ref.omega_dot, omega)
+        nu = [
+            k_rate * (-k_att * angle + bi - w) + ai
+            for k_rate, k_att, angle, bi, w, ai in zip(
+                p.rate_gain, p.attitude_gain, phi, b, omega, b_dot
+            )
+        ]
+        return e, nu
 
     def step(self, t: float, h: float | None, q: tuple, omega: tuple) -> INDIOutput:
         p = self.params
@@ -148,12 +184,7 @@ class INDIController(BaselineCore):
             rate_f = self._gyro.step(omega, h)
             omega_dot = [(r - r0) / h for r, r0 in zip(rate_f, previous)]
             thrust_f = self._thrust.step(self.actuator_model.advance(h).tolist(), h)
-        e = attitude_error(q, self._q_desired)
-        phi = rotation_vector_small(e)
-        nu = [
-            k_rate * (-k_att * angle - w)
-            for k_rate, k_att, angle, w in zip(p.rate_gain, p.attitude_gain, phi, omega)
-        ]
+        e, nu = self._acceleration_reference(t, q, omega)
         torque = [
             sum(l_ij * f_j for l_ij, f_j in zip(row, thrust_f)) + j * (a - a_f)
             for row, j, a, a_f in zip(self._L_rows, p.inertia, nu, omega_dot)

@@ -34,7 +34,13 @@ typical 250-500 mm frames), while the mixer mapping follows from PX4's own code.
 rate-loop crossover about K_P scale / J_x = 0.15 x 5.09 / 0.0134 = 57 rad/s in roll, with the
 attitude P of 6.5 1/s outside it.
 
-Not modelled: PX4's attitude reference model (recent versions' MC_REF_*: q_d is constant here), the
+Tracking (a moving reference, :mod:`quad_ftc_control.reference`): the attitude law takes q_d(t),
+and its rate setpoint adds the reference's body rate R~ omega_d (eq. 15) before the limits, as
+AttitudeControl::update adds its yaw-rate feed-forward; the rate PID is PX4's, with no
+acceleration feed-forward.
+
+Not modelled: PX4's attitude reference model (recent versions' MC_REF_*: the reference here is
+given whole, q_d(t) with its omega_d(t)), the
 yaw-torque low-pass MC_YAW_TQ_CUTOFF (with epsilon = 0.25 m this vehicle's yaw rate loop is as
 fast as roll, about 60 rad/s, where a 2 Hz filter would remove most of its phase margin), and the
 integrator's direction-wise freeze on mixer saturation (the allocator here gives up the collective
@@ -50,13 +56,18 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from quad_ftc_common.params import ParamsBase
 from quad_ftc_common.rotor_geometry import thrust_map
 from quad_ftc_control.allocation import Allocator
 from quad_ftc_control.baselines import tilt_priority
-from quad_ftc_control.baselines.core import BaselineCore, attitude_error
+from quad_ftc_control.baselines.core import (
+    BaselineCore,
+    attitude_error,
+    feed_forward,
+    moving_reference,
+)
 from quad_ftc_control.baselines.filters import Butterworth2
 from quad_ftc_control.params import check_vehicle_model, requirement
+from quad_ftc_control.reference import ReferenceParams
 
 Vec = NDArray[np.float64]
 
@@ -69,7 +80,7 @@ def torque_scale(arm_length: float, yaw_coefficient: float, thrust_max: float) -
 
 
 @dataclass(frozen=True)
-class PIDParams(ParamsBase):
+class PIDParams(ReferenceParams):
     """Parameters of the ``pid`` baseline; gains are PX4's defaults in PX4's normalised units
     (config/controller_pid.yaml gives each one's source)."""
 
@@ -95,6 +106,7 @@ class PIDParams(ParamsBase):
     def validate(self) -> None:
         need = requirement(self)
         check_vehicle_model(self, need)
+        self.validate_reference()
         need(all(p > 0 for p in self.attitude_p), 'attitude_p', 'three gains > 0 [1/s]')
         need(0 < self.yaw_weight <= 1, 'yaw_weight', 'in (0, 1]')
         need(all(r > 0 for r in self.rate_max_deg), 'rate_max_deg', 'three limits > 0 deg/s')
@@ -141,11 +153,23 @@ class PIDController(BaselineCore):
             params.arm_length, params.yaw_coefficient, params.thrust_max
         )
         self._q_desired = tuple(params.q_desired_wxyz)
+        self.reference = moving_reference(params)  # None: q_d constant
         self._rate_limit = tuple(math.radians(r) for r in params.rate_max_deg)
         self._i_factor_rate = math.radians(params.i_factor_rate_deg)
         self._gyro = Butterworth2(params.gyro_cutoff_hz, [0.0] * 3)
         self._dgyro = Butterworth2(params.dgyro_cutoff_hz, [0.0] * 3)
         self._integral = [0.0, 0.0, 0.0]  # I, normalised torque
+
+    def _setpoint(self, t: float, q: tuple, omega: tuple) -> tuple:
+        """(q_d, rate feed-forward) at t [s]: the constant q_d and None, or the reference's q_d(t)
+        and its rate in the body frame R~ omega_d (eq. 15), added to the attitude law's rate
+        setpoint as PX4 adds its feed-forward (no acceleration term: PX4's rate PID has none)."""
+        if self.reference is None:
+            return self._q_desired, None
+        ref = self.reference.at(t)
+        e = attitude_error(q, ref.q_wxyz)
+        rate_ff, _ = feed_forward(e, ref.omega, ref.omega_dot, omega)
+        return ref.q_wxyz, rate_ff
 
     def step(self, t: float, h: float | None, q: tuple, omega: tuple) -> PIDOutput:
         p = self.params
@@ -158,8 +182,9 @@ class PIDController(BaselineCore):
             previous = self._gyro.output
             rate = self._gyro.step(omega, h)
             accel = self._dgyro.step([(r - r0) / h for r, r0 in zip(rate, previous)], h)
+        q_desired, rate_ff = self._setpoint(t, q, omega)
         rate_sp = tilt_priority.rate_setpoint(
-            q, self._q_desired, p.attitude_p, p.yaw_weight, self._rate_limit
+            q, q_desired, p.attitude_p, p.yaw_weight, self._rate_limit, rate_ff
         )
         integral = self._integral
         torque = []
@@ -176,7 +201,7 @@ class PIDController(BaselineCore):
         f0, f1, f2, f3, saturated, _ = self.allocator.allocate_floats(
             torque[0], torque[1], torque[2], p.collective_thrust, 1.0, 1.0, 1.0, 1.0
         )
-        e = attitude_error(q, self._q_desired)
+        e = attitude_error(q, q_desired)
         integral_torque = [i * k for i, k in zip(integral, self.torque_scale)]
         # one array for all vector fields, each field a slice (one numpy call instead of seven)
         a = np.array([f0, f1, f2, f3, *torque, *e, *rate_sp, *rate, *accel, *integral_torque])

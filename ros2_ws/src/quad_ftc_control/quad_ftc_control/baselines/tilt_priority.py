@@ -59,11 +59,18 @@ def shortest_rotation(src: tuple, dst: tuple) -> tuple:
 
 
 def rate_setpoint(
-    q: tuple, q_desired: tuple, gain: tuple, yaw_weight: float, rate_limit: tuple
+    q: tuple,
+    q_desired: tuple,
+    gain: tuple,
+    yaw_weight: float,
+    rate_limit: tuple,
+    feed_forward: tuple | None = None,
 ) -> tuple:
     """Body rate setpoint [rad/s] of the module docstring: attitude ``q`` and setpoint
     ``q_desired`` (unit, wxyz), ``gain`` = (P_roll, P_pitch, P_yaw) [1/s], ``yaw_weight`` in
-    (0, 1], ``rate_limit`` (3,) [rad/s]."""
+    (0, 1], ``rate_limit`` (3,) [rad/s]; ``feed_forward`` (3,) [rad/s], the body rate of a moving
+    setpoint, is added before the limits, as AttitudeControl::update adds its yaw-rate
+    feed-forward (None: nothing added)."""
     q_red = shortest_rotation(z_axis(q), z_axis(q_desired))
     if abs(q_red[1]) > 1.0 - OPPOSITE_AXES_MARGIN or abs(q_red[2]) > 1.0 - OPPOSITE_AXES_MARGIN:
         q_red = q_desired
@@ -83,6 +90,12 @@ def rate_setpoint(
     p_roll, p_pitch, p_yaw = gain
     r_roll, r_pitch, r_yaw = rate_limit
     rates = (s * ex * p_roll, s * ey * p_pitch, s * ez * p_yaw / yaw_weight)
+    if feed_forward is not None:
+        rates = (
+            rates[0] + feed_forward[0],
+            rates[1] + feed_forward[1],
+            rates[2] + feed_forward[2],
+        )
     return (
         min(max(rates[0], -r_roll), r_roll),
         min(max(rates[1], -r_pitch), r_pitch),

@@ -27,7 +27,17 @@ _MORE = re.compile(r'^\s+#\s?(.*)$')
 
 
 def field_comments(cls) -> dict[str, str]:
-    """``{field: its source comment}`` (a comment-only line right after a field continues it)."""
+    """``{field: its source comment}`` (a comment-only line right after a field continues it),
+    inherited fields too (a base class's, e.g. the reference fields of ReferenceParams)."""
+    out: dict[str, str] = {}
+    for base in reversed(cls.__mro__):
+        if base is not object and '__dataclass_fields__' in vars(base):
+            out.update(_own_field_comments(base))
+    return out
+
+
+def _own_field_comments(cls) -> dict[str, str]:
+    """:func:`field_comments` of the fields written in ``cls``'s own source."""
     out: dict[str, str] = {}
     last = None
     for line in inspect.getsource(cls).splitlines():
