@@ -17,6 +17,9 @@ controller:
     thrust_min: 0.0                    # [N]
     thrust_max: 8.0                    # [N]
     q_desired_wxyz: [1.0, 0.0, 0.0, 0.0]
+    reference_kind: constant           # q_d(t) about q_desired_wxyz: constant | doublet | chirp
+    #   (reference_amplitude, _start, _duration, _frequency_start/_end, _transition;
+    #   quad_ftc_control.reference, docs/tracking.md)
     omega_desired: [0.0, 0.0, 0.0]     # [rad/s]
     observer_gamma: 1.0
     observer_c: 2.5

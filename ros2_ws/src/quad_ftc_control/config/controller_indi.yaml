@@ -14,6 +14,9 @@ controller:
     thrust_min: 0.0                          # [N]
     thrust_max: 8.0                          # [N]
     q_desired_wxyz: [1.0, 0.0, 0.0, 0.0]     # q_d, Section 4
+    reference_kind: constant                 # q_d(t) about q_desired_wxyz: constant | doublet | chirp
+    #   (reference_amplitude, _start, _duration, _frequency_start/_end, _transition;
+    #   quad_ftc_control.reference, docs/tracking.md)
     # the synchronisation filter on the gyro derivative and on the actuator model's thrust:
     # STABILIZATION_INDI_FILT_CUTOFF, 8 Hz in Paparazzi (stabilization_indi.h default) and the
     # Crazyflie (controller_indi.h), a 2nd-order Butterworth (Butterworth2LowPass)

@@ -16,6 +16,9 @@ controller:
     thrust_min: 0.0                          # [N]
     thrust_max: 8.0                          # [N], also PX4's CA_ROTOR*_CT (full-range thrust)
     q_desired_wxyz: [1.0, 0.0, 0.0, 0.0]     # q_d, Section 4
+    reference_kind: constant                 # q_d(t) about q_desired_wxyz: constant | doublet | chirp
+    #   (reference_amplitude, _start, _duration, _frequency_start/_end, _transition;
+    #   quad_ftc_control.reference, docs/tracking.md)
     # attitude loop: MC_ROLL_P, MC_PITCH_P (6.5, PX4's long-standing default; the main branch,
     # which adds an attitude reference model, lowers it to 4.0), MC_YAW_P 2.8 [1/s]
     attitude_p: [6.5, 6.5, 2.8]

@@ -7,7 +7,9 @@ core tests.
 Definitions (the paper, Section 4, gives the row names but not the formulas; ours are stated
 here, and :func:`definitions` prints them in every report):
 
-* error angle of a quaternion error e: ``2 acos(|e0|)`` (the rotation angle of e, in [0, 180]).
+* error angle of a quaternion error e: ``2 acos(|e0|)`` (the rotation angle of e, in [0, 180]);
+  e = q_d^-1 (x) q, q_d the controller's reference at each sample time (constant: its
+  ``q_desired_wxyz``; moving: q_d(t) of :mod:`quad_ftc_control.reference`).
 * Euler angles: roll/pitch/yaw of the error rotation, ZYX (yaw-pitch-roll) convention.
 * MAX offset after a fault: max over the window [t_fault, next fault or end of data) of |error|
   (for several columns, of the largest column).
@@ -35,6 +37,7 @@ import numpy as np
 # normalised first (q and -q give the same angle): the one implementation, shared with the nodes.
 from quad_ftc_common.quaternion import error_angle_deg_array as quat_error_angle_deg  # noqa: E402
 from quad_ftc_common.quaternion import quat_conjugate_wxyz, quat_multiply_wxyz_array
+from quad_ftc_control.reference import AttitudeReference, ReferenceParams
 
 # -- the paper's Table 1 --------------------------------------------------------------------------
 PAPER_FAULT_TIMES = (80.0, 125.0)  # s, eq. (63)
@@ -85,10 +88,33 @@ def _as_quat(q) -> np.ndarray:
 
 
 def error_quaternion_wxyz(q_wxyz, q_desired_wxyz) -> np.ndarray:
-    """e = q_d^-1 (x) q of eq. (12) for attitudes (N, 4) against one desired attitude (4,), all
-    wxyz: the rotation of {B} relative to {B_d} (q_d is normalised first; q_d^-1 = q_d*)."""
+    """e = q_d^-1 (x) q of eq. (12) for attitudes (N, 4) against one desired attitude (4,), or one
+    per row (N, 4), all wxyz: the rotation of {B} relative to {B_d} (q_d is normalised first;
+    q_d^-1 = q_d*)."""
     d = np.asarray(q_desired_wxyz, dtype=float)
-    return quat_multiply_wxyz_array(quat_conjugate_wxyz(d / np.linalg.norm(d)), q_wxyz)
+    if d.ndim == 1:
+        return quat_multiply_wxyz_array(quat_conjugate_wxyz(d / np.linalg.norm(d)), q_wxyz)
+    unit = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    return quat_multiply_wxyz_array(quat_conjugate_wxyz(unit), q_wxyz)
+
+
+IDENTITY_WXYZ = (1.0, 0.0, 0.0, 0.0)  # the paper's q_d = [1 0 0 0]
+
+
+def desired_attitudes_wxyz(controller_params, t):
+    """q_d the error is measured from at the sample times ``t`` [s], from a controller's
+    parameters (a run's effective ones): its ``q_desired_wxyz`` as a list (4) for the constant
+    reference (the paper's [1 0 0 0] for a core without one), else q_d(t) of its moving
+    reference, an array (N, 4) (:class:`quad_ftc_control.reference.AttitudeReference`)."""
+    params = controller_params or {}
+    q_d = list(params.get('q_desired_wxyz') or IDENTITY_WXYZ)
+    if params.get('reference_kind', 'constant') == 'constant':
+        return q_d
+    names = set(ReferenceParams.__dataclass_fields__)
+    reference = AttitudeReference(
+        ReferenceParams.from_mapping({k: v for k, v in params.items() if k in names}), q_d
+    )
+    return np.array([reference.at(float(ti)).q_wxyz for ti in np.asarray(t, dtype=float)])
 
 
 def euler_zyx_deg(q_wxyz) -> np.ndarray:

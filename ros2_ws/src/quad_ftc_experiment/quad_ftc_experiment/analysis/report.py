@@ -134,12 +134,12 @@ def default_out(bags: list[Path]) -> Path:
 
 
 # -- per-run analysis -----------------------------------------------------------------------------
-def desired_attitude(run: Run) -> list:
-    """q_d (wxyz) of the run's controller: from the bag's run configuration, else the paper's
-    [1 0 0 0]."""
+def desired_attitude(run: Run, t) -> list | np.ndarray:
+    """q_d (wxyz) of the run's controller at the times ``t`` [s], from the bag's run
+    configuration (:func:`quad_ftc_experiment.analysis.metrics.desired_attitudes_wxyz`: one q_d,
+    or one per sample for a moving reference), else the paper's [1 0 0 0]."""
     info = run.run_info or {}
-    q = ((info.get('parameters') or {}).get('controller') or {}).get('q_desired_wxyz')
-    return list(q) if q else [1.0, 0.0, 0.0, 0.0]
+    return metrics.desired_attitudes_wxyz((info.get('parameters') or {}).get('controller'), t)
 
 
 TRUTH_SOURCE = (
@@ -154,7 +154,8 @@ def attitude_errors(run: Run) -> dict:
     out = {}
     tr = run.truth
     if len(tr):
-        out['truth'] = (tr.t, metrics.error_quaternion_wxyz(tr.q_wxyz, desired_attitude(run)))
+        q_d = desired_attitude(run, tr.t)
+        out['truth'] = (tr.t, metrics.error_quaternion_wxyz(tr.q_wxyz, q_d))
     ae = run.attitude_error
     if len(ae):
         out['measured'] = (ae.t, ae.e_q_wxyz)

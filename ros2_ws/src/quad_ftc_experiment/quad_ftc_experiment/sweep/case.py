@@ -36,7 +36,6 @@ from quad_ftc_experiment.analysis import metrics
 
 # [N] a command this close to a limit is at the limit (the allocation clips)
 THRUST_LIMIT_TOLERANCE = 1e-9
-IDENTITY_WXYZ = (1.0, 0.0, 0.0, 0.0)  # q_d of the paper's experiment (Section 4)
 
 
 def column_names(metric_names: list, n_faults: int) -> list[str]:
@@ -78,8 +77,8 @@ def flight_metrics(
         Sample times of the true attitude.
     q_true_wxyz : (N, 4)
         True attitude, body -> inertial.
-    q_desired_wxyz : (4,)
-        The controller's q_d.
+    q_desired_wxyz : (4,) or (N, 4)
+        The controller's q_d, or q_d(t) at the times t (a moving reference).
     t_cmd, thrust_cmd : (M,) s, (M, 4) N
         The controller's commands and their stamps.
     thrust_limits : (min, max) N
@@ -138,10 +137,12 @@ def flight_metrics(
     return row
 
 
-def desired_attitude(controller_params: dict) -> list:
-    """q_d (wxyz) the metrics measure the error from: the controller's ``q_desired_wxyz``, or
-    the paper's [1 0 0 0] for a core without that parameter."""
-    return list(controller_params.get('q_desired_wxyz', IDENTITY_WXYZ))
+def desired_attitude(controller_params: dict, t):
+    """q_d (wxyz) the metrics measure the error from at the times ``t`` [s]: the controller's
+    ``q_desired_wxyz`` (the paper's [1 0 0 0] for a core without that parameter), or q_d(t) of
+    its moving reference (:func:`quad_ftc_experiment.analysis.metrics.desired_attitudes_wxyz`).
+    """
+    return metrics.desired_attitudes_wxyz(controller_params, t)
 
 
 def _fault_times(case: dict) -> list[float]:
@@ -171,7 +172,7 @@ def fly_headless(case: dict) -> dict:
     return flight_metrics(
         flight['t'],
         flight['q_wxyz'],
-        desired_attitude(case['parameters']['controller']),
+        desired_attitude(case['parameters']['controller'], flight['t']),
         flight['t'],
         flight['thrust_cmd'],
         (plant_params.thrust_min, plant_params.thrust_max),
@@ -195,7 +196,7 @@ def metrics_from_bag(case: dict, bag: Path) -> dict:
     return flight_metrics(
         truth.t,
         truth.q_wxyz,
-        desired_attitude(case['parameters']['controller']),
+        desired_attitude(case['parameters']['controller'], truth.t),
         cmd.t,
         cmd.thrust,
         limits,
