@@ -92,13 +92,22 @@ NEGATIVE = {
 PLANT_INERTIA = PlantParams().inertia  # the ideal plant's J [kg m^2] (PIDParams has no model J)
 
 
-@lru_cache(maxsize=None)
 def flight(name: str, feed_forward: bool = True):
     """(t, true error angle to q_d(t) [deg], the reference samples, the core's params)."""
+    t, angle, samples, params, _ = flown(name, feed_forward, INITIAL_ERROR_RAD)
+    return t, angle, samples, params
+
+
+@lru_cache(maxsize=None)
+def flown(name: str, feed_forward: bool, initial_error_rad: float, observer_reference=True):
+    """:func:`flight` from ``initial_error_rad`` off q_d(0) in roll, and the record of the run;
+    ``observer_reference=False``: the observer is not given the moving reference."""
     registration = registry.resolve(name)
     params = registration.make_params(REFERENCE)
     core = registration.core(params) if feed_forward else NEGATIVE[name](params)
-    half = 0.5 * INITIAL_ERROR_RAD
+    if not observer_reference:
+        core.observer.set_reference = lambda *reference: None
+    half = 0.5 * initial_error_rad
     q0 = quat_multiply_floats(Q_BASE, (math.cos(half), math.sin(half), 0.0, 0.0))
     plant = Plant(PlantParams(initial_attitude_wxyz=q0), FaultSchedule([]))
     out = run_closed_loop(plant, core, DURATION, 1.0 / H)
@@ -106,7 +115,7 @@ def flight(name: str, feed_forward: bool = True):
     samples = [reference.at(t) for t in out['t']]
     q_d = np.array([s.q_wxyz for s in samples])
     e = quat_multiply_wxyz_array(q_d * [1.0, -1.0, -1.0, -1.0], out['q_wxyz'])
-    return out['t'], error_angle_deg_array(e), samples, params
+    return out['t'], error_angle_deg_array(e), samples, params, out
 
 
 def window_max(t, angle) -> float:
@@ -149,6 +158,18 @@ def test_the_papers_law_tracks_to_its_sampling_bound(name):
     assert window_max(t, angle) < bound
     # and it converged: the error at the end is below the bound too, far below the start
     assert angle[-1] < bound
+
+
+def test_tracking_leaves_the_observers_estimate_at_the_true_lambda():
+    """No fault (lambda = 1) and no initial error: the observers must not read the moving
+    reference as a loss of effectiveness. The control-law observer's beta goes through the law,
+    so its X holds q_d, omega_d, omega_d' at the sample (observer_control_law, set_reference);
+    without them its estimate drifts."""
+    for name in ('iifc', 'iifc_control_law'):
+        out = flown(name, True, 0.0)[4]
+        assert np.abs(out['ctrl_lambda_hat'] - 1.0).max() < 1e-6, name
+    stale = flown('iifc_control_law', True, 0.0, observer_reference=False)[4]
+    assert np.abs(stale['ctrl_lambda_hat'] - 1.0).max() > 1e-4
 
 
 def test_without_the_omega_d_terms_the_same_law_lags_the_reference():
