@@ -37,7 +37,7 @@ variants:
         #   within the rotor limits (a 0.1 s ramp would ask 200 rad/s^2 and saturate)
   chirps:                                      # roll 2-20 s, pitch 22-40 s, yaw 42-60 s
     nodes:
-      controller:
+      controller: &chirps
         reference_kind: chirp
         reference_amplitude: [0.0873, 0.0873, 0.0873]   # 5 deg [rad]
         reference_start: [2.0, 22.0, 42.0]              # [s]
@@ -51,11 +51,4 @@ variants:
       plant: [plant_rig.yaml]
       controller: [controller_rig.yaml]
     nodes:
-      controller:
-        reference_kind: chirp
-        reference_amplitude: [0.0873, 0.0873, 0.0873]
-        reference_start: [2.0, 22.0, 42.0]
-        reference_duration: [18.0, 18.0, 18.0]
-        reference_frequency_start: [0.2, 0.2, 0.2]
-        reference_frequency_end: [3.0, 3.0, 3.0]
-        reference_transition: 1.0
+      controller: *chirps                      # the chirps variant's excitation (a YAML alias)
