@@ -152,8 +152,8 @@ CASES = [
         'inj-unknown',
         'injector',
         params_text('injector', {'rate': 5.0}),
-        r"unknown parameter\(s\) \['rate'\]; accepted: \['publish_rate', 'schedule_file', "
-        r"'schedule_yaml'\]",
+        r"unknown parameter\(s\) \['rate'\]; accepted: \['publish_at_start', 'publish_rate', "
+        r"'schedule_file', 'schedule_yaml'\]",
     ),
     (
         'inj-pattern',
