@@ -51,6 +51,7 @@ from numpy.typing import NDArray
 
 from quad_ftc_common.rotor_geometry import thrust_map
 from quad_ftc_control.allocation import Allocator
+from quad_ftc_control.attitude import desired_to_body_floats
 from quad_ftc_control.linalg3 import solve3
 from quad_ftc_control.observer import NullSpaceLeakage, ObserverGains, as_floats
 from quad_ftc_control.params import ControllerParams
@@ -139,8 +140,8 @@ class ControlLaw:
         e3 = d0 * q3 - q0 * d3 + (q1 * d2 - q2 * d1)
         return (
             (e0, e1, e2, e3),
-            rotate_by_error(e0, e1, e2, e3, self.omega_d),
-            rotate_by_error(e0, e1, e2, e3, self.omega_d_dot),
+            desired_to_body_floats((e0, e1, e2, e3), self.omega_d),
+            desired_to_body_floats((e0, e1, e2, e3), self.omega_d_dot),
         )
 
     def prepare(self, q) -> tuple:
@@ -336,20 +337,6 @@ class ControlLaw:
                     prev_t, prev_f = t, ft
             s_a, fa, tau_a = s_b, fb, tau_b
         return (i0, i1, i2, i3), fa[:4]
-
-
-def rotate_by_error(e0, e1, e2, e3, v):
-    """R~ v of eq. (14) as sliding_mode_law writes it:
-    (e0^2 - ev.ev) v + 2 ev (ev.v) - 2 e0 ev x v."""
-    v0, v1, v2 = v
-    c = e0 * e0 - (e1 * e1 + e2 * e2 + e3 * e3)
-    te0, te1, te2, te3 = 2.0 * e0, 2.0 * e1, 2.0 * e2, 2.0 * e3
-    dot = e1 * v0 + e2 * v1 + e3 * v2
-    return (
-        c * v0 + te1 * dot - te0 * (e2 * v2 - e3 * v1),
-        c * v1 + te2 * dot - te0 * (e3 * v0 - e1 * v2),
-        c * v2 + te3 * dot - te0 * (e1 * v1 - e2 * v0),
-    )
 
 
 class ControlLawObserver:
