@@ -589,47 +589,37 @@ def _severity_table_lines(sev, profile: str, ctls: list, lams: list) -> list[str
     return lines
 
 
-def _success_table_lines(sev, profile: str, ctls: list, lams: list) -> list[str]:
-    """Successes / cases and the Wilson interval per controller and lambda."""
+def _per_lambda_table_lines(ctls: list, lams: list, curve_of, cell) -> list[str]:
+    """A row per controller, a column per lambda: ``cell(curve_of(c)[lambda])``, 'n/a' where the
+    curve has no such lambda."""
     lines = [
         '| controller | ' + ' | '.join(f'{x:g}' for x in lams) + ' |',
         '|---|' + '---|' * len(lams),
     ]
     for c in ctls:
-        curve = success_curve(sev, profile, c)
-        lines.append(
-            _table_row(
-                [
-                    c,
-                    *(
-                        f'{curve[x][0]}/{curve[x][1]} [{curve[x][2]:.2f}, {curve[x][3]:.2f}]'
-                        if x in curve
-                        else 'n/a'
-                        for x in lams
-                    ),
-                ]
-            )
-        )
+        curve = curve_of(c)
+        lines.append(_table_row([c, *(cell(curve[x]) if x in curve else 'n/a' for x in lams)]))
     return lines
+
+
+def _success_table_lines(sev, profile: str, ctls: list, lams: list) -> list[str]:
+    """Successes / cases and the Wilson interval per controller and lambda."""
+
+    def cell(point):
+        k, n, lo, hi = point
+        return f'{k}/{n} [{lo:.2f}, {hi:.2f}]'
+
+    return _per_lambda_table_lines(ctls, lams, lambda c: success_curve(sev, profile, c), cell)
 
 
 def _recovery_table_lines(sev, profile: str, ctls: list, lams: list) -> list[str]:
     """Median recovery time and the count not recovered per controller and lambda."""
-    lines = [
-        '| controller | ' + ' | '.join(f'{x:g}' for x in lams) + ' |',
-        '|---|' + '---|' * len(lams),
-    ]
-    for c in ctls:
-        curve = recovery_curve(sev, profile, c)
-        cells = []
-        for x in lams:
-            if x not in curve:
-                cells.append('n/a')
-                continue
-            median, never, n = curve[x]
-            cells.append(f'{_fmt(median)}' + (f' ({never}/{n} never)' if never else ''))
-        lines.append(_table_row([c, *cells]))
-    return lines
+
+    def cell(point):
+        median, never, n = point
+        return f'{_fmt(median)}' + (f' ({never}/{n} never)' if never else '')
+
+    return _per_lambda_table_lines(ctls, lams, lambda c: recovery_curve(sev, profile, c), cell)
 
 
 def _profile_lines(spec, sev, profile: str, columns: list, out: Path) -> list[str]:
