@@ -80,11 +80,7 @@ def run_closed_loop(
         out = controller.update(sample.t, sample.q_wxyz, sample.omega)
         answer = out.thrust
         if k % record_every == 0:
-            rec('t', sample.t)
-            rec('q_wxyz', plant.q_wxyz)
-            rec('omega', plant.omega)
-            rec('imu_q_wxyz', sample.q_wxyz)
-            rec('imu_omega', sample.omega)
+            record_state(rec, plant, sample)
             rec('thrust_cmd', np.asarray(out.thrust, dtype=float))
             rec('rotor_thrust', plant.rotor_thrust)
             for name, value in out._asdict().items():
@@ -93,6 +89,16 @@ def run_closed_loop(
         if k < n_steps:
             plant.step(applied if realtime else out.thrust, period)
     return {k: np.asarray(v) for k, v in rows.items()}
+
+
+def record_state(rec, plant, sample) -> None:
+    """The rows every flight records per kept step: the sample time, the true state and the
+    sample the controller was sent."""
+    rec('t', sample.t)
+    rec('q_wxyz', plant.q_wxyz)
+    rec('omega', plant.omega)
+    rec('imu_q_wxyz', sample.q_wxyz)
+    rec('imu_omega', sample.omega)
 
 
 class _OverLink:
@@ -163,11 +169,7 @@ def run_over_link(
         loop.controller_takes(deadline)
         loop.plant_latches(deadline)
         if k % record_every == 0:
-            rec('t', sample.t)
-            rec('q_wxyz', plant.q_wxyz)
-            rec('omega', plant.omega)
-            rec('imu_q_wxyz', sample.q_wxyz)
-            rec('imu_omega', sample.omega)
+            record_state(rec, plant, sample)
             rec('imu_lost', not delivered)
             rec('thrust_cmd', np.asarray(loop.applied, dtype=float))
             rec('cmd_sample_k', loop.applied_k)
