@@ -343,3 +343,100 @@ def test_the_recovery_curve_is_the_median_over_cases_with_the_never_recovered_co
     assert curve[0.5] == (3.0, 1, 3)
     assert curve[0.9][0] == pytest.approx(0.25) and curve[0.9][1:] == (0, 4)
     assert curve[0.3] == (math.inf, 2, 3)
+
+
+def test_the_delay_margin_is_the_last_success_walking_up_from_the_smallest_delay():
+    from quad_ftc_experiment.sweep.report import delay_margin
+
+    # a late success after the first failure does not count; the grid's order does not matter
+    assert delay_margin({0.004: False, 0.0: True, 0.002: True, 0.006: True}) == 0.002
+    assert delay_margin({0.0: True, 0.01: True, 0.02: True}) == 0.02
+    assert delay_margin({0.0: False, 0.002: True}) is None
+    assert delay_margin({0.001: True, 0.002: False}) == 0.001  # from the group's smallest delay
+
+
+LINK_REPORT_COLUMNS = [
+    'profile',
+    'controller',
+    'fault_pattern',
+    'fault_rotor',
+    'fault_lambda',
+    'fault_onset_s',
+    'link_direction',
+    'link_delay_s',
+    'link_jitter_s',
+    'link_loss',
+    'link_loss_model',
+    'seed',
+]
+
+
+def link_row(delay, seed, success, max_error=1.0, loss=0.0, status='ok', controller='pid'):
+    return {
+        'profile': 'rig',
+        'controller': controller,
+        'fault_pattern': 'loe',
+        'fault_rotor': 3,
+        'fault_lambda': 0.9,
+        'fault_onset_s': 1.0,
+        'link_direction': 'both',
+        'link_delay_s': delay,
+        'link_jitter_s': 0.0,
+        'link_loss': loss,
+        'link_loss_model': 'bernoulli' if loss else 'none',
+        'seed': seed,
+        'status': status,
+        'success': success,
+        'max_error_deg': max_error,
+    }
+
+
+def test_the_delay_margin_table_walks_each_seed_and_gives_the_spread_and_the_transient_margin():
+    from quad_ftc_experiment.sweep.report import delay_margin_table
+
+    delays = (0.0, 0.002, 0.004, 0.006, 0.008)
+    # seed 1 fails from 6 ms on, seed 2 from 4 ms (and succeeds again at 8 ms: not counted), seed 3
+    # at 0 already; the transient (max error < 10 deg, not diverged) holds longer: it fails where
+    # the max error reaches 10 deg (seed 1 at 8 ms, seed 2 at 6 ms; seed 3 never on the grid)
+    fails = {1: {0.006, 0.008}, 2: {0.004, 0.006}, 3: set(delays)}
+    big = {1: {0.008}, 2: {0.006}, 3: set()}
+    rows = [
+        link_row(d, s, d not in fails[s], max_error=12.0 if d in big[s] else 3.0)
+        for s in (1, 2, 3)
+        for d in delays
+    ]
+    rows.append(link_row(0.002, 1, True, loss=0.2))  # another loss: another entry
+    rows.append(link_row(0.0, 1, False, max_error=2.0, loss=0.2, status='diverged'))
+    no_loss, lossy = delay_margin_table(rows, LINK_REPORT_COLUMNS, max_error_deg=10.0)
+    assert (no_loss['link_loss'], no_loss['groups'], no_loss['smallest_delay_s']) == (0.0, 3, 0.0)
+    margin, transient = no_loss['margin'], no_loss['transient']
+    assert (margin['min'], margin['max'], margin['fails_at_smallest']) == (0.002, 0.004, 1)
+    assert margin['median'] == pytest.approx(0.003)
+    assert (transient['min'], transient['max'], transient['fails_at_smallest']) == (
+        0.004,
+        0.008,
+        0,
+    )
+    assert transient['median'] == pytest.approx(0.006)
+    # the diverged case fails the transient too, whatever its max error
+    assert lossy['link_loss'] == 0.2 and lossy['groups'] == 1
+    assert lossy['margin']['fails_at_smallest'] == 1 and lossy['transient']['min'] is None
+
+
+def test_the_loss_map_counts_successes_and_takes_the_median_per_loss_and_delay():
+    from quad_ftc_experiment.sweep.report import loss_map
+
+    rows = [
+        link_row(0.002, 1, True, 1.0, loss=0.1),
+        link_row(0.002, 2, False, 5.0, loss=0.1),
+        link_row(0.002, 3, True, 2.0, loss=0.1),
+        link_row(0.004, 1, False, 40.0, loss=0.1),
+        link_row(0.002, 1, True, 0.5),
+        link_row(0.002, 1, True, 9.0, controller='smc'),  # another controller: not in pid's map
+    ]
+    assert loss_map(rows, 'rig', 'pid', 'both', 0.0) == {
+        (0.0, 0.002): (1, 1, 0.5),
+        (0.1, 0.002): (2, 3, 2.0),
+        (0.1, 0.004): (0, 1, 40.0),
+    }
+    assert loss_map(rows, 'rig', 'pid', 'both', 0.001) == {}

@@ -37,6 +37,10 @@ from quad_ftc_experiment.analysis import metrics
 # [N] a command this close to a limit is at the limit (the allocation clips)
 THRUST_LIMIT_TOLERANCE = 1e-9
 IDENTITY_WXYZ = (1.0, 0.0, 0.0, 0.0)  # q_d of the paper's experiment (Section 4)
+THROUGH_ROS_LINK_REFUSAL = (
+    'a spec with a link block flies headless only: the launcher does not start the link node '
+    'for a sweep case yet (drop --through-ros)'
+)
 
 
 def column_names(metric_names: list, n_faults: int) -> list[str]:
@@ -150,10 +154,26 @@ def _fault_times(case: dict) -> list[float]:
     )
 
 
+def case_link(case: dict):
+    """None for a case without a link, else its (IMU direction, command direction) of
+    quad_ftc_common.link, seeded from the case's seed by ``direction_seeds`` (the link node's
+    streams: the same seed draws the same delays and losses there)."""
+    if case.get('link') is None:
+        return None
+    from quad_ftc_common.link import DIRECTIONS, LinkDirection, LinkParams, direction_seeds
+
+    seeds = direction_seeds(int(case['parameters']['plant']['seed']))
+    return tuple(
+        LinkDirection(LinkParams(**case['link'][prefix]), seed)
+        for (prefix, *_), seed in zip(DIRECTIONS, seeds)
+    )
+
+
 def fly_headless(case: dict) -> dict:
     """The case through the cores (quad_ftc_sim.closed_loop.run_closed_loop with the case's
-    registered controller), the nodes' lockstep flight; returns its metrics row. A non-finite
-    state (the controller refuses the sample) is a divergence, not an error."""
+    registered controller), the nodes' lockstep flight, over the case's link if it has one;
+    returns its metrics row. A non-finite state (the controller refuses the sample) is a
+    divergence, not an error."""
     from quad_ftc_experiment.config.scenario import controller_core, core_parameters
     from quad_ftc_sim.closed_loop import run_closed_loop
     from quad_ftc_sim.plant import Plant
@@ -163,7 +183,7 @@ def fly_headless(case: dict) -> dict:
     rate = float(case['parameters']['plant']['control_rate'])
     core = controller_core(case['parameters'])
     try:
-        flight = run_closed_loop(plant, core, case['duration_s'], rate)
+        flight = run_closed_loop(plant, core, case['duration_s'], rate, link=case_link(case))
     except ValueError as exc:
         if np.all(np.isfinite(plant.q_wxyz)) and np.all(np.isfinite(plant.omega)):
             raise
@@ -216,6 +236,8 @@ def fly_through_ros(case: dict, flights_dir: Path, keep_bags: bool) -> dict:
     from quad_ftc_experiment.runner import launcher
     from quad_ftc_experiment.sweep.spec import ros_scenario
 
+    if case.get('link') is not None:
+        raise ValueError(THROUGH_ROS_LINK_REFUSAL)
     run_dir = Path(flights_dir) / case['case_id']
     if run_dir.exists():
         shutil.rmtree(run_dir)  # a flight interrupted earlier: start it again

@@ -36,7 +36,7 @@ import uuid
 from quad_ftc_experiment.config import paths
 from quad_ftc_experiment.host import processes
 from quad_ftc_experiment.host.machine import machine
-from quad_ftc_experiment.sweep.case import column_names, run_case
+from quad_ftc_experiment.sweep.case import THROUGH_ROS_LINK_REFUSAL, column_names, run_case
 from quad_ftc_experiment.sweep.spec import SweepSpecError, generate_cases, load_spec
 from quad_ftc_experiment.sweep.table import Journal, TableError, columns_for, write_parquet
 
@@ -299,6 +299,9 @@ def open_sweep(args):
         cases = generate_cases(spec)
     except SweepSpecError as exc:
         _say(f'error: {exc}')
+        return None
+    if args.through_ros and spec.link is not None:
+        _say(f'error: {spec.path}: link: {THROUGH_ROS_LINK_REFUSAL}')
         return None
     if args.workers is not None and args.workers < 1:
         _say('error: --workers must be >= 1')

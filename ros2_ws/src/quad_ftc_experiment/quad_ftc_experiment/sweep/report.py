@@ -17,6 +17,15 @@ the report itself:
 * **actuator-model-mismatch map** (specs with ``actuator_model``): median max error per model time
   constant factor x delay offset, per model shape, and the share of paired cases in which the
   model-based controller has the lower max error than each controller without a model.
+* **delay margin** (specs with ``link``): per group of cases that differ only in the link's
+  delay (one profile, controller, link direction, jitter, loss, fault and seed), the largest
+  delay of the grid up to which every case of the group succeeds, walking up from the smallest
+  (:func:`delay_margin`); its spread over the groups of a (profile, controller, direction,
+  jitter, loss); beside it the transient margin, the same walk with "no divergence and the max
+  error below the success limit" (the recovery band left out, so a controller whose steady
+  offset fails the band still shows how much delay its loop takes);
+* **loss map** (specs with ``link``): success rate and median max error per loss x delay, per
+  controller, profile, direction and jitter.
 
 Error rows (the case raised) are counted and listed, never averaged in; diverged cases are results
 (their max error counts, they are failures).
@@ -61,6 +70,18 @@ def lambda_star(results: dict) -> float | None:
             break
         star = lam
     return star
+
+
+def delay_margin(results: dict) -> float | None:
+    """The largest delay up to which every case succeeds: ``results`` maps delay -> success (one
+    group of cases that differ only in the delay). Walking up from the smallest delay, the margin
+    is the last one before the first failure; None if the smallest fails already."""
+    margin = None
+    for delay in sorted(results):
+        if not results[delay]:
+            break
+        margin = delay
+    return margin
 
 
 def _median(values) -> float:
@@ -195,6 +216,71 @@ def lambda_star_table(rows, columns: list) -> list[dict]:
             }
         )
     return out
+
+
+LINK_GROUP = ('link_direction', 'link_jitter_s', 'link_loss', 'link_loss_model')
+
+
+def _spread(values: list) -> dict:
+    known = [v for v in values if v is not None]
+    return {
+        'min': min(known) if known else None,
+        'median': _median(known) if known else None,
+        'max': max(known) if known else None,
+        'fails_at_smallest': len(values) - len(known),
+    }
+
+
+def transient_ok(row: dict, max_error_deg: float) -> bool:
+    """No divergence and the max error after the fault below ``max_error_deg`` (the success
+    criterion without its recovery band)."""
+    return row['status'] == 'ok' and row['max_error_deg'] < max_error_deg
+
+
+def delay_margin_table(rows, columns: list, max_error_deg: float) -> list[dict]:
+    """Per (profile, controller, link direction, jitter, loss, loss model): the delay margin
+    (:func:`delay_margin` of success) of every group of cases that differ only in the delay, and
+    the transient margin (of :func:`transient_ok`), each with its spread over the groups."""
+    group_columns = [c for c in columns if c != 'link_delay_s']
+    groups = defaultdict(lambda: ({}, {}))
+    for r in rows:
+        success, transient = groups[tuple(r.get(c) for c in group_columns)]
+        success[r['link_delay_s']] = bool(r['success'])
+        transient[r['link_delay_s']] = transient_ok(r, max_error_deg)
+    per = defaultdict(list)
+    for g, (success, transient) in groups.items():
+        named = dict(zip(group_columns, g))
+        key = (named['profile'], named['controller'], *(named[c] for c in LINK_GROUP))
+        per[key].append((delay_margin(success), delay_margin(transient), min(success)))
+    out = []
+    for key, margins in sorted(per.items()):
+        entry = dict(zip(('profile', 'controller', *LINK_GROUP), key))
+        entry.update(
+            groups=len(margins),
+            smallest_delay_s=min(m[2] for m in margins),
+            margin=_spread([m[0] for m in margins]),
+            transient=_spread([m[1] for m in margins]),
+        )
+        out.append(entry)
+    return out
+
+
+def loss_map(rows, profile: str, controller: str, direction: str, jitter: float) -> dict:
+    """{(loss, delay): (successes, n, median max error [deg])} over the faults and seeds of one
+    controller, profile, link direction and jitter (every loss model pooled)."""
+    cells = defaultdict(list)
+    for r in rows:
+        if (r['profile'], r['controller'], r['link_direction'], r['link_jitter_s']) == (
+            profile,
+            controller,
+            direction,
+            jitter,
+        ):
+            cells[(r['link_loss'], r['link_delay_s'])].append(r)
+    return {
+        k: (sum(bool(r['success']) for r in v), len(v), _median(r['max_error_deg'] for r in v))
+        for k, v in sorted(cells.items())
+    }
 
 
 def mismatch_table(rows, columns: list) -> list[dict]:
@@ -441,6 +527,39 @@ def figure_lambda_star(table, out: Path) -> str:
         'critical effectiveness: lowest lambda down to which every case succeeds', fontsize=8
     )
     name = 'fig_lambda_star.png'
+    fig.savefig(out / name, dpi=110, bbox_inches='tight')
+    plt.close(fig)
+    return name
+
+
+def figure_loss_map(rows, profile: str, direction: str, jitter: float, ctls, out: Path) -> str:
+    """Success rate over loss x delay, one panel per controller."""
+    plt = _plt()
+    maps = {c: loss_map(rows, profile, c, direction, jitter) for c in ctls}
+    losses = sorted({k[0] for m in maps.values() for k in m})
+    delays = sorted({k[1] for m in maps.values() for k in m})
+    ncols = min(3, len(ctls))
+    nrows = -(-len(ctls) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.6 * ncols, 2.6 * nrows), squeeze=False)
+    im = None
+    for ax, c in zip(axes.flat, ctls):
+        cells = {(loss, d * 1e3): v[0] / v[1] for (loss, d), v in maps[c].items() if v[1]}
+        im = _heatmap(ax, cells, losses, [d * 1e3 for d in delays], None, 'RdYlGn', '{:.2f}')
+        im.set_clim(0.0, 1.0)
+        ax.set_title(f'{c}: success rate', fontsize=9)
+        ax.set_xlabel('one-way delay [ms]', fontsize=8)
+        ax.set_ylabel('loss', fontsize=8)
+    for ax in list(axes.flat)[len(ctls) :]:
+        ax.set_visible(False)
+    if im is not None:
+        fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.9)
+    fig.suptitle(
+        f'profile {profile}, link {direction}, jitter {jitter * 1e3:g} ms: success rate over '
+        'faults and seeds',
+        fontsize=9,
+        y=1.02,
+    )
+    name = f'fig_loss_map_{profile}_{direction}_jitter{jitter * 1e3:g}ms.png'
     fig.savefig(out / name, dpi=110, bbox_inches='tight')
     plt.close(fig)
     return name
@@ -810,6 +929,164 @@ def _mismatch_lines(rows: list[dict], columns: list, out: Path) -> list[str]:
     return lines
 
 
+def _ms(x) -> str:
+    return 'n/a' if x is None else f'{x * 1e3:g}'
+
+
+def _margin_lines(table: list[dict]) -> list[str]:
+    lines = [
+        '| profile | controller | direction | jitter [ms] | loss | groups | delay margin [ms] '
+        'min | median | max | fails at smallest | transient margin [ms] min | median | max |',
+        '|---|---|---|---|---|---|---|---|---|---|---|---|---|',
+    ]
+    for e in table:
+        m, t = e['margin'], e['transient']
+        loss = f'{e["link_loss"]:g}' + (
+            f' ({e["link_loss_model"]})' if e['link_loss_model'] != 'none' else ''
+        )
+        lines.append(
+            _table_row(
+                [
+                    e['profile'],
+                    e['controller'],
+                    e['link_direction'],
+                    f'{e["link_jitter_s"] * 1e3:g}',
+                    loss,
+                    e['groups'],
+                    _ms(m['min']),
+                    _ms(m['median']),
+                    _ms(m['max']),
+                    m['fails_at_smallest'],
+                    _ms(t['min']),
+                    _ms(t['median']),
+                    _ms(t['max']),
+                ]
+            )
+        )
+    return lines
+
+
+def _worst(spread: dict) -> str:
+    """The smallest margin of the groups [ms], 'none' if a group has none."""
+    return 'none' if spread['fails_at_smallest'] else _ms(spread['min'])
+
+
+def _margin_summary_lines(table: list[dict], ctls: list) -> list[str]:
+    """Each controller's delay margin (and transient margin) per profile and direction: the min
+    over the groups, with the link's other impairments at their smallest values of the grid."""
+    if not table:
+        return []
+    jitter = min(e['link_jitter_s'] for e in table)
+    loss = min(e['link_loss'] for e in table)
+    picked = {
+        (e['profile'], e['link_direction'], e['controller']): e
+        for e in table
+        if e['link_jitter_s'] == jitter and e['link_loss'] == loss
+    }
+    columns = sorted({(p, d) for p, d, _ in picked})
+    lines = [
+        f"Each controller's delay margin / transient margin [ms] (the min over its groups) at "
+        f'jitter {jitter * 1e3:g} ms and loss {loss:g}; "none": it fails at the smallest delay '
+        "already. A margin m below the grid's largest delay means a failure at the next delay: "
+        'the margin lies between m and that delay.',
+        '',
+        '| controller | ' + ' | '.join(f'{p}, {d}' for p, d in columns) + ' |',
+        '|---|' + '---|' * len(columns),
+    ]
+    for c in ctls:
+        cells = []
+        for p, d in columns:
+            e = picked.get((p, d, c))
+            cells.append('' if e is None else f'{_worst(e["margin"])} / {_worst(e["transient"])}')
+        lines.append(_table_row([c, *cells]))
+    return lines + ['']
+
+
+def _loss_map_table(rows, profile: str, direction: str, jitter: float, ctls) -> list[str]:
+    delays = sorted({r['link_delay_s'] for r in rows})
+    lines = [
+        '| controller | loss | ' + ' | '.join(_ms(d) for d in delays) + ' |',
+        '|---|---|' + '---|' * len(delays),
+    ]
+    for c in ctls:
+        cells = loss_map(rows, profile, c, direction, jitter)
+        for loss in sorted({k[0] for k in cells}):
+            lines.append(
+                _table_row(
+                    [
+                        c,
+                        f'{loss:g}',
+                        *(
+                            f'{cells[(loss, d)][0]}/{cells[(loss, d)][1]}, '
+                            f'{_fmt(cells[(loss, d)][2])}'
+                            if (loss, d) in cells
+                            else ''
+                            for d in delays
+                        ),
+                    ]
+                )
+            )
+    return lines
+
+
+def _link_lines(spec, rows: list[dict], columns: list, out: Path) -> list[str]:
+    """The link sections: every controller's delay margin, and the loss maps."""
+    usable = _nominal(_usable(rows))
+    table = delay_margin_table(usable, columns, spec.success['max_error_deg'])
+    ctl_names = {e['controller'] for e in table}
+    lines = [
+        '## Link: delay margin',
+        '',
+        'The link sits between the plant and the controller (quad_ftc_common.link in sim '
+        'time; the command answering a sample acts from the first control deadline after it '
+        'is back: a round trip d acts ceil(d / T) control periods late). Delays are one-way, '
+        'per impaired direction (`both`: the round trip is twice it). For each group of cases '
+        'that differ only in the delay (one profile, controller, direction, jitter, loss, '
+        'fault and seed), the **delay margin** is the largest delay of the grid up to which '
+        'every case of the group succeeds, walking up from the smallest delay of the group '
+        '(0, or the smallest the jitter allows); "fails at smallest" counts groups whose '
+        'smallest delay fails already (no margin). The **transient margin** is the same walk '
+        f'with "not diverged and max error below {spec.success["max_error_deg"]:g} deg" (the '
+        'recovery band left out). Spread: min, median and max over the groups; the '
+        "controller's margin is the min.",
+        '',
+    ]
+    lines += _margin_summary_lines(table, [c for c in spec.controllers if c in ctl_names])
+    lines += _margin_lines(table)
+    lines += [
+        '',
+        '## Link: loss map',
+        '',
+        'Per loss (rows) and one-way delay [ms] (columns): successes / cases and the median '
+        'max error after the fault [deg], over faults and seeds.',
+        '',
+    ]
+    for profile in sorted({r['profile'] for r in usable}):
+        sub = [r for r in usable if r['profile'] == profile]
+        ctls = [c for c in spec.controllers if any(r['controller'] == c for r in sub)]
+        for direction, jitter in sorted({(r['link_direction'], r['link_jitter_s']) for r in sub}):
+            name = figure_loss_map(sub, profile, direction, jitter, ctls, out)
+            lines += [
+                f'### Profile `{profile}`, link `{direction}`, jitter {jitter * 1e3:g} ms',
+                '',
+                f'![loss map]({name})',
+                '',
+            ]
+            lines += _loss_map_table(sub, profile, direction, jitter, ctls)
+            lines.append('')
+    return lines
+
+
+def unimpaired(rows: list[dict]) -> list[dict]:
+    """The rows of a link sweep flown over a link with no delay, jitter or loss (the lockstep
+    flight: the severity maps' rows)."""
+    return [
+        r
+        for r in rows
+        if r['link_delay_s'] == 0 and r['link_jitter_s'] == 0 and r['link_loss'] == 0
+    ]
+
+
 FILES_LINES = [
     '## Files',
     '',
@@ -825,12 +1102,21 @@ def write_report(spec, rows: list[dict], out: Path, meta: dict | None = None) ->
     out = Path(out)
     columns = list(spec.columns)
     lines = _header_lines(spec, rows, meta) + _error_lines(rows)
-    sev = _severity_rows(rows)
+    link = spec.link is not None
+    sev = _severity_rows(unimpaired(rows) if link else rows)
+    if sev and link:
+        lines += [
+            '(The robustness maps and lambda* below are of the cases with an unimpaired link: '
+            'no delay, jitter or loss; the link sections follow them.)',
+            '',
+        ]
     if sev:
         lines += _robustness_lines(spec, sev, columns, out)
         lines += _lambda_star_lines(sev, columns, out)
     if spec.actuator_model is not None:
         lines += _mismatch_lines(rows, columns, out)
+    if link:
+        lines += _link_lines(spec, rows, columns, out)
     lines += FILES_LINES
     path = out / 'report.md'
     path.write_text('\n'.join(lines))

@@ -32,7 +32,17 @@ A spec describes a robustness map by files, like a scenario describes one run::
       shape: [up_down, symmetric]  # up_down: spin-up and spin-down scaled from the plant's;
                                    #   symmetric: model spin-down = model spin-up
       delay_offset_steps: [-1, 0, 1]   # model delay = the plant's command_delay_steps + offset
-    seeds: [1, 2, 3, 4, 5]        # plant noise seeds
+    link:                         # optional: a link between plant and controller (the link model
+                                  #   of quad_ftc_common.link in sim time, run_closed_loop's link)
+      direction: both             # which directions it impairs: both | imu | command
+      delay_s: [0.0, 0.005, 0.010]   # one-way delay of each impaired direction [s]
+      jitter_s: [0.0, 0.0005]     # the delay's standard deviation [s]
+      jitter_distribution: uniform   # uniform | normal (single value)
+      loss: [0.0, 0.1, 0.2]       # share of the messages lost, per impaired direction
+      loss_model: bernoulli       # bernoulli | gilbert_elliott (bursts, mean burst_length)
+      burst_length: 4.0           # gilbert_elliott: mean length of a burst of losses [messages]
+      reorder: false              # let a later message overtake (single value)
+    seeds: [1, 2, 3, 4, 5]        # plant noise seeds (and the link's draws)
     sampling: {mode: grid}        # the cartesian product; or {mode: random, cases: 400, seed: 7}:
                                   #   each axis drawn uniformly ({uniform: [lo, hi]} for lambda)
     metrics: [max_error_deg, recovery_time_s, saturated_fraction, pre_fault_error_deg,
@@ -58,6 +68,14 @@ Rules that keep the table honest:
   scenario with the case's settings), so a worker needs no file of this checkout; its ``case_id``
   is a hash of everything that determines its row, which makes ``--resume`` safe against an edited
   spec.
+* The link axes (``direction``, ``delay_s``, ``jitter_s``, ``loss``, ``loss_model``) give
+  the case columns ``link_direction``, ``link_delay_s``, ``link_jitter_s``, ``link_loss``,
+  ``link_loss_model``. A (delay, jitter) pair whose jitter could make a delay negative (the link
+  model refuses ``jitter_s`` above ``delay_s`` / sqrt(3) for uniform jitter, / 3.2 for normal)
+  is left out of the grid; with no loss the loss model is ``none`` (the models fly the same
+  flight then). The link draws from the case's seed (``quad_ftc_common.link.direction_seeds``,
+  the link node's streams), so a link with jitter or loss makes every profile seed-dependent; a
+  pure delay does not.
 * Parameter *names* are checked here (one-line :class:`SweepSpecError`); parameter *values* are
   checked by the cores when a case is built, so a bad value fails its cases (status ``error`` with
   the core's message), not the sweep.
@@ -66,6 +84,7 @@ Rules that keep the table honest:
 from __future__ import annotations
 
 import copy
+import dataclasses
 from dataclasses import dataclass, field
 import hashlib
 import itertools
@@ -76,6 +95,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from quad_ftc_common.link import JITTER_BOUND, JITTER_DISTRIBUTIONS, LinkParams
 from quad_ftc_control import registry
 from quad_ftc_experiment.config import paths, scenario
 
@@ -88,6 +108,7 @@ SPEC_KEYS = {
     'fault',
     'second_fault',
     'actuator_model',
+    'link',
     'seeds',
     'sampling',
     'metrics',
@@ -101,6 +122,20 @@ SECOND_FAULT_AXES = ('pattern', 'rotor', 'lambda', 'after_s')
 FAULT_OPTIONS = ('ramp_s', 'period_s', 'duty', 'level')  # single values, per fault
 MODEL_AXES = ('time_constant_factor', 'shape', 'delay_offset_steps')
 MODEL_SHAPES = ('up_down', 'symmetric')
+LINK_KEYS = (
+    'direction',
+    'delay_s',
+    'jitter_s',
+    'jitter_distribution',
+    'loss',
+    'loss_model',
+    'burst_length',
+    'reorder',
+)
+LINK_AXES = ('direction', 'delay_s', 'jitter_s', 'loss', 'loss_model')  # the grid's link axes
+LINK_COLUMNS = tuple(f'link_{axis}' for axis in LINK_AXES)  # their table columns, in order
+LINK_DIRECTIONS = ('both', 'imu', 'command')
+LINK_LOSS_MODELS = ('bernoulli', 'gilbert_elliott')
 SEVERITY_PATTERNS = ('loe', 'loe_ramp', 'intermittent')  # the patterns lambda applies to
 FAULT_PATTERNS = SEVERITY_PATTERNS + ('stuck', 'float', 'hard_over')
 METRICS = (
@@ -143,6 +178,7 @@ class SweepSpec:
     fault: dict  # axis -> list of values; options -> value
     second_fault: dict | None
     actuator_model: dict | None
+    link: dict | None  # 'points': (direction, delay, jitter, loss, loss model) per link case
     seeds: list
     sampling: dict
     metrics: list
@@ -426,6 +462,124 @@ def _load_model(path: Path, raw) -> dict | None:
     return out
 
 
+def _link_axis(path: Path, raw: dict, key: str, default, check) -> list:
+    """One link axis as a list, each value passed through ``check(key, value)``."""
+    return [
+        check(f'link.{key}', x) for x in grid_values(path, f'link.{key}', raw.get(key, default))
+    ]
+
+
+def _link_choice(path: Path, accepted: tuple):
+    def check(key, value):
+        if value not in accepted:
+            raise _fail(path, f'{key}: {value!r} is not one of {", ".join(accepted)}')
+        return value
+
+    return check
+
+
+def _load_link(path: Path, raw) -> dict | None:
+    """The link block: its axes, its single options, and ``points``, the grid of (direction,
+    delay, jitter, loss, loss model) left once the pairs the link model refuses are out."""
+    if raw is None:
+        return None
+    if not isinstance(raw, dict) or set(raw) - set(LINK_KEYS):
+        raise _fail(path, f'link: accepted keys {list(LINK_KEYS)}')
+    distribution = raw.get('jitter_distribution', 'uniform')
+    _link_choice(path, JITTER_DISTRIBUTIONS)('link.jitter_distribution', distribution)
+    reorder = raw.get('reorder', False)
+    if not isinstance(reorder, bool):
+        raise _fail(path, f'link.reorder={reorder!r} must be true or false')
+    burst = _number(path, 'link.burst_length', raw.get('burst_length', 4.0), lo=1.0)
+    out = {
+        'direction': _link_axis(
+            path, raw, 'direction', 'both', _link_choice(path, LINK_DIRECTIONS)
+        ),
+        'delay_s': _link_axis(path, raw, 'delay_s', 0.0, lambda k, x: _number(path, k, x, lo=0.0)),
+        'jitter_s': _link_axis(
+            path, raw, 'jitter_s', 0.0, lambda k, x: _number(path, k, x, lo=0.0)
+        ),
+        # below 1: a link that loses every message carries no flight
+        'loss': _link_axis(
+            path, raw, 'loss', 0.0, lambda k, x: _number(path, k, x, lo=0.0, hi=0.99)
+        ),
+        'loss_model': _link_axis(
+            path, raw, 'loss_model', 'bernoulli', _link_choice(path, LINK_LOSS_MODELS)
+        ),
+        'jitter_distribution': distribution,
+        'burst_length': burst,
+        'reorder': reorder,
+    }
+    if 'gilbert_elliott' in out['loss_model']:
+        # loss = p / (p + r) with r = 1 / burst_length: p = loss r / (1 - loss) must be <= 1
+        top = max(out['loss'])
+        if top / (1.0 - top) / burst > 1.0:
+            raise _fail(
+                path,
+                f'link.loss={top:g}: a Gilbert-Elliott link with mean bursts of {burst:g} '
+                f'messages loses at most {burst / (1.0 + burst):g} of them',
+            )
+    bound = JITTER_BOUND[distribution]
+    for jitter in out['jitter_s']:
+        if not any(jitter * bound <= delay + 1e-15 for delay in out['delay_s']):
+            raise _fail(
+                path,
+                f'link.jitter_s={jitter:g} needs a delay_s of at least {jitter * bound:g} s '
+                f'({distribution} jitter: a delay is never negative); link.delay_s has none',
+            )
+    out['points'] = _link_points(out, bound)
+    return out
+
+
+def _link_points(link: dict, bound: float) -> list[tuple]:
+    """The grid of link settings in axis order, without the (delay, jitter) pairs the link model
+    refuses, the loss model 'none' where nothing is lost (and each point once)."""
+    points = []
+    for direction, delay, jitter, loss, model in itertools.product(*(link[k] for k in LINK_AXES)):
+        if jitter * bound > delay + 1e-15:
+            continue
+        point = (direction, delay, jitter, loss, model if loss > 0 else 'none')
+        if point not in points:
+            points.append(point)
+    return points
+
+
+def link_direction_params(link: dict, point: tuple) -> dict:
+    """The LinkParams fields of each direction of the link (``imu``, ``thrust_cmd``, the prefixes
+    of quad_ftc_common.link.DIRECTIONS) for one point of the link grid; the direction the point
+    does not impair gets the defaults (no delay, no loss)."""
+    direction, delay, jitter, loss, model = point
+    impaired = {
+        'delay_s': float(delay),
+        'jitter_s': float(jitter),
+        'jitter_distribution': link['jitter_distribution'],
+        'loss_model': model,
+        'reorder': link['reorder'],
+    }
+    if model == 'bernoulli':
+        impaired['loss_prob'] = float(loss)
+    elif model == 'gilbert_elliott':
+        # every message lost in the bad state and none in the good one: a burst is a stay in the
+        # bad state, of mean length 1 / r; stationary loss p / (p + r) = loss
+        r = 1.0 / link['burst_length']
+        impaired.update(ge_p_good_bad=loss * r / (1.0 - loss), ge_p_bad_good=r)
+    clean = dataclasses.asdict(LinkParams())
+    full = {**clean, **impaired}
+    LinkParams(**full).validate()
+    return {
+        'imu': full if direction in ('both', 'imu') else clean,
+        'thrust_cmd': full if direction in ('both', 'command') else clean,
+    }
+
+
+def link_is_random(link_params: dict) -> bool:
+    """True if the seed changes the link's flights: some direction has jitter or loss."""
+    return any(
+        LinkParams(**p).jitter_s > 0 or LinkParams(**p).loss_rate() > 0
+        for p in link_params.values()
+    )
+
+
 def _load_sampling(path: Path, raw) -> dict:
     raw = {'mode': raw} if isinstance(raw, str) else (raw or {'mode': 'grid'})
     if not isinstance(raw, dict) or raw.get('mode') not in ('grid', 'random'):
@@ -552,6 +706,7 @@ def load_spec(name_or_path: str) -> SweepSpec:
         fault=fault,
         second_fault=second_fault,
         actuator_model=_load_model(path, doc.get('actuator_model')),
+        link=_load_link(path, doc.get('link')),
         seeds=seeds,
         sampling=sampling,
         metrics=list(metrics),
@@ -576,6 +731,8 @@ def axis_columns(spec: SweepSpec) -> list[str]:
         cols += ['second_pattern', 'second_rotor', 'second_lambda', 'second_onset_s']
     if spec.actuator_model is not None:
         cols += ['model_time_constant_factor', 'model_shape', 'model_delay_offset_steps']
+    if spec.link is not None:
+        cols += list(LINK_COLUMNS)
     return cols + ['seed']
 
 
@@ -657,13 +814,14 @@ def _draw_fault(rng: np.random.Generator, fault: dict, timing: str) -> tuple:
 
 
 def _axis_tuples(spec: SweepSpec) -> list[tuple]:
-    """(profile, controller, first fault, second fault or None, model or None, seed) per case,
-    before the rules that drop what does not apply."""
+    """(profile, controller, first fault, second fault or None, model or None, link point or
+    None, seed) per case, before the rules that drop what does not apply."""
     model_grid = (
         [None]
         if spec.actuator_model is None
         else list(itertools.product(*(spec.actuator_model[k] for k in MODEL_AXES)))
     )
+    link_grid = [None] if spec.link is None else spec.link['points']
     if spec.sampling['mode'] == 'grid':
         firsts = _fault_values(spec.fault, 'onset_s')
         seconds = (
@@ -671,7 +829,7 @@ def _axis_tuples(spec: SweepSpec) -> list[tuple]:
         )
         return list(
             itertools.product(
-                spec.profiles, spec.controllers, firsts, seconds, model_grid, spec.seeds
+                spec.profiles, spec.controllers, firsts, seconds, model_grid, link_grid, spec.seeds
             )
         )
     rng = np.random.default_rng(spec.sampling['seed'])
@@ -684,7 +842,10 @@ def _axis_tuples(spec: SweepSpec) -> list[tuple]:
             None if spec.second_fault is None else _draw_fault(rng, spec.second_fault, 'after_s')
         )
         model = model_grid[rng.integers(len(model_grid))]
-        out.append((profile, ctl, first, second, model, spec.seeds[rng.integers(len(spec.seeds))]))
+        # drawn only for a link spec, so the other specs keep their draws
+        point = None if spec.link is None else link_grid[rng.integers(len(link_grid))]
+        seed = spec.seeds[rng.integers(len(spec.seeds))]
+        out.append((profile, ctl, first, second, model, point, seed))
     return out
 
 
@@ -698,8 +859,9 @@ def generate_cases(spec: SweepSpec) -> list[dict]:
     """The spec's cases, in a fixed order, each with its effective parameters and ``case_id``;
     duplicates (axes that do not apply, collapsed) appear once."""
     cases, seen = [], set()
-    for profile, ctl_name, first, second, model, seed in _axis_tuples(spec):
+    for profile, ctl_name, first, second, model, point, seed in _axis_tuples(spec):
         faults, axes = _faults_and_axes(spec, profile, ctl_name, first, second)
+        link = None if point is None else link_direction_params(spec.link, point)
         duration = _case_duration(spec, faults)
         sc = copy.deepcopy(spec.profiles[profile])
         sc['duration'] = float(duration)
@@ -711,7 +873,9 @@ def generate_cases(spec: SweepSpec) -> list[dict]:
         sc['seed'] = int(seed)
         law = spec.controllers[ctl_name]['controller']
         params = scenario.effective_parameters(sc, law, realtime=False, recording=False)
-        seed_dependent = is_seed_dependent(params['plant'])
+        seed_dependent = is_seed_dependent(params['plant']) or (
+            link is not None and link_is_random(link)
+        )
         if not seed_dependent:  # the same flight for every seed: fly it once
             sc['seed'] = axes_seed = int(spec.seeds[0])
             params = scenario.effective_parameters(sc, law, realtime=False, recording=False)
@@ -719,6 +883,8 @@ def generate_cases(spec: SweepSpec) -> list[dict]:
             axes_seed = int(seed)
         if spec.actuator_model is not None:
             params = _with_actuator_model(spec, sc, params, law, profile, model, axes)
+        if point is not None:
+            axes.update(zip(LINK_COLUMNS, point))
         axes['seed'] = axes_seed
         case = {
             'spec': spec.name,
@@ -731,6 +897,8 @@ def generate_cases(spec: SweepSpec) -> list[dict]:
             'success': dict(spec.success),
             'metrics': list(spec.metrics),
         }
+        if link is not None:  # only then: a case without a link keeps its case_id
+            case['link'] = link
         case['case_id'] = case_id(case)
         if case['case_id'] in seen:
             continue

@@ -23,6 +23,8 @@ STR_COLUMNS = {
     'fault_pattern',
     'second_pattern',
     'model_shape',
+    'link_direction',
+    'link_loss_model',
     'status',
     'message',
 }
