@@ -276,3 +276,37 @@ def test_a_case_that_raises_is_recorded_and_the_others_finish(tmp_path):
     assert {result_key(r) for r in rows} == in_process(spec)
     report = (tmp_path / 'out' / 'report.md').read_text()
     assert '## Errors' in report and broken[0]['case_id'] in report
+
+
+def test_a_link_sweep_flies_its_link_axes_and_reports_the_margin_and_the_loss_map(tmp_path):
+    doc = {
+        **SMALL,
+        'plant_profiles': {'ideal': SMALL['plant_profiles']['ideal']},
+        'controllers': {'iifc': {'controller': 'iifc'}},
+        'fault': {**SMALL['fault'], 'lambda': [0.6]},
+        'link': {'delay_s': [0.0, 0.004], 'loss': [0.0, 0.2]},
+        'seeds': [1],
+    }
+    spec = write_spec(tmp_path, doc, 'linked')
+    refused = sweep(spec, '--through-ros', '--out', tmp_path / 'ros')
+    assert refused.returncode == 2 and 'headless only' in refused.stderr, refused.stderr[-3000:]
+    assert len(refused.stderr.strip().splitlines()) == 1 and not (tmp_path / 'ros').exists()
+    res = sweep(spec, '--workers', 1, '--out', tmp_path / 'out')
+    assert res.returncode == 0, res.stderr[-3000:]
+    rows = table(tmp_path / 'out')
+    assert {(r['link_delay_s'], r['link_loss'], r['link_loss_model']) for r in rows} == {
+        (0.0, 0.0, 'none'),
+        (0.004, 0.0, 'none'),
+        (0.0, 0.2, 'bernoulli'),
+        (0.004, 0.2, 'bernoulli'),
+    }
+    assert {result_key(r) for r in rows} == in_process(spec)
+    # the pure delay at 0 is the lockstep flight: the same row as the spec without a link
+    unlinked = write_spec(tmp_path, {k: v for k, v in doc.items() if k != 'link'}, 'unlinked')
+    (plain,) = [run_case(c) for c in generate_cases(load_spec(str(unlinked)))]
+    (zero,) = [r for r in rows if r['link_delay_s'] == 0.0 and r['link_loss'] == 0.0]
+    for key in ('max_error_deg', 'recovery_time_s', 'final_error_deg', 'success'):
+        assert zero[key] == plain[key], key
+    report = (tmp_path / 'out' / 'report.md').read_text()
+    assert '## Link: delay margin' in report and '## Link: loss map' in report
+    assert (tmp_path / 'out' / 'fig_loss_map_ideal_both_jitter0ms.png').stat().st_size > 5000

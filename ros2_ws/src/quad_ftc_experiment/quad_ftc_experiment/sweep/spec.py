@@ -574,10 +574,8 @@ def link_direction_params(link: dict, point: tuple) -> dict:
 
 def link_is_random(link_params: dict) -> bool:
     """True if the seed changes the link's flights: some direction has jitter or loss."""
-    return any(
-        LinkParams(**p).jitter_s > 0 or LinkParams(**p).loss_rate() > 0
-        for p in link_params.values()
-    )
+    directions = [LinkParams(**p) for p in link_params.values()]
+    return any(d.jitter_s > 0 or d.loss_rate() > 0 for d in directions)
 
 
 def _load_sampling(path: Path, raw) -> dict:
