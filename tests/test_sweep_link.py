@@ -237,12 +237,12 @@ def test_the_shipped_link_spec_makes_the_cases_its_axes_say():
     assert delays[0] == 0.0 and delays[-1] >= 0.020 and losses[0] == 0.0 and losses[-1] >= 0.2
     cases = generate_cases(spec)
     n_ctl = len(spec.controllers)
-    # link points: 12 delays x 4 losses at no jitter, 11 delays (from 1 ms) x 4 losses at 0.5 ms
-    points = 12 * 4 + 11 * 4
-    random_points = points - 12  # all but the pure delays (no jitter, no loss)
+    # link points: 10 delays x 3 losses at no jitter, 9 delays (from 1 ms) x 3 losses at 0.5 ms
+    points = 10 * 3 + 9 * 3
+    random_points = points - 10  # all but the pure delays (no jitter, no loss)
     # rig: every point x 2 seeds; ideal: the pure delays once, the others x 2 seeds
-    assert len(cases) == n_ctl * (points * 2 + 12 + random_points * 2)
-    assert len(cases) == 2136
+    assert len(cases) == n_ctl * (points * 2 + 10 + random_points * 2)
+    assert len(cases) == 1308
     assert {c['duration_s'] for c in cases} == {12.0}
     assert all(len(c['fault_schedule']['faults']) == 2 for c in cases)
 

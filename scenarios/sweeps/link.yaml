@@ -2,6 +2,8 @@
 # model of quad_ftc_common.link between plant and controller, in sim time, on both directions (IMU
 # samples and thrust commands), headless on the sweep engine.
 #   scripts/sweep.py link          (headless only: --through-ros is refused for a link block)
+# 1308 cases of 12 s of sim: about 0.7 s of CPU each, iifc_control_law's 2.5-8 s (its observer's
+# quadrature) excepted, some 2000 CPU seconds in all, about 17 min on 2 quiet cores.
 # The faults are the paper's, eq. (63) (rotor 3 -> 0.9, then rotor 2 -> 0.8), shortened around them
 # as loe_severity is: from rest, the first fault 1 s in, the second 3 s after it, the flight ending
 # 8 s after the second (the success criterion's 5 s plus 3 s in which "for good" is judged). The
@@ -10,7 +12,7 @@
 # already without a link (its steady offset, docs/results.md section 6), so its delay margin is
 # "none"; the report's transient margin (no divergence, max error below 10 deg) still shows how much
 # delay its loop takes.
-description: "eq. (63) shortened, link delay 0..20 ms one-way, jitter 0 / 0.5 ms, loss 0..20 %, every built-in controller, ideal and rig"
+description: "eq. (63) shortened, link delay 0..20 ms one-way, jitter 0 / 0.5 ms, loss 0 / 10 / 20 %, every built-in controller, ideal and rig"
 base_scenario: paper
 duration: {after_last_fault: 8.0}
 plant_profiles:
@@ -35,11 +37,11 @@ link:
   direction: both               # a HIL link carries both: the round trip is twice the delay
   # one-way [s], at the 500 Hz control rate (T = 2 ms) a round trip of 2 d holds each command
   # ceil(2 d / T) periods late: 1 ms steps are one period each up to 6 ms, then coarser to 20 ms
-  delay_s: [0.0, 0.001, 0.002, 0.003, 0.004, 0.005, 0.006, 0.008, 0.010, 0.0125, 0.015, 0.020]
+  delay_s: [0.0, 0.001, 0.002, 0.003, 0.004, 0.005, 0.006, 0.008, 0.012, 0.020]
   # uniform, +-0.87 ms: needs a delay of at least 0.87 ms, so its grid starts at 1 ms
   jitter_s: [0.0, 0.0005]
   jitter_distribution: uniform
-  loss: [0.0, 0.05, 0.1, 0.2]   # per direction: a sample or its command lost
+  loss: [0.0, 0.1, 0.2]         # per direction: a sample or its command lost
   loss_model: bernoulli
 seeds: [1, 2]                   # the rig's noise and the link's draws
 success:

@@ -670,11 +670,19 @@ def _header_lines(spec, rows: list[dict], meta: dict | None) -> list[str]:
         '',
     ]
     seedless = sorted({r['profile'] for r in rows if r['seed_dependent'] is False})
-    if seedless:
+    if seedless and spec.link is None:
         lines += [
             f'Seeds: the profile(s) {", ".join(seedless)} have no noise, so every seed '
             'flies the same flight; their cases were flown once (seed column = the first '
             'seed), and their success rates count rotors and onsets only.',
+            '',
+        ]
+    elif seedless:
+        lines += [
+            f'Seeds: the profile(s) {", ".join(seedless)} have no noise, so over a link '
+            'without jitter or loss every seed flies the same flight: those cases were flown '
+            'once (seed column = the first seed, `seed_dependent` false); with jitter or loss '
+            'the link draws from the seed, and every seed was flown.',
             '',
         ]
     return lines
