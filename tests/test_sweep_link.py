@@ -259,3 +259,12 @@ def test_through_ros_with_a_link_is_refused_with_one_line(tmp_path, capsys):
     (case, *_) = generate_cases(load_spec(str(path)))
     with pytest.raises(ValueError, match='headless only'):
         fly_through_ros(case, tmp_path / 'flights', keep_bags=False)
+
+
+def test_random_sampling_draws_link_points_of_the_grid_reproducibly(tmp_path):
+    doc = {**LINKED, 'sampling': {'mode': 'random', 'cases': 30, 'seed': 5}}
+    spec = load_spec(str(write(tmp_path, doc)))
+    one, two = generate_cases(spec), generate_cases(spec)
+    assert [c['case_id'] for c in one] == [c['case_id'] for c in two]
+    drawn = {tuple(c['axes'][k] for k in LINK_COLUMNS) for c in one}
+    assert drawn <= set(spec.link['points']) and len(drawn) > 3
