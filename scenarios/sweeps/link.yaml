@@ -2,8 +2,7 @@
 # model of quad_ftc_common.link between plant and controller, in sim time, on both directions (IMU
 # samples and thrust commands), headless on the sweep engine.
 #   scripts/sweep.py link          (headless only: --through-ros is refused for a link block)
-# 1308 cases of 12 s of sim: about 0.7 s of CPU each, iifc_control_law's 2.5-8 s (its observer's
-# quadrature) excepted, some 2000 CPU seconds in all, about 17 min on 2 quiet cores.
+# The grid is sized to run in minutes on 2 cores (docs/sweeps.md: its case count and time).
 # The faults are the paper's, eq. (63) (rotor 3 -> 0.9, then rotor 2 -> 0.8), shortened around them
 # as loe_severity is: from rest, the first fault 1 s in, the second 3 s after it, the flight ending
 # 8 s after the second (the success criterion's 5 s plus 3 s in which "for good" is judged). The
