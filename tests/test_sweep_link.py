@@ -218,7 +218,7 @@ def test_a_link_case_acts_each_command_the_configured_delay_late(
     expected = flight_metrics(
         by_hand['t'],
         by_hand['q_wxyz'],
-        desired_attitude(case['parameters']['controller']),
+        desired_attitude(case['parameters']['controller'], by_hand['t']),
         by_hand['t'],
         by_hand['thrust_cmd'],
         (plant_params.thrust_min, plant_params.thrust_max),
