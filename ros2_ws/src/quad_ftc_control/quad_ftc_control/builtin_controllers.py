@@ -82,5 +82,6 @@ ORACLE = Registration(
     telemetry=OracleController.TELEMETRY,
     params_file='controller.yaml',
     package=PACKAGE,
-    description="the paper's law with the TRUE lambda: an upper bound, not a flyable controller",
+    description="the paper's law with the TRUE lambda: an upper bound on estimating lambda, "
+    'not a flyable controller',
 )

@@ -3,7 +3,10 @@ effectiveness lambda in place of the observer's lambda-hat (pure).
 
 This is an upper bound, not a controller one could fly: no vehicle knows lambda. It shows what the
 paper's law achieves when the estimate is perfect and instantaneous, so the gap between ``iifc``
-and ``oracle`` is what estimating lambda costs.
+and ``oracle`` is what estimating lambda costs. It bounds what a lambda estimate can do against a
+loss of effectiveness only: it knows nothing else, so an unmodelled torque (the rig's CoG offset),
+which iifc's estimate absorbs as lost effectiveness, leaves it the boundary-layer offset of the SMC
+(docs/results.md, section 6).
 
 Per sample: the law of eqs. (12), (15), (52), (56), (58)
 (:func:`quad_ftc_control.smc.sliding_mode_law`, with the reference q_d(t) of
