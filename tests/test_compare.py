@@ -17,9 +17,12 @@ from quad_ftc_experiment.bags.writer import write_bag
 pytestmark = pytest.mark.unit
 
 
-def _run_dir(root, steps=200, edit=None, skip=None):
+def _run_dir(root, steps=200, edit=None, skip=None, repeat=None):
     """A launcher-like output directory with one run bag ``ideal/iifc/bag`` of ``steps`` control
-    steps."""
+    steps; ``repeat``: (topic, step, edit or None) records that message a second time (a
+    re-send), edited."""
+    import copy
+
     from std_msgs.msg import String
 
     msgs = [('fault/schedule', 0, String(data=json.dumps(SCHEDULE)))]
@@ -30,6 +33,11 @@ def _run_dir(root, steps=200, edit=None, skip=None):
             if edit is not None and edit[0] == name and edit[1] == i:
                 edit[2](m)
             msgs.append((name, int(round(t * 1e9)), m))
+            if repeat is not None and repeat[:2] == (name, i):
+                again = copy.deepcopy(m)
+                if repeat[2] is not None:
+                    repeat[2](again)
+                msgs.append((name, int(round(t * 1e9)) + 1000, again))
     write_bag(root / 'ideal' / 'iifc' / 'bag', msgs, namespace='')
     return root
 
@@ -53,6 +61,21 @@ def test_one_changed_number_is_found_with_its_time(tmp_path, capsys):
     assert 't = 0.300000 s' in bad[0].detail
     assert main([str(a), str(b)]) == 1
     assert 'DIFFERENT rotors/thrust_cmd' in capsys.readouterr().out
+
+
+def test_a_re_sent_sample_counts_once_only_when_it_repeats_its_values(tmp_path):
+    def nudge(m):
+        m.angular_velocity.x = float(np.nextafter(m.angular_velocity.x, np.inf))
+
+    a = _run_dir(tmp_path / 'a')
+    resent = _run_dir(tmp_path / 'resent', repeat=('imu', 40, None))
+    assert all(r.identical for r in compare_runs(resent, a))
+    changed = _run_dir(tmp_path / 'changed', repeat=('imu', 40, nudge))
+    bad = [r for r in compare_runs(changed, a) if not r.identical]
+    assert [r.topic for r in bad] == ['imu']
+    assert bad[0].detail.startswith('A: omega of a repeated stamp t = 0.080000 s')
+    bad = [r for r in compare_runs(a, changed) if not r.identical]
+    assert bad[0].detail.startswith('B: ')
 
 
 def test_a_missing_sample_and_a_shorter_run(tmp_path):

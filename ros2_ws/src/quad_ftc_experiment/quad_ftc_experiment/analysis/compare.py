@@ -3,11 +3,13 @@ quad_ftc_experiment compare``): A and B are bags or launcher output directories 
 ``<variant>/<controller>/bag`` of A is compared with the same path in B).
 
 Every decoded topic (quad_ftc_experiment.bags.cdr.DECODED_TOPICS) is compared stamp for stamp and
-value for value (exact, NaN equal to NaN), on the unique header stamps (a re-sent sample counts
-once). With ``--prefix`` the stamps of A only need to be a leading part of B's: a shorter run
-against a longer one of the same scenario (a lockstep flight does not depend on how long it goes
-on). ``fault/lambda`` and ``fault/state`` are skipped unless ``--faults``: they are the injector's
-schedule sampled at its publishing rate, not the flight (the plant applies the schedule itself).
+value for value (exact, NaN equal to NaN), on the unique header stamps: a re-sent sample (a
+lockstep plant's re-send, recorded again, e.g. after a loss on a link) counts once, and each
+repetition must carry its first message's values exactly, or the run differs. With ``--prefix`` the
+stamps of A only need to be a leading part of B's: a shorter run against a longer one of the same
+scenario (a lockstep flight does not depend on how long it goes on). ``fault/lambda`` and
+``fault/state`` are skipped unless ``--faults``: they are the injector's schedule sampled at its
+publishing rate, not the flight (the plant applies the schedule itself).
 Exit code 0: identical; 1: a difference (printed); 2: bad input.
 """
 
@@ -48,9 +50,39 @@ def _unique(series):
     return stamps, first
 
 
+def _same(va, vb) -> np.ndarray:
+    """Row by row: equal values (NaN equal to NaN)."""
+    equal = va == vb
+    if va.dtype.kind == 'f':
+        equal |= np.isnan(va) & np.isnan(vb)
+    return equal.reshape(len(va), -1).all(axis=1)
+
+
+def repeat_difference(series) -> str:
+    """'' when every message of ``series`` repeating an earlier stamp has that first message's
+    values exactly; otherwise which field differs and where."""
+    stamps, first, inverse = np.unique(series.ns, return_index=True, return_inverse=True)
+    if len(stamps) == len(series.ns):
+        return ''
+    for field in sorted(series.fields):
+        values = np.asarray(series.fields[field])
+        rows = _same(values, values[first[inverse]])
+        if not rows.all():
+            k = int(np.flatnonzero(~rows)[0])
+            return (
+                f'{field} of a repeated stamp t = {series.ns[k] * 1e-9:.6f} s differs from its '
+                f'first message'
+            )
+    return ''
+
+
 def compare_series(run: str, topic: str, x, y, prefix: bool) -> TopicComparison:
     sx, ix = _unique(x)
     sy, iy = _unique(y)
+    for which, series in (('A', x), ('B', y)):
+        detail = repeat_difference(series)
+        if detail:
+            return TopicComparison(run, topic, (len(sx), len(sy)), False, f'{which}: {detail}')
     if prefix:
         sy, iy = sy[: len(sx)], iy[: len(sx)]
     if not np.array_equal(sx, sy):
@@ -74,10 +106,7 @@ def compare_series(run: str, topic: str, x, y, prefix: bool) -> TopicComparison:
                 False,
                 f'{field}: shape {va.shape} against {vb.shape}',
             )
-        equal = va == vb
-        if va.dtype.kind == 'f':
-            equal |= np.isnan(va) & np.isnan(vb)
-        rows = equal.reshape(len(va), -1).all(axis=1)
+        rows = _same(va, vb)
         if not rows.all():
             k = int(np.flatnonzero(~rows)[0])
             return TopicComparison(
