@@ -21,6 +21,10 @@ A scenario (``scenarios/<name>.yaml``) describes an experiment by files, not cod
       smc_phi_0_05: {controller: smc, boundary_layer_width: 0.05}
     variants:                  # optional: named variants (e.g. plant profiles) of the scenario,
       rig: {seed: 1, params_files: {...}, nodes: {...}, controllers: [...]}
+    link:                      # optional: the link node between plant and controller, its
+      seed: 7                  #   parameters (quad_ftc_experiment.nodes.link), a direction's
+      imu: {delay_s: 0.005}    #   impairment under imu / thrust_cmd; none impaired: no link
+      thrust_cmd: {loss_model: bernoulli, loss_prob: 0.1}
 
 ``controllers`` entries are registered controller names (:func:`quad_ftc_control.registry.names`:
 ``iifc``, ``iifc_control_law``, ``smc``, ``pid``, ``indi``, ``oracle`` and any plug-in's),
@@ -47,7 +51,14 @@ from pathlib import Path
 
 import yaml
 
-from quad_ftc_common.params import as_mapping, defaults, fill_dataclass, params_for_node
+from quad_ftc_common.link import DIRECTIONS, JITTER_BOUND, LinkParams, LinkRelaySettings
+from quad_ftc_common.params import (
+    ParamError,
+    as_mapping,
+    defaults,
+    fill_dataclass,
+    params_for_node,
+)
 from quad_ftc_control import registry
 from quad_ftc_experiment.config import paths
 
@@ -72,7 +83,14 @@ SCENARIO_KEYS = {
     'variants',
     'controller_variants',
     'hosts',
+    'link',
 }
+LINK_NODE = ('link', 'quad_ftc_experiment', 'link_node')  # (name, package, executable)
+LINK_DIRECTIONS = tuple(prefix for prefix, *_ in DIRECTIONS)  # parameter prefixes: imu, thrust_cmd
+# with a link and no lockstep_resend_s of the scenario's: the plant re-sends an unanswered sample
+# this long after the link's longest round trip (a lost sample or command costs about that much
+# wall time; a re-send before the answer could be back would only add traffic)
+LINK_RESEND_MARGIN_S = 0.05
 # where the nodes run: all on one host, or the controller in a network namespace of its own
 # joined to the plant's side by a veth pair (quad_ftc_experiment.host.netns)
 HOSTS_MODES = ('local', 'split')
@@ -206,6 +224,8 @@ def load_scenario(name_or_path: str) -> dict:
             f'{path}: nodes must map plant/controller/injector to parameter overrides'
         )
     known = _check_controllers(path, doc)
+    if 'link' in doc:  # (absent: no key added, the scenario's dict is today's)
+        doc['link'] = check_link(path, doc['link'])
     doc['params_files'] = resolve_params_files(path, doc.get('params_files', {}))
     variants = doc.get('variants')
     if variants is not None:
@@ -284,6 +304,120 @@ def _check_controllers(path, doc: dict) -> list:
             f'{path}: unknown controller(s) {bad}; accepted: {", ".join(known)} (or module:Class)'
         )
     return known
+
+
+# ----- the link ---------------------------------------------------------------------------------
+def link_defaults() -> dict:
+    """Every parameter of the link node with its default, flat as the node declares them (its
+    LinkRelaySettings, then one LinkParams per direction under ``imu.`` and ``thrust_cmd.``)."""
+    out = dict(defaults(LinkRelaySettings))
+    for prefix in LINK_DIRECTIONS:
+        out.update({f'{prefix}.{k}': v for k, v in defaults(LinkParams).items()})
+    return out
+
+
+def link_configuration(flat: dict) -> tuple[LinkRelaySettings, dict[str, LinkParams]]:
+    """The link node's settings and each direction's LinkParams from flat parameters, checked by
+    their own ``validate``; a one-line ParamError naming the parameter (``link: imu.delay_s=...``)
+    otherwise, as the node words it."""
+    own = defaults(LinkRelaySettings)
+    what = LinkRelaySettings.WHAT
+    settings = fill_dataclass(LinkRelaySettings, {k: v for k, v in flat.items() if k in own}, what)
+    settings.validate()
+    directions = {}
+    for prefix in LINK_DIRECTIONS:
+        mapping = {k.split('.', 1)[1]: v for k, v in flat.items() if k.startswith(f'{prefix}.')}
+        try:
+            params = fill_dataclass(LinkParams, mapping, LinkParams.WHAT)
+            params.validate()
+        except ParamError as exc:
+            head = f'{LinkParams.WHAT}: '
+            raise ParamError(str(exc).replace(head, f'{head}{prefix}.', 1)) from None
+        directions[prefix] = params
+    return settings, directions
+
+
+def check_link(path, link) -> dict | None:
+    """A scenario's ``link`` (or a ``--link`` file's mapping) as flat link node parameters
+    (``imu: {delay_s: 0.005}`` -> ``imu.delay_s``), checked by the node's own dataclasses; None
+    without one. A ScenarioError (one line naming the key) otherwise. ``plant_prefix`` stays ''
+    in a run: the plant's topics are where the recorder records them, the controller's move."""
+    if link is None:
+        return None
+    if not isinstance(link, dict):
+        raise ScenarioError(
+            f"{path}: link: must map the link node's parameters (seed, imu: {{delay_s: ...}}, "
+            f'thrust_cmd: {{...}}, ...); got {link!r}'
+        )
+    flat = {}
+    for key, value in link.items():
+        if key in LINK_DIRECTIONS and isinstance(value, dict):
+            flat.update({f'{key}.{k}': v for k, v in value.items()})
+        else:
+            flat[str(key)] = value
+    unknown = sorted(set(flat) - set(link_defaults()))
+    if unknown:
+        raise ScenarioError(
+            f'{path}: link: unknown key(s) {unknown}; accepted: '
+            f'{", ".join(defaults(LinkRelaySettings))}, and under '
+            f'{" / ".join(LINK_DIRECTIONS)}: {", ".join(defaults(LinkParams))}'
+        )
+    if flat.get('plant_prefix', '') != '':
+        raise ScenarioError(
+            f'{path}: link: plant_prefix={flat["plant_prefix"]!r} is invalid in a run; accepted: '
+            f"'' (the plant's topics stay where they are; controller_prefix moves the "
+            f"controller's)"
+        )
+    try:
+        link_configuration(flat)
+    except ParamError as exc:
+        raise ScenarioError(f'{path}: {exc}') from None
+    return flat
+
+
+def load_link_file(file) -> dict | None:
+    """``run_experiment --link FILE``: a YAML file holding what a scenario's ``link`` key holds
+    (checked as :func:`check_link` does)."""
+    path = Path(file)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise ScenarioError(f'--link {path}: {exc.strerror or exc}') from None
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f'--link {path}: invalid YAML: {str(exc).splitlines()[0]}') from None
+    return check_link(f'--link {path}', doc if doc is not None else {})
+
+
+def link_runs(scenario: dict) -> bool:
+    """Whether a run of ``scenario`` starts the link node: it has a ``link`` with a direction
+    impaired, or ``relay_unimpaired``. Otherwise the link is bypassed: plant and controller talk
+    directly, as without a ``link``."""
+    flat = scenario.get('link')
+    if not flat:
+        return False
+    settings, directions = link_configuration(flat)
+    return settings.relay_unimpaired or any(p.impaired for p in directions.values())
+
+
+def link_round_trip_s(flat: dict) -> float:
+    """The longest round trip of a sample and its answer over the link [s wall]: each
+    direction's delay plus its jitter's largest deviation (a FIFO hold never goes beyond it)."""
+    _, directions = link_configuration(flat)
+    return sum(
+        p.delay_s + JITTER_BOUND[p.jitter_distribution] * p.jitter_s for p in directions.values()
+    )
+
+
+def nested_link_parameters(flat: dict) -> dict:
+    """Flat link parameters as a params file nests them (``imu: {delay_s: ...}``)."""
+    out: dict = {}
+    for key, value in flat.items():
+        prefix, _, name = key.partition('.')
+        if name and prefix in LINK_DIRECTIONS:
+            out.setdefault(prefix, {})[name] = value
+        else:
+            out[key] = value
+    return out
 
 
 def scenario_variants(scenario: dict) -> list[tuple[str | None, dict]]:
@@ -374,6 +508,9 @@ def run_overrides(
       injector's ``fault/lambda`` at the control rate from t = 0, so that each sample gets the
       lambda in force at its stamp (quad_ftc_control.supervisor.TrueLambdaFeed): the same flight
       in every run, and the headless loop's.
+    * a link (:func:`link_runs`): plant ``lockstep_resend_s`` = the link's longest round trip
+      plus ``LINK_RESEND_MARGIN_S`` (unless the scenario or a profile sets it): a lost sample or
+      command costs that much wall time instead of the default half second.
     * real time: the plant applies each command one control period after the sample it answers, so
       a controller with an observer regressor (``observer_regressor``) gets ``observer_regressor:
       actuator_model`` and one more ``actuator_delay_steps`` than its profile has, unless the
@@ -394,6 +531,9 @@ def run_overrides(
     if 'clock_every' not in plant:
         rate = float(value('plant', 'control_rate', node_defaults('plant')['control_rate']))
         plant['clock_every'] = max(1, int(round(rate / CLOCK_RATE)))
+    if link_runs(scenario) and 'lockstep_resend_s' not in {**profiles['plant'], **plant}:
+        resend_s = link_round_trip_s(scenario['link']) + LINK_RESEND_MARGIN_S
+        plant['lockstep_resend_s'] = round(resend_s, 6)
     named = dict((scenario.get('controller_variants') or {}).get(controller) or {})
     shared = shared_controller_settings(scenario, controller, nodes.get('controller') or {})
     ctl = {**shared, **named}
@@ -426,7 +566,8 @@ def effective_parameters(
 ) -> dict:
     """``{node: every parameter it declares}`` for one run (defaults, then profiles, then
     overrides, then ``extra``: ``{node: {...}}`` the launcher adds, e.g. the plant's status
-    file).
+    file); with a link that runs (:func:`link_runs`) ``link`` too, the link node's parameters
+    (flat: ``imu.delay_s``, ...).
 
     A key no parameter class declares is kept: the node rejects it by name at start-up.
     """
@@ -440,6 +581,8 @@ def effective_parameters(
     for n in NODE_NAMES:
         base = node_defaults(n, registered if n == 'controller' else None)
         out[n] = {**base, **profiles[n], **over[n], **((extra or {}).get(n) or {})}
+    if link_runs(scenario):
+        out['link'] = {**link_defaults(), **scenario['link'], **((extra or {}).get('link') or {})}
     return out
 
 
@@ -495,6 +638,10 @@ __all__ = [
     'resolvable_controller',
     'controller_names',
     'write_params_file',
+    'check_link',
+    'load_link_file',
+    'link_runs',
+    'nested_link_parameters',
     'node_defaults',
     'parameter_classes',
     'as_mapping',

@@ -37,10 +37,13 @@ import subprocess
 
 PLANT_SIDE, CONTROLLER_SIDE = 'plant', 'controller'
 LOCAL_SIDE = 'local'  # every node on one host (``--hosts local``)
-# which side each process of a split run runs on; the recorder stays with the plant
+# which side each process of a split run runs on; the recorder stays with the plant, and so does
+# the link node (a HIL rig's link emulator sits with the simulator: its hop to the controller is
+# the veth)
 SIDE_OF = {
     'recorder': PLANT_SIDE,
     'injector': PLANT_SIDE,
+    'link': PLANT_SIDE,
     'plant': PLANT_SIDE,
     'controller': CONTROLLER_SIDE,
 }

@@ -9,6 +9,9 @@ For each controller (and variant) of the scenario it starts, as separate process
 * ``injector_node``, ``controller_node`` with ``use_sim_time:=true``, and ``plant_node``, which
   owns ``/clock``; each with one params file holding every parameter it declares
   (:func:`quad_ftc_experiment.config.scenario.effective_parameters`, also in ``<run>/params/``);
+* with a scenario ``link`` (or ``--link FILE``) that impairs a direction, ``link_node``
+  (:mod:`quad_ftc_experiment.nodes.link`) before the controller, whose ``imu`` and
+  ``rotors/thrust_cmd`` are remapped onto it; without impairment none (bypass);
 
 each in its own process group (:mod:`quad_ftc_experiment.host.processes`), on a ROS domain of its
 own (:mod:`quad_ftc_experiment.host.domains`) with localhost-only discovery; with ``--hosts
@@ -41,16 +44,21 @@ import sys
 import threading
 import time
 
+from quad_ftc_common.link import prefixed
 from quad_ftc_common.quaternion import angle_between_deg
 from quad_ftc_common.status import read_status
 from quad_ftc_experiment.config import paths
 from quad_ftc_experiment.config.scenario import (
     HOSTS_MODES,
+    LINK_NODE,
     NODES,
     ScenarioError,
     controller_names,
     effective_parameters,
+    link_runs,
+    load_link_file,
     load_scenario,
+    nested_link_parameters,
     registered_controller,
     resolvable_controller,
     scenario_variants,
@@ -241,7 +249,9 @@ def run_info(scenario: dict, controller: str, params: dict, realtime: bool) -> d
 def build_children(
     run_dir: Path, params: dict, realtime: bool, recording: bool, controller: str
 ) -> list[Child]:
-    """The run's processes: the recorder (if ``recording``) first, then NODES' order."""
+    """The run's processes: the recorder (if ``recording``) first, then NODES' order, with the
+    link node (when ``params`` has ``link``) before the controller, whose own ``imu`` and
+    ``rotors/thrust_cmd`` are then remapped under the link's ``controller_prefix``."""
     children = []
     if recording:  # --controller: the registered one (the recorder waits for its telemetry)
         rec = [
@@ -259,13 +269,30 @@ def build_children(
             'use_sim_time:=true',
         ]
         children.append(Child('recorder', rec, run_dir / 'logs' / 'recorder.log'))
-    for name, pkg, exe in NODES:
-        pfile = write_params_file(run_dir / 'params' / f'{name}.yaml', name, params[name])
+    link = params.get('link')
+    nodes = list(NODES)
+    if link is not None:
+        nodes.insert(nodes.index(next(n for n in NODES if n[0] == 'controller')), LINK_NODE)
+    for name, pkg, exe in nodes:
+        values = nested_link_parameters(params[name]) if name == 'link' else params[name]
+        pfile = write_params_file(run_dir / 'params' / f'{name}.yaml', name, values)
         cmd = [str(paths.executable(pkg, exe)), '--ros-args', '--params-file', str(pfile)]
-        if name != 'plant':
-            cmd += ['-p', 'use_sim_time:=true']  # the plant owns /clock (in both time modes)
+        if name == 'controller' and link is not None:
+            cmd += link_remaps(link['controller_prefix'])
+        if name not in ('plant', 'link'):
+            # the plant owns /clock (in both time modes); the link's delays are wall time
+            cmd += ['-p', 'use_sim_time:=true']
         children.append(Child(name, cmd, run_dir / 'logs' / f'{name}.log'))
     return children
+
+
+def link_remaps(controller_prefix: str) -> list[str]:
+    """The controller's remapping onto the link: its two control topics only (its telemetry
+    stays where the recorder records it)."""
+    out = []
+    for topic in ('imu', 'rotors/thrust_cmd'):
+        out += ['-r', f'{topic}:={prefixed(controller_prefix, topic)}']
+    return out
 
 
 def child_env(domain_id: int, run_dir: Path, side: str | None = None, address: str | None = None):
@@ -624,6 +651,16 @@ def parse_args(argv):
         'CAP_NET_ADMIN and CAP_SYS_ADMIN); local: every node on this host. Default: the '
         "scenario's hosts key (local). The flight is the same either way.",
     )
+    ap.add_argument(
+        '--link',
+        metavar='FILE',
+        help="a YAML file of the link node's parameters, as the scenario's link key holds them "
+        '(seed, control_qos, imu: {delay_s, jitter_s, loss_model, loss_prob, ...}, thrust_cmd: '
+        "{...}); replaces the scenario's link. With a direction impaired the launcher starts "
+        "link_node between plant and controller (on the plant's side with --hosts split), "
+        'otherwise none. In lockstep the flight is the same; each loss costs one re-send '
+        'period of wall time.',
+    )
     ap.add_argument('--no-report', action='store_true', help='do not write the report at the end')
     ap.add_argument(
         '--placement',
@@ -800,6 +837,8 @@ def experiment(args) -> int:
     the runs go stops their nodes (run_one's ``finally``) and ends it with 128 + the signal."""
     try:
         scenario = load_scenario(args.scenario)
+        if args.link is not None:
+            scenario['link'] = load_link_file(args.link)
     except ScenarioError as exc:
         _error(str(exc))
         return 2
@@ -829,7 +868,8 @@ def experiment(args) -> int:
         f'run_experiment: scenario {scenario["name"]} ({scenario["duration"]:g} s, {mode}, '
         f'seed {scenario["seed"]}), controllers {", ".join(controllers)}, '
         f'ROS_DOMAIN_ID={domain}'
-        + (', hosts split (controller in a network namespace of its own)' if split else ''),
+        + (', hosts split (controller in a network namespace of its own)' if split else '')
+        + (', through the link node' if link_runs(scenario) else ''),
         flush=True,
     )
     summaries = []
