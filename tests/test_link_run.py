@@ -5,16 +5,29 @@ stamp for stamp, a re-sent sample's repetitions included), also with ``--hosts s
 node on the plant's side); the bag says what the link did (``link/events``: each relayed and
 lost message) and was configured to do (run_info parameters, ``<run>/params/link.yaml``); a link
 with nothing impaired starts no link node; a bad link key is a one-line error; nothing is left
-running. A short smoke flight (1.2 s, the fault at 1 s in it) keeps them quick.
+running, after a normal end, Ctrl-C or the link node's death (which fails the run naming it).
+A short smoke flight (1.2 s, the fault at 1 s in it) keeps them quick.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
+import signal
+import subprocess
+import sys
+import time
 
-from helpers import ROOT, processes_mentioning, run_experiment, write_scenario
+from helpers import (
+    ROOT,
+    RUN_EXPERIMENT,
+    processes_mentioning,
+    ros_env,
+    run_experiment,
+    write_scenario,
+)
 import pytest
 import yaml
 
@@ -223,3 +236,56 @@ def test_split_hosts_with_a_lossy_link_fly_the_local_flight(tmp_path, ros_domain
     assert min(sum(math.isnan(d) for _s, d, _dr in rows) for rows in events.values()) >= 1
     local = wall_of(baseline)
     print(f'wall time: local {local:.1f} s, split with 10 % loss both ways {wall:.1f} s')
+
+
+def start_linked_run(tmp_path, ros_domain, out):
+    """A long run through a lossy link, returned once it is stepping (its first progress line)."""
+    link_file = tmp_path / 'loss.yaml'
+    link_file.write_text(yaml.safe_dump(LOSS))
+    proc = subprocess.Popen(
+        [sys.executable, str(RUN_EXPERIMENT), 'smoke', '--controller', 'iifc', '--duration', '120',
+         '--no-report', '--link', str(link_file), '--out', str(out)],
+        cwd=ROOT,
+        env=ros_env(ros_domain),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )  # fmt: skip
+    line = ''
+    deadline = time.monotonic() + 90
+    while '[iifc] sim t' not in line:
+        if time.monotonic() > deadline or (not line and proc.poll() is not None):
+            os.killpg(proc.pid, signal.SIGKILL)
+            raise AssertionError(f'launcher never reported progress: {proc.communicate()}')
+        line = proc.stdout.readline()
+    return proc
+
+
+@pytest.mark.parametrize('how', ['ctrl-c', 'link-dies'])
+def test_a_signalled_or_failed_linked_run_stops_the_link_node_and_leaves_nothing(
+    tmp_path, ros_domain, how
+):
+    out = tmp_path / how
+    proc = start_linked_run(tmp_path, ros_domain, out)
+    try:
+        links = [pid for pid, cmd in processes_mentioning(str(out)) if 'link_node' in cmd]
+        assert len(links) == 1  # the link node runs, as one child of its own
+        if how == 'ctrl-c':
+            os.kill(proc.pid, signal.SIGINT)
+        else:
+            os.kill(links[0], signal.SIGKILL)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert processes_mentioning(str(out)) == []
+    if how == 'ctrl-c':
+        assert proc.returncode == 130, stdout + stderr
+        ended = json.loads((out / 'iifc' / 'logs' / 'stop.json').read_text())['children']
+        assert 'after SIGINT' in ended['link'], ended
+    else:
+        assert proc.returncode == 1, stdout + stderr
+        assert "node 'link' was killed by signal 9" in stderr
+    assert (out / 'iifc' / 'logs' / 'link.log').read_text().count('loss bernoulli') == 2
