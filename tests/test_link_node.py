@@ -104,7 +104,9 @@ def link_node(context, namespace: str, **params):
 def matched(link) -> bool:
     """Both relays' endpoints matched with a peer."""
     return all(
-        r.pub.get_subscription_count() >= 1 and r.sub.get_publisher_count() >= 1
+        r.pub.get_subscription_count() >= 1
+        and r.sub is not None  # the plant's side: subscribed once the controller's listens
+        and r.sub.get_publisher_count() >= 1
         for r in link.relays
     )
 

@@ -111,9 +111,15 @@ class Relay:
                 f'(the relay would take its own output)'
             )
         self.pub = node.create_publisher(msg_class, self.target, qos_profile)
-        self.sub = node.create_subscription(
+        self._subscribe = lambda: node.create_subscription(
             msg_class, self.source, self.on_message, qos_profile, raw=True
         )
+        # The plant's side is subscribed only once the controller's side listens: the plant
+        # starts stepping when its imu has its subscribers (recorder, controller), and the link
+        # node's subscription would stand in for a controller that has not matched yet, so the
+        # first samples would be sent into a relay with no reader (lost to the controller and
+        # re-sent, and its first telemetry lost to the bag). The other direction at once.
+        self.sub = None if source == 'plant' else self._subscribe()
         template = conv.make_joint_state(EVENT_NAMES)
         template.header.frame_id = topic
         self.event = conv.position_cdr(template, len(EVENT_NAMES))
@@ -121,6 +127,14 @@ class Relay:
         self.queued = 0  # held in the node's queue, not released yet
         self.delay_sum_s = 0.0  # of the released messages [s wall], for the mean
         self.delay_max_s = 0.0
+
+    def connect(self) -> bool:
+        """Subscribe the sending side once the receiving side has a reader; True when it just
+        did."""
+        if self.sub is not None or self.pub.get_subscription_count() < 1:
+            return False
+        self.sub = self._subscribe()
+        return True
 
     def on_message(self, data: bytes, _info=None) -> None:
         """A message of the sending side (``_info``: the message info a wait set passes)."""
@@ -199,6 +213,7 @@ class LinkNode(Node):
             for direction, seed in zip(DIRECTIONS, seeds)
         ]
         self._next_diagnostics = self.t0 + s.diagnostics_period_s
+        self._waiting = None  # the fast path's wait set (spin_fast), for a relay subscribed later
 
     def release_due(self) -> int:
         """Publish every held message whose arrival time has come; how many."""
@@ -221,8 +236,12 @@ class LinkNode(Node):
         return min(IDLE_WAIT_S, max(0.0, arrival - self.clock()))
 
     def after_wait(self) -> None:
-        """Release what is due; the diagnostics when their period has passed."""
+        """Release what is due; the diagnostics when their period has passed; subscribe a
+        relay whose receiving side has come (Relay.connect)."""
         self.release_due()
+        for relay in self.relays:
+            if relay.connect() and self._waiting is not None:
+                self._waiting.add(relay.sub)
         if self.clock() >= self._next_diagnostics:
             self.publish_diagnostics()
             self._next_diagnostics += self.settings.diagnostics_period_s
@@ -242,9 +261,10 @@ class LinkNode(Node):
         from quad_ftc_common.node_main import freeze_startup_objects, lower_dds_event_threads
         from quad_ftc_common.waitset import SubscriptionSet
 
-        waiting = SubscriptionSet(self.context)
+        waiting = self._waiting = SubscriptionSet(self.context)
         for relay in self.relays:
-            waiting.add(relay.sub)
+            if relay.sub is not None:
+                waiting.add(relay.sub)
         freeze_startup_objects()
         lower_dds_event_threads()
         context, next_service = self.context, self.clock()
