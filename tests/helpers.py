@@ -206,3 +206,28 @@ def fly_headless(
     return run_closed_loop(
         plant, AttitudeController(ctrl_params), duration, control_rate, record_every=record_every
     )
+
+
+def launch_until_stepping(args: list, domain: int, controller: str, timeout_s: float = 90.0):
+    """``run_experiment ARGS`` in a session of its own, returned once it is stepping (its first
+    ``[CONTROLLER] sim t`` progress line); killed, with its output in the error, if it is not by
+    ``timeout_s`` [s wall] or ends first."""
+    import signal
+
+    proc = subprocess.Popen(
+        [sys.executable, str(RUN_EXPERIMENT), *map(str, args)],
+        cwd=ROOT,
+        env=ros_env(domain),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    line = ''
+    deadline = time.monotonic() + timeout_s
+    while f'[{controller}] sim t' not in line:
+        if time.monotonic() > deadline or (not line and proc.poll() is not None):
+            os.killpg(proc.pid, signal.SIGKILL)
+            raise AssertionError(f'launcher never reported progress: {proc.communicate()}')
+        line = proc.stdout.readline()
+    return proc

@@ -16,15 +16,11 @@ import math
 import os
 import shutil
 import signal
-import subprocess
-import sys
-import time
 
 from helpers import (
     ROOT,
-    RUN_EXPERIMENT,
+    launch_until_stepping,
     processes_mentioning,
-    ros_env,
     run_experiment,
     write_scenario,
 )
@@ -242,24 +238,8 @@ def start_linked_run(tmp_path, ros_domain, out):
     """A long run through a lossy link, returned once it is stepping (its first progress line)."""
     link_file = tmp_path / 'loss.yaml'
     link_file.write_text(yaml.safe_dump(LOSS))
-    proc = subprocess.Popen(
-        [sys.executable, str(RUN_EXPERIMENT), 'smoke', '--controller', 'iifc', '--duration', '120',
-         '--no-report', '--link', str(link_file), '--out', str(out)],
-        cwd=ROOT,
-        env=ros_env(ros_domain),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )  # fmt: skip
-    line = ''
-    deadline = time.monotonic() + 90
-    while '[iifc] sim t' not in line:
-        if time.monotonic() > deadline or (not line and proc.poll() is not None):
-            os.killpg(proc.pid, signal.SIGKILL)
-            raise AssertionError(f'launcher never reported progress: {proc.communicate()}')
-        line = proc.stdout.readline()
-    return proc
+    args = ['smoke', '--controller', 'iifc', '--duration', '120', '--no-report']
+    return launch_until_stepping(args + ['--link', link_file, '--out', out], ros_domain, 'iifc')
 
 
 @pytest.mark.parametrize('how', ['ctrl-c', 'link-dies'])

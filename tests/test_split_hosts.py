@@ -18,9 +18,15 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 
-from helpers import ROOT, RUN_EXPERIMENT, processes_mentioning, ros_env, run_experiment
+from helpers import (
+    ROOT,
+    RUN_EXPERIMENT,
+    launch_until_stepping,
+    processes_mentioning,
+    ros_env,
+    run_experiment,
+)
 import pytest
 import yaml
 
@@ -118,24 +124,8 @@ def test_split_lockstep_flight_is_the_local_one_and_leaves_nothing(tmp_path, ros
 
 def start_split_run(tmp_path, ros_domain, out) -> subprocess.Popen:
     """A long split run, returned once it is stepping (its first progress line)."""
-    proc = subprocess.Popen(
-        [sys.executable, str(RUN_EXPERIMENT), 'smoke', '--controller', 'smc', '--hosts', 'split',
-         '--duration', '120', '--out', str(out)],
-        cwd=ROOT,
-        env=ros_env(ros_domain),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )  # fmt: skip
-    line = ''
-    deadline = time.monotonic() + 90
-    while '[smc] sim t' not in line:
-        if time.monotonic() > deadline or (not line and proc.poll() is not None):
-            os.killpg(proc.pid, signal.SIGKILL)
-            raise AssertionError(f'launcher never reported progress: {proc.communicate()}')
-        line = proc.stdout.readline()
-    return proc
+    args = ['smoke', '--controller', 'smc', '--hosts', 'split', '--duration', '120', '--out', out]
+    return launch_until_stepping(args, ros_domain, 'smc')
 
 
 def node_processes(out) -> dict[str, int]:
