@@ -8,10 +8,9 @@ loop shifted by hand. Pure: no Dask, no ROS."""
 import argparse
 import copy
 
-from helpers import ROOT
+from helpers import ROOT, write_scenario
 import numpy as np
 import pytest
-import yaml
 
 from quad_ftc_common.link import LinkParams
 from quad_ftc_experiment.config.scenario import controller_core, core_parameters
@@ -53,12 +52,6 @@ LINKED = {
 }
 
 
-def write(tmp_path, doc, name='spec'):
-    path = tmp_path / f'{name}.yaml'
-    path.write_text(yaml.safe_dump(doc, sort_keys=False))
-    return path
-
-
 def with_link(**link):
     doc = copy.deepcopy(LINKED)
     doc['link'] = link
@@ -85,7 +78,7 @@ BAD_LINKS = [  # (link block, words the one-line message must hold)
 
 @pytest.mark.parametrize('link, words', BAD_LINKS, ids=[f'bad-{i}' for i in range(len(BAD_LINKS))])
 def test_an_invalid_link_block_is_one_line_naming_the_file_and_the_key(tmp_path, link, words):
-    path = write(tmp_path, with_link(**link))
+    path = write_scenario(tmp_path, 'spec', with_link(**link))
     with pytest.raises(SweepSpecError) as err:
         generate_cases(load_spec(str(path)))
     msg = str(err.value)
@@ -95,7 +88,7 @@ def test_an_invalid_link_block_is_one_line_naming_the_file_and_the_key(tmp_path,
 
 
 def test_the_link_grid_leaves_out_what_the_link_model_refuses_and_collapses_no_loss(tmp_path):
-    spec = load_spec(str(write(tmp_path, LINKED)))
+    spec = load_spec(str(write_scenario(tmp_path, 'spec', LINKED)))
     # jitter 1 ms (uniform, +-1.73 ms) needs a delay of 1.73 ms: not 0; loss 0 has no model
     expected = [
         ('both', d, j, loss, 'bernoulli' if loss else 'none')
@@ -140,7 +133,7 @@ def test_each_direction_gets_the_points_impairment_and_the_other_none():
 
 
 def test_a_random_link_makes_every_seed_a_case_and_a_pure_delay_does_not(tmp_path):
-    cases = generate_cases(load_spec(str(write(tmp_path, LINKED))))
+    cases = generate_cases(load_spec(str(write_scenario(tmp_path, 'spec', LINKED))))
     ideal = [c for c in cases if c['axes']['profile'] == 'ideal']
     for c in ideal:
         random = c['axes']['link_jitter_s'] > 0 or c['axes']['link_loss'] > 0
@@ -161,7 +154,7 @@ def test_a_link_case_flies_deterministically_from_its_seed(tmp_path):
     doc = with_link(delay_s=[0.003], jitter_s=[0.001], loss=[0.2])
     doc['plant_profiles'] = {'ideal': LINKED['plant_profiles']['ideal']}
     doc['controllers'] = {'iifc': {'controller': 'iifc'}}
-    one, two = generate_cases(load_spec(str(write(tmp_path, doc))))
+    one, two = generate_cases(load_spec(str(write_scenario(tmp_path, 'spec', doc))))
     assert (one['axes']['seed'], two['axes']['seed']) == (1, 2)
     assert fly_headless(one) == fly_headless(copy.deepcopy(one))
     assert fly_headless(one)['max_error_deg'] != fly_headless(two)['max_error_deg']
@@ -198,7 +191,7 @@ def test_a_link_case_acts_each_command_the_configured_delay_late(
     doc['plant_profiles'] = {'rig': {'variant': 'rig'}}
     doc['controllers'] = {'iifc': {'controller': 'iifc'}}
     doc['seeds'] = [3]
-    (case,) = generate_cases(load_spec(str(write(tmp_path, doc))))
+    (case,) = generate_cases(load_spec(str(write_scenario(tmp_path, 'spec', doc))))
     assert case['axes']['link_delay_s'] == delay_s
     plant_params, _, schedule = core_parameters(case['parameters'])
     plant = Plant(plant_params, schedule)
@@ -248,7 +241,7 @@ def test_the_shipped_link_spec_makes_the_cases_its_axes_say():
 
 
 def test_through_ros_with_a_link_is_refused_with_one_line(tmp_path, capsys):
-    path = write(tmp_path, LINKED)
+    path = write_scenario(tmp_path, 'spec', LINKED)
     args = argparse.Namespace(
         spec=str(path), through_ros=True, workers=None, out=str(tmp_path / 'out'), resume=False
     )
@@ -263,7 +256,7 @@ def test_through_ros_with_a_link_is_refused_with_one_line(tmp_path, capsys):
 
 def test_random_sampling_draws_link_points_of_the_grid_reproducibly(tmp_path):
     doc = {**LINKED, 'sampling': {'mode': 'random', 'cases': 30, 'seed': 5}}
-    spec = load_spec(str(write(tmp_path, doc)))
+    spec = load_spec(str(write_scenario(tmp_path, 'spec', doc)))
     one, two = generate_cases(spec), generate_cases(spec)
     assert [c['case_id'] for c in one] == [c['case_id'] for c in two]
     drawn = {tuple(c['axes'][k] for k in LINK_COLUMNS) for c in one}

@@ -7,10 +7,9 @@ parameters. Pure: no Dask, no ROS."""
 import copy
 import math
 
-from helpers import ROOT
+from helpers import ROOT, write_scenario
 import numpy as np
 import pytest
-import yaml
 
 from quad_ftc_control import builtin_controllers
 from quad_ftc_control.plugin import Registration
@@ -42,12 +41,6 @@ VALID = {
     'seeds': [1, 2, 3],
     'success': {'recovery_within_s': 1.0},
 }
-
-
-def write(tmp_path, doc, name='spec'):
-    path = tmp_path / f'{name}.yaml'
-    path.write_text(yaml.safe_dump(doc, sort_keys=False))
-    return path
 
 
 def mutated(**changes):
@@ -105,7 +98,7 @@ BAD = [  # (mutation, words the one-line message must hold)
 def test_an_invalid_spec_is_refused_with_one_line_naming_the_file_and_the_key(
     tmp_path, changes, words
 ):
-    path = write(tmp_path, mutated(**changes))
+    path = write_scenario(tmp_path, 'spec', mutated(**changes))
     with pytest.raises(SweepSpecError) as err:
         generate_cases(load_spec(str(path)))
     msg = str(err.value)
@@ -117,7 +110,8 @@ def test_an_invalid_spec_is_refused_with_one_line_naming_the_file_and_the_key(
 def test_a_model_delay_below_zero_is_refused_when_the_cases_are_made(tmp_path):
     # the rig's plant has command_delay_steps 1: an offset of -2 would make the model's delay -1
     # steps
-    path = write(tmp_path, mutated(actuator_model={'delay_offset_steps': [-2, 0]}))
+    doc = mutated(actuator_model={'delay_offset_steps': [-2, 0]})
+    path = write_scenario(tmp_path, 'spec', doc)
     with pytest.raises(
         SweepSpecError,
         match=r'delay_offset_steps=-2 gives a model delay of -1 steps on '
@@ -136,7 +130,7 @@ def test_invalid_yaml_is_one_line_with_its_line_number(tmp_path):
 
 def test_a_range_is_the_listed_grid_with_both_ends(tmp_path):
     grid = {'from': 0.2, 'to': 1.0, 'step': 0.1}
-    spec = load_spec(str(write(tmp_path, mutated(fault__lambda=grid))))
+    spec = load_spec(str(write_scenario(tmp_path, 'spec', mutated(fault__lambda=grid))))
     assert spec.fault['lambda'] == [0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]
 
 
@@ -180,7 +174,8 @@ def test_a_noise_free_profile_flies_the_same_flight_for_every_seed_and_a_noisy_o
 ):
     """What makes flying the ideal cases once honest: two seeds, identical rows; on the rig they
     differ."""
-    spec = load_spec(str(write(tmp_path, mutated(fault__rotor=[3], fault__lambda=[0.5]))))
+    doc = mutated(fault__rotor=[3], fault__lambda=[0.5])
+    spec = load_spec(str(write_scenario(tmp_path, 'spec', doc)))
     cases = generate_cases(spec)
     ideal = [
         c for c in cases if c['axes']['profile'] == 'ideal' and c['axes']['controller'] == 'iifc'
@@ -227,7 +222,7 @@ def test_the_model_axis_reaches_the_controller_parameters_of_the_cases(tmp_path)
             'delay_offset_steps': [0, 1],
         },
     )
-    cases = generate_cases(load_spec(str(write(tmp_path, doc))))
+    cases = generate_cases(load_spec(str(write_scenario(tmp_path, 'spec', doc))))
     iifc = [c for c in cases if c['axes']['controller'] == 'iifc']
     assert len(iifc) == 8
     for c in iifc:
@@ -243,7 +238,7 @@ def test_the_model_axis_reaches_the_controller_parameters_of_the_cases(tmp_path)
 
 
 def test_a_case_id_changes_with_anything_that_changes_its_row_and_only_then(tmp_path):
-    path = write(tmp_path, VALID)
+    path = write_scenario(tmp_path, 'spec', VALID)
     a, b = generate_cases(load_spec(str(path))), generate_cases(load_spec(str(path)))
     assert [c['case_id'] for c in a] == [c['case_id'] for c in b]
     c = copy.deepcopy(a[0])
@@ -261,11 +256,11 @@ def test_random_sampling_is_reproducible_from_its_seed_and_stays_in_its_ranges(t
         fault__lambda={'uniform': [0.3, 0.9]},
         fault__onset_s=[0.5, 1.0],
     )
-    path = write(tmp_path, doc)
+    path = write_scenario(tmp_path, 'spec', doc)
     one, two = generate_cases(load_spec(str(path))), generate_cases(load_spec(str(path)))
     assert [c['case_id'] for c in one] == [c['case_id'] for c in two]
     reseeded = {**doc, 'sampling': {**doc['sampling'], 'seed': 8}}
-    other = generate_cases(load_spec(str(write(tmp_path, reseeded, 'b'))))
+    other = generate_cases(load_spec(str(write_scenario(tmp_path, 'b', reseeded))))
     assert [c['case_id'] for c in one] != [c['case_id'] for c in other]
     assert 20 <= len(one) <= 40  # duplicates (ideal: every seed the same case) appear once
     lams = [c['axes']['fault_lambda'] for c in one]
@@ -277,7 +272,7 @@ def test_the_ros_scenario_of_a_case_gives_the_nodes_exactly_its_parameters(tmp_p
     """A worker flying a case through the launcher recomputes the nodes' parameters from
     ros_scenario(): they must be the case's (which the headless path flies), but for what the
     launcher adds."""
-    for case in generate_cases(load_spec(str(write(tmp_path, VALID))))[:6]:
+    for case in generate_cases(load_spec(str(write_scenario(tmp_path, 'spec', VALID))))[:6]:
         params = scenario.effective_parameters(
             ros_scenario(case, 'test'), case['law'], realtime=False, recording=True
         )
@@ -290,8 +285,9 @@ def test_a_case_flies_the_schedule_the_axes_name(tmp_path):
     cases = generate_cases(
         load_spec(
             str(
-                write(
+                write_scenario(
                     tmp_path,
+                    'spec',
                     mutated(
                         second_fault={'rotor': [2], 'lambda': [0.8], 'after_s': [1.0]},
                         duration={'after_last_fault': 1.5},
