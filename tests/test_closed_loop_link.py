@@ -1,7 +1,9 @@
 """The headless closed loop over a link (quad_ftc_sim.closed_loop.run_closed_loop with ``link``):
 a link with neither delay nor loss flies the lockstep flight bit for bit; a delay d holds each
 command ceil(d / T) periods late; a lost sample steps nothing and a lost command leaves the
-previous one acting; overtaken samples are ignored; and the same seeds fly the same flight."""
+previous one acting; overtaken samples are ignored; the same seeds fly the same flight; and the
+real-time replay (run_closed_loop with ``missed``, ``late``, ``unstepped``) fed what the plant and
+the link record of a flight flies it bit for bit."""
 
 from __future__ import annotations
 
@@ -121,3 +123,52 @@ def test_the_same_seeds_fly_the_same_flight_and_missed_excludes_a_link():
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
     with pytest.raises(ValueError, match='missed and link exclude each other'):
         rig_flight(0.1, link=link(), missed=set())
+
+
+def recorded_latches(flight: dict) -> dict:
+    """What the real-time plant node records of a flight (its status ``missed_steps`` and
+    ``late_latches``) and the samples the controller never stepped, read off a flight over a
+    link: a deadline k is missed unless the answer to sample k-1 acts from it on."""
+    acting = flight['cmd_sample_k']
+    n = len(acting)
+    missed = [k for k in range(1, n) if acting[k] != k - 1]
+    late = [[k, int(acting[k])] for k in missed if acting[k] != acting[k - 1]]
+    unstepped = sorted(set(range(n)) - set(flight['stepped_k'].tolist()))
+    return {'missed': missed, 'late': late, 'unstepped': unstepped}
+
+
+@pytest.mark.parametrize(
+    'impairment',
+    [
+        {'delay_s': 0.0015},  # round trip 3 ms: every answer is one period late
+        {'delay_s': 0.003, 'jitter_s': 0.0015, 'loss_model': 'bernoulli', 'loss_prob': 0.15},
+        {'delay_s': 0.004, 'jitter_s': 0.002, 'reorder': True},  # overtaken samples
+    ],
+)
+def test_the_real_time_replay_from_the_recorded_latches_flies_the_link_flight(impairment):
+    """Two methods, one flight: the sim-time link model, and the real-time replay
+    (run_closed_loop with ``missed``, ``late``, ``unstepped``) fed what the plant node and the
+    link record of that flight."""
+    over_link = rig_flight(0.4, link=link(impairment, impairment, seed=5))
+    record = recorded_latches(over_link)
+    assert record['late'] and record['missed']
+    replay = rig_flight(0.4, **record)
+    for key in ('q_wxyz', 'omega', 'thrust_cmd', 'cmd_sample_k', 'stepped_k', 'ctrl_lambda_hat'):
+        np.testing.assert_array_equal(replay[key], over_link[key], err_msg=key)
+
+
+def test_the_real_time_replay_without_misses_is_the_lockstep_flight_one_period_late():
+    """No missed deadline: each answer acts one period after its sample, which is a link of one
+    period of round trip in the sim-time model."""
+    replay = rig_flight(0.3, missed=[])
+    one_period = rig_flight(0.3, link=link({'delay_s': T / 2}, {'delay_s': T / 2}))
+    np.testing.assert_array_equal(replay['q_wxyz'], one_period['q_wxyz'])
+    k = np.arange(len(replay['t']))
+    np.testing.assert_array_equal(replay['cmd_sample_k'], k - 1)
+
+
+def test_a_replay_record_naming_an_answer_never_given_is_an_error():
+    with pytest.raises(ValueError, match='deadline 3 applies no answer to sample 2'):
+        rig_flight(0.1, missed=[], unstepped=[2])
+    with pytest.raises(ValueError, match='deadline 5 applies no answer to sample 7'):
+        rig_flight(0.1, missed=[5], late=[[5, 7]])

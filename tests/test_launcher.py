@@ -229,5 +229,5 @@ def test_realtime_launcher_run_is_stable_and_deterministic(tmp_path, ros_domain)
                 }
             )
         )
-        run_closed_loop(ref, ctrl, 3.0, 500.0, record_every=100, missed=st['missed_steps'])
+        run_closed_loop(ref, ctrl, 3.0, 500.0, missed=st['missed_steps'], late=st['late_latches'])
         np.testing.assert_allclose(q, ref.q_wxyz, rtol=0, atol=1e-12)

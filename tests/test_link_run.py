@@ -163,6 +163,35 @@ def test_a_lossy_link_flies_the_local_flight_each_loss_recovered_by_a_re_send(
     )
 
 
+def test_a_real_time_run_over_the_link_is_reproduced_headless_from_its_records(
+    tmp_path, ros_domain
+):
+    """Real time across a link that delays both ways (more than a period of round trip, so every
+    answer is late), jitters the commands and loses 10 % of the samples: the run's flight, from
+    the plant's latch record and the bag's link events (quad_ftc_experiment.analysis.
+    realtime_replay), is the recorded ground truth."""
+    from quad_ftc_experiment.analysis.realtime_replay import replay_run
+
+    link = {
+        'seed': 3,
+        'imu': {'delay_s': 0.001, **LOSSY},
+        'thrust_cmd': {'delay_s': 0.001, 'jitter_s': 0.0005},
+    }
+    out, _wall, info = linked_run(tmp_path, 'realtime', ros_domain, link, '--realtime')
+    assert info['parameters']['plant']['time_mode'] == 'realtime'
+    replay = replay_run(out / 'iifc')
+    record, events = replay['record'], link_events(out)
+    lost = sorted(round(s * 1e-9 * 500) for s, d, _dr in events['imu'] if math.isnan(d))
+    assert lost and set(lost) <= set(record.unstepped)  # the lost samples were never stepped
+    assert record.late  # late answers acted (how many depends on the host)
+    assert replay['max_q_error'] < 1e-9 and replay['max_omega_error_rad_s'] < 1e-9, replay
+    print(
+        f'real time over the link: {record.steps} deadlines, {len(record.missed)} missed, '
+        f'{len(record.late)} late answers acted, {len(record.unstepped)} samples unstepped; '
+        f'replay error q {replay["max_q_error"]:.1e}, omega {replay["max_omega_error_rad_s"]:.1e}'
+    )
+
+
 def test_a_link_with_nothing_impaired_starts_no_link_node(tmp_path, ros_domain, baseline):
     doc = yaml.safe_load((ROOT / 'scenarios' / 'smoke.yaml').read_text())
     doc['link'] = {'seed': 4, 'imu': {'delay_s': 0.0}}

@@ -220,6 +220,8 @@ class RealtimeStats:
         self.latency_stamps: list[int] = []  # stamp [ns] of the sample each latency is for
         self.missed_at: list[float] = []  # plant times [s] of the first missed deadlines
         self.missed_steps: list[int] = []  # every missed deadline k (a replay needs all)
+        # [k, j]: at missed deadline k the late answer to sample j took over (a replay needs all)
+        self.late_latches: list[list[int]] = []
         self.tick_late: list[float] = []  # publish time of sample k - D_k [s]
         self.max_missed_recorded = max_missed_recorded
         self.t0: float | None = None
@@ -235,6 +237,9 @@ class RealtimeStats:
         # where they were: one burst or spread out
         if len(self.missed_at) < self.max_missed_recorded:
             self.missed_at.append(round(t, 3))
+
+    def late_latch(self, k: int, answered_k: int) -> None:
+        self.late_latches.append([k, answered_k])
 
     def summary(
         self, period: float, k: int, substeps: int, answered: int, missed: int, late: int
@@ -283,6 +288,8 @@ class RealtimeStats:
             'command_gaps': self.gaps(COMMAND_GAP_S),
             # all of them (quad_ftc_sim.closed_loop replays them)
             'missed_steps': self.missed_steps,
+            'late_answers_applied': len(self.late_latches),
+            'late_latches': self.late_latches,
         }
 
     def gaps(self, threshold_s: float, shown: int = 20) -> dict:
@@ -306,14 +313,18 @@ class RealtimeLatch:
     """The deadline rule of the real-time mode on absolute deadlines D_k = t0 + k T.
 
     ``due(now)`` gives the deadlines passed; for each, ``latch(k, gate)`` returns the command
-    acting over [t_k, t_k+1): the answer to sample k-1 if the gate holds it, else the command held
-    so far (a missed deadline). A wake-up more than a period late handles every overdue deadline at
-    once.
+    acting over [t_k, t_k+1): the newest command the gate received by D_k (by the stamp of the
+    sample it answers). It is in time if it answers sample k-1; otherwise the deadline is missed,
+    and the newest command still acts if it is newer than the one acting so far (a late answer,
+    recorded with the sample it answers: across a link whose round trip exceeds a period no answer
+    is ever in time, and the late ones are all there is), else the command acting so far is held.
+    A wake-up more than a period late handles every overdue deadline at once.
     """
 
     def __init__(self, period_s: float, period_ns: int, initial_cmd: list, stats: RealtimeStats):
         self.period_s, self.period_ns = period_s, period_ns
         self.applied = list(initial_cmd)  # command acting over the current period
+        self.applied_ns = -1  # the stamp of the sample it answers (-1: the initial command)
         self.t0 = 0.0
         self.k = 0
         self.answered = 0
@@ -340,11 +351,14 @@ class RealtimeLatch:
         """D_k: the command for [t_k, t_k+1) (see the class docstring)."""
         self.k = k
         if gate.answered((k - 1) * self.period_ns):
-            self.applied = gate.cmd  # the answer to sample k-1, in time
+            self.applied, self.applied_ns = gate.cmd, gate.cmd_ns  # the answer to k-1, in time
             self.answered += 1
         else:
             self.missed += 1
             self.stats.missed(k, k * self.period_s)
+            if gate.cmd_ns > self.applied_ns:  # a late answer, newer than the acting command
+                self.applied, self.applied_ns = gate.cmd, gate.cmd_ns
+                self.stats.late_latch(k, gate.cmd_ns // self.period_ns)
         self.stats.tick_late.append(woke - (self.t0 + k * self.period_s))
         return self.applied
 

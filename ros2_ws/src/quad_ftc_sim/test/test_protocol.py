@@ -81,7 +81,7 @@ def test_lockstep_wait_resends_every_period_then_times_out():
     assert wait.poll(102.2) == 'timeout'  # 2.2 s after the start, at a re-send instant
 
 
-def test_latch_applies_the_answer_to_the_previous_sample_or_holds_and_counts_a_miss():
+def test_latch_applies_the_newest_answer_received_and_counts_a_miss_unless_it_answers_k_minus_1():
     stats = RealtimeStats()
     latch = RealtimeLatch(T, T_NS, initial_cmd=[3.0] * 4, stats=stats)
     gate = CommandGate(0.0, 8.0, initial_thrust=3.0)
@@ -92,18 +92,22 @@ def test_latch_applies_the_answer_to_the_previous_sample_or_holds_and_counts_a_m
     gate.offer(0, A)
     assert list(latch.due(50.0021)) == [1]
     assert latch.latch(1, gate, 50.0021) == A
-    # D_2: no answer to sample 1 yet: A is held, a miss is counted; the late answer is not
-    # applied at D_3
+    # D_2: no answer to sample 1 yet: A is held, a miss is counted
     gate.last_sample_ns = T_NS
     assert list(latch.due(50.0041)) == [2]
     assert latch.latch(2, gate, 50.0041) == A and latch.missed == 1
+    # D_3: the answer to sample 1 came after D_2: late (a miss), but newer than A, so it acts
     gate.last_sample_ns = 2 * T_NS
-    gate.offer(T_NS, B)  # answers sample 1, after D_2
+    gate.offer(T_NS, B)
     assert list(latch.due(50.0061)) == [3]
-    assert latch.latch(3, gate, 50.0061) == A and latch.missed == 2
+    assert latch.latch(3, gate, 50.0061) == B and latch.missed == 2
+    # D_4: nothing newer than B: B is held, no late latch recorded
+    gate.last_sample_ns = 3 * T_NS
+    assert latch.latch(4, gate, 50.0081) == B and latch.missed == 3
     assert latch.answered == 1 and latch.late_ticks == 0
-    assert stats.missed_at == [0.004, 0.006]
-    assert stats.tick_late == pytest.approx([0.0, 1e-4, 1e-4, 1e-4], abs=1e-12)
+    assert stats.missed_at == [0.004, 0.006, 0.008] and stats.missed_steps == [2, 3, 4]
+    assert stats.late_latches == [[3, 1]]
+    assert stats.tick_late == pytest.approx([0.0, 1e-4, 1e-4, 1e-4, 1e-4], abs=1e-12)
 
 
 def test_a_wake_up_several_periods_late_handles_every_overdue_deadline_and_counts_one_late_tick():
