@@ -92,6 +92,16 @@ def linked_run(tmp_path, name, domain, link: dict, *extra):
     return out, wall_of(out), json.loads((out / 'iifc' / 'run_info.json').read_text())
 
 
+def offered_reliability(bag_dir) -> dict:
+    """``{topic: {reliability of each offered QoS profile}}`` of a bag's metadata.yaml."""
+    meta = yaml.safe_load((bag_dir / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    out = {}
+    for entry in meta['topics_with_message_count']:
+        md = entry['topic_metadata']
+        out[md['name']] = {p['reliability'] for p in md['offered_qos_profiles']}
+    return out
+
+
 def wall_of(out) -> float:
     return json.loads((out / 'summary.json').read_text())['runs'][0]['wall_s']
 
@@ -138,13 +148,23 @@ def test_a_delaying_link_flies_the_local_flight_and_records_each_message(
     print(f'wall time: local {wall_of(baseline):.1f} s, delay link {wall:.1f} s')
 
 
-def test_a_lossy_link_flies_the_local_flight_each_loss_recovered_by_a_re_send(
+def test_a_lossy_best_effort_link_flies_the_local_flight_each_loss_recovered_by_a_re_send(
     tmp_path, ros_domain, baseline
 ):
-    out, wall, info = linked_run(tmp_path, 'loss', ros_domain, LOSS)
+    """With ``--control-qos best_effort`` (every endpoint of imu and rotors/thrust_cmd best
+    effort, as the bag's offered QoS says): a loss is not retransmitted, the lockstep re-send
+    recovers it."""
+    out, wall, info = linked_run(
+        tmp_path, 'loss', ros_domain, LOSS, '--control-qos', 'best_effort'
+    )
     assert_same_flight(out, baseline)
     assert_link_configured(out, info, flat(LOSS), RESEND_MARGIN_S)
+    params = info['parameters']
+    assert {params[n]['control_qos'] for n in ('plant', 'controller', 'link')} == {'best_effort'}
     run = load_run(out / 'iifc' / 'bag')
+    offered = offered_reliability(out / 'iifc' / 'bag')
+    assert offered['/imu'] == offered['/rotors/thrust_cmd'] == {'best_effort'}
+    assert offered['/control/torque_cmd'] == {'reliable'}  # the other topics keep theirs
     events = link_events(out)
     lost = {t: sum(math.isnan(d) for _s, d, _dr in rows) for t, rows in events.items()}
     assert min(lost.values()) >= 1, lost  # both directions lost messages

@@ -134,3 +134,32 @@ def test_bad_scenarios_are_one_line_errors(tmp_path, doc, needle):
     with pytest.raises(scenario.ScenarioError) as exc:
         scenario.load_scenario(str(path))
     assert needle in str(exc.value) and '\n' not in str(exc.value)
+
+
+def test_control_qos_reaches_plant_controller_and_link_and_conflicts_are_refused(tmp_path):
+    from rclpy.qos import ReliabilityPolicy
+
+    from quad_ftc_common.qos import for_topic
+    from quad_ftc_experiment.config.scenario import ScenarioError, load_scenario, run_control_qos
+
+    assert for_topic('imu', 'best_effort').reliability == ReliabilityPolicy.BEST_EFFORT
+    assert for_topic('rotors/thrust_cmd', 'best_effort').reliability == (
+        ReliabilityPolicy.BEST_EFFORT
+    )
+    # only the control topics: the rest keep the table's reliability
+    assert for_topic('control/torque_cmd', 'best_effort').reliability == ReliabilityPolicy.RELIABLE
+    assert run_control_qos({}) == 'reliable'
+    assert run_control_qos({'link': {'control_qos': 'best_effort'}}) == 'best_effort'
+    assert run_control_qos({'control_qos': 'best_effort', 'link': {}}) == 'best_effort'
+    with pytest.raises(ScenarioError, match="the scenario says 'reliable' and its link"):
+        run_control_qos({'control_qos': 'reliable', 'link': {'control_qos': 'best_effort'}})
+    path = tmp_path / 'bad_qos.yaml'
+    path.write_text('control_qos: fastest\n')
+    with pytest.raises(ScenarioError, match="control_qos: 'fastest'; accepted: reliable"):
+        load_scenario(str(path))
+    path.write_text('control_qos: best_effort\nduration: 1.0\n')
+    params = scenario.effective_parameters(load_scenario(str(path)), 'iifc')
+    assert params['plant']['control_qos'] == params['controller']['control_qos'] == 'best_effort'
+    path.write_text('duration: 1.0\n')  # the default: no key added
+    params = scenario.effective_parameters(load_scenario(str(path)), 'iifc')
+    assert params['plant']['control_qos'] == params['controller']['control_qos'] == 'reliable'

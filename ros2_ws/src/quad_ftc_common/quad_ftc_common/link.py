@@ -45,6 +45,7 @@ import re
 import numpy as np
 
 from quad_ftc_common.params import ParamsBase, require
+from quad_ftc_common.topics import CONTROL_QOS
 
 JITTER_DISTRIBUTIONS = ('uniform', 'normal')
 LOSS_MODELS = ('none', 'bernoulli', 'gilbert_elliott')
@@ -255,7 +256,6 @@ DIRECTIONS = (
     ('imu', 'imu', 'plant', 'controller'),
     ('thrust_cmd', 'rotors/thrust_cmd', 'controller', 'plant'),
 )
-CONTROL_QOS = ('reliable', 'best_effort')
 _NAME_TOKEN = re.compile(r'^[A-Za-z_][A-Za-z0-9_]*$')
 
 

@@ -3,9 +3,11 @@ built."""
 
 from __future__ import annotations
 
+import dataclasses
+
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from quad_ftc_common.topics import QosSpec, spec
+from quad_ftc_common.topics import CONTROL_TOPICS, QosSpec, spec
 
 
 def profile(qos: QosSpec) -> QoSProfile:
@@ -22,26 +24,33 @@ def profile(qos: QosSpec) -> QoSProfile:
     )
 
 
-def for_topic(name: str) -> QoSProfile:
-    """The QoSProfile publishers and subscribers of table topic ``name`` use."""
-    return profile(spec(name).qos)
+def for_topic(name: str, control_qos: str = 'reliable') -> QoSProfile:
+    """The QoSProfile publishers and subscribers of table topic ``name`` use; ``control_qos``
+    ('reliable' | 'best_effort', topics.CONTROL_QOS) sets the reliability of the control topics
+    (topics.CONTROL_TOPICS) and of no other."""
+    qos = spec(name).qos
+    if control_qos != 'reliable' and name in CONTROL_TOPICS:
+        qos = dataclasses.replace(qos, reliable=False)
+    return profile(qos)
 
 
-def publisher(node, name: str):
-    """``node.create_publisher`` for table topic ``name`` (its type and QoS from the table)."""
+def publisher(node, name: str, control_qos: str = 'reliable'):
+    """``node.create_publisher`` for table topic ``name`` (its type and QoS from the table; see
+    :func:`for_topic` for ``control_qos``)."""
     from quad_ftc_common.topics import message_class
 
     s = spec(name)
-    return node.create_publisher(message_class(s.msgtype), name, profile(s.qos))
+    return node.create_publisher(message_class(s.msgtype), name, for_topic(name, control_qos))
 
 
-def subscription(node, name: str, callback, raw: bool = False):
-    """``node.create_subscription`` for table topic ``name`` (its type and QoS from the table)."""
+def subscription(node, name: str, callback, raw: bool = False, control_qos: str = 'reliable'):
+    """``node.create_subscription`` for table topic ``name`` (its type and QoS from the table; see
+    :func:`for_topic` for ``control_qos``)."""
     from quad_ftc_common.topics import message_class
 
     s = spec(name)
     return node.create_subscription(
-        message_class(s.msgtype), name, callback, profile(s.qos), raw=raw
+        message_class(s.msgtype), name, callback, for_topic(name, control_qos), raw=raw
     )
 
 

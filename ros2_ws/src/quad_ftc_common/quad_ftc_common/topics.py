@@ -56,6 +56,11 @@ SAMPLED = QosSpec(
 )
 DIAGNOSTICS = QosSpec('diagnostics', 10, True, False, 'about 1 Hz, wall clock')
 QOS_CLASSES = (STREAM, LATCHED, SAMPLED, DIAGNOSTICS)
+# The two topics of the control loop, whose reliability a run may set to best effort (many real HIL
+# links do: a lost sample is better dropped than retransmitted late). Every endpoint of both must
+# then be best effort: a best-effort writer matches no reliable reader.
+CONTROL_TOPICS = ('imu', 'rotors/thrust_cmd')
+CONTROL_QOS = ('reliable', 'best_effort')
 
 
 @dataclass(frozen=True)

@@ -101,8 +101,10 @@ class ControllerNode(Node):
         self.stamps = StampPolicy(s.imu_future_tolerance_s)
         self.telemetry = self.registration.telemetry  # the output fields published
         self.controller = self.registration.build(self.params)
-        self._make_publishers(s.frame_id)
-        self._sub_imu = qos.subscription(self, 'imu', self._on_imu_cdr, raw=True)
+        self._make_publishers(s.frame_id, s.control_qos)
+        self._sub_imu = qos.subscription(
+            self, 'imu', self._on_imu_cdr, raw=True, control_qos=s.control_qos
+        )
         # the oracle's truth: fault/lambda taken with the samples, ahead of them (spin_fast)
         self._true_lambda: list | None = None
         self._sub_lambda = (
@@ -156,11 +158,11 @@ class ControllerNode(Node):
             f'imu timeout {self.imu_timeout_s:g} s)'
         )
 
-    def _make_publishers(self, frame: str) -> None:
+    def _make_publishers(self, frame: str, control_qos: str) -> None:
         """The command, the diagnostics, and one publisher per telemetry field of the core, as
         ``_pub_<field>`` with its CDR template (``self._telemetry``: field, attribute,
         template)."""
-        self._pub_cmd = qos.publisher(self, 'rotors/thrust_cmd')
+        self._pub_cmd = qos.publisher(self, 'rotors/thrust_cmd', control_qos)
         self._pub_diag = qos.publisher(self, 'diagnostics')
         self._telemetry = []
         for spec in TELEMETRY_TOPICS:

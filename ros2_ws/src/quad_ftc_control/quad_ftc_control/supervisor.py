@@ -15,6 +15,7 @@ import time
 
 from quad_ftc_common.lockstep import FUTURE_TOLERANCE_S
 from quad_ftc_common.params import ParamsBase, require
+from quad_ftc_common.topics import CONTROL_QOS
 
 
 @dataclass(frozen=True)
@@ -37,9 +38,18 @@ class ControllerNodeSettings(ParamsBase):
     true_lambda_stamped: bool = False  # a core that takes the true lambda (the oracle): answer a
     #   sample only once a fault/lambda stamped at or after it has come, and give the core the
     #   one stamped at or before it (TrueLambdaFeed); false: each message as it arrives
+    control_qos: str = 'reliable'  # reliability of imu and rotors/thrust_cmd: 'reliable' (the
+    #   table's) | 'best_effort' (every endpoint of the run's)
 
     def validate(self) -> None:
         w = 'controller'
+        require(
+            self.control_qos in CONTROL_QOS,
+            w,
+            'control_qos',
+            self.control_qos,
+            ' or '.join(repr(q) for q in CONTROL_QOS),
+        )
         require(bool(self.controller), w, 'controller', self.controller, 'a controller name')
         require(bool(self.frame_id), w, 'frame_id', self.frame_id, 'a non-empty string')
         require(

@@ -74,11 +74,13 @@ class PlantNode(Node):
         self.status.write('waiting', mode=s.time_mode)
 
         self._pub_clock = qos.publisher(self, '/clock')
-        self._pub_imu = qos.publisher(self, 'imu')
+        self._pub_imu = qos.publisher(self, 'imu', s.control_qos)
         self._pub_state = qos.publisher(self, 'rotors/state')
         self._pub_truth = qos.publisher(self, 'ground_truth/odometry')
         self._pub_diag = qos.publisher(self, 'diagnostics')
-        self._sub_cmd = qos.subscription(self, 'rotors/thrust_cmd', self._on_cmd_cdr, raw=True)
+        self._sub_cmd = qos.subscription(
+            self, 'rotors/thrust_cmd', self._on_cmd_cdr, raw=True, control_qos=s.control_qos
+        )
         self._sub_schedule = qos.subscription(self, 'fault/schedule', self._on_schedule)
 
         gyro_var = (p.gyro_noise_density**2) * s.control_rate  # per-sample variance [(rad/s)^2]

@@ -31,6 +31,7 @@ import numpy as np
 from quad_ftc_common.lockstep import TIME_MODES
 from quad_ftc_common.node_main import StartupError
 from quad_ftc_common.params import ParamsBase, require
+from quad_ftc_common.topics import CONTROL_QOS
 
 COMMAND_GAP_S = 0.020  # real time: a longer inter-arrival of commands is reported as a gap [s]
 
@@ -58,9 +59,18 @@ class PlantNodeSettings(ParamsBase):
     state_every: int = 1  # publish rotors/state and ground_truth/odometry every
     #                                      n-th step
     status_file: str = ''  # JSON run status for launchers and tests ('' = none)
+    control_qos: str = 'reliable'  # reliability of imu and rotors/thrust_cmd: 'reliable' (the
+    #                                      table's) | 'best_effort' (every endpoint of the run's)
 
     def validate(self) -> None:
         w = 'plant'
+        require(
+            self.control_qos in CONTROL_QOS,
+            w,
+            'control_qos',
+            self.control_qos,
+            ' or '.join(repr(q) for q in CONTROL_QOS),
+        )
         require(
             self.time_mode in TIME_MODES,
             w,

@@ -59,6 +59,7 @@ from quad_ftc_common.params import (
     fill_dataclass,
     params_for_node,
 )
+from quad_ftc_common.topics import CONTROL_QOS
 from quad_ftc_control import registry
 from quad_ftc_experiment.config import paths
 
@@ -84,6 +85,7 @@ SCENARIO_KEYS = {
     'controller_variants',
     'hosts',
     'link',
+    'control_qos',
 }
 LINK_NODE = ('link', 'quad_ftc_experiment', 'link_node')  # (name, package, executable)
 LINK_DIRECTIONS = tuple(prefix for prefix, *_ in DIRECTIONS)  # parameter prefixes: imu, thrust_cmd
@@ -226,6 +228,10 @@ def load_scenario(name_or_path: str) -> dict:
     known = _check_controllers(path, doc)
     if 'link' in doc:  # (absent: no key added, the scenario's dict is today's)
         doc['link'] = check_link(path, doc['link'])
+    if doc.get('control_qos', 'reliable') not in CONTROL_QOS:
+        raise ScenarioError(
+            f'{path}: control_qos: {doc["control_qos"]!r}; accepted: {", ".join(CONTROL_QOS)}'
+        )
     doc['params_files'] = resolve_params_files(path, doc.get('params_files', {}))
     variants = doc.get('variants')
     if variants is not None:
@@ -399,6 +405,20 @@ def link_runs(scenario: dict) -> bool:
     return settings.relay_unimpaired or any(p.impaired for p in directions.values())
 
 
+def run_control_qos(scenario: dict) -> str:
+    """The reliability of a run's control topics (topics.CONTROL_TOPICS): the scenario's
+    ``control_qos``, else its link's, else 'reliable'. Plant, controller and link node all take
+    it (a best-effort writer matches no reliable reader). Two different values are a
+    ScenarioError."""
+    link = scenario.get('link') or {}
+    own, linked = scenario.get('control_qos'), link.get('control_qos')
+    if own is not None and linked is not None and own != linked:
+        raise ScenarioError(
+            f'control_qos: the scenario says {own!r} and its link {linked!r}; give one'
+        )
+    return own or linked or 'reliable'
+
+
 def link_round_trip_s(flat: dict) -> float:
     """The longest round trip of a sample and its answer over the link [s wall]: each
     direction's delay plus its jitter's largest deviation (a FIFO hold never goes beyond it)."""
@@ -511,6 +531,8 @@ def run_overrides(
     * a link (:func:`link_runs`): plant ``lockstep_resend_s`` = the link's longest round trip
       plus ``LINK_RESEND_MARGIN_S`` (unless the scenario or a profile sets it): a lost sample or
       command costs that much wall time instead of the default half second.
+    * ``control_qos`` (:func:`run_control_qos`) other than reliable: the plant's and the
+      controller's ``control_qos``.
     * real time: the plant applies each command one control period after the sample it answers, so
       a controller with an observer regressor (``observer_regressor``) gets ``observer_regressor:
       actuator_model`` and one more ``actuator_delay_steps`` than its profile has, unless the
@@ -534,10 +556,15 @@ def run_overrides(
     if link_runs(scenario) and 'lockstep_resend_s' not in {**profiles['plant'], **plant}:
         resend_s = link_round_trip_s(scenario['link']) + LINK_RESEND_MARGIN_S
         plant['lockstep_resend_s'] = round(resend_s, 6)
+    control_qos = run_control_qos(scenario)
+    if control_qos != 'reliable':  # (reliable, the default: no key, the parameters are today's)
+        plant['control_qos'] = control_qos
     named = dict((scenario.get('controller_variants') or {}).get(controller) or {})
     shared = shared_controller_settings(scenario, controller, nodes.get('controller') or {})
     ctl = {**shared, **named}
     ctl['controller'] = registered_controller(scenario, controller)
+    if control_qos != 'reliable':
+        ctl['control_qos'] = control_qos
     declared = node_defaults('controller', ctl['controller'])
     if realtime and 'observer_regressor' in declared and 'observer_regressor' not in ctl:
         ctl['observer_regressor'] = 'actuator_model'
@@ -583,6 +610,7 @@ def effective_parameters(
         out[n] = {**base, **profiles[n], **over[n], **((extra or {}).get(n) or {})}
     if link_runs(scenario):
         out['link'] = {**link_defaults(), **scenario['link'], **((extra or {}).get('link') or {})}
+        out['link']['control_qos'] = run_control_qos(scenario)
     return out
 
 
@@ -632,6 +660,7 @@ __all__ = [
     'scenario_variants',
     'variant_controllers',
     'effective_parameters',
+    'run_control_qos',
     'core_parameters',
     'controller_core',
     'registered_controller',

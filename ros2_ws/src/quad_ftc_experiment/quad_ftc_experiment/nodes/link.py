@@ -32,7 +32,6 @@ without impairment the plant and the controller talk directly, no link node is s
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 import time
 
@@ -56,7 +55,7 @@ from quad_ftc_common.params import (
     fill_dataclass,
     read_parameters,
 )
-from quad_ftc_common.qos import ListenerCheck, profile, publisher
+from quad_ftc_common.qos import ListenerCheck, for_topic, publisher
 from quad_ftc_common.topics import message_class, spec
 
 EVENT_NAMES = ('delay', 'drawn_delay', 'received', 'seq')  # the positions of a link/events message
@@ -206,10 +205,15 @@ class LinkNode(Node):
         # recorder matches before the plant's first step)
         self.events_heard = ListenerCheck([self.events])
         self._pub_diag = publisher(self, 'diagnostics')
-        control = dataclasses.replace(spec('imu').qos, reliable=s.control_qos == 'reliable')
         seeds = direction_seeds(s.seed)
         self.relays = [
-            Relay(self, direction, self.link_params[direction[0]], seed, profile(control))
+            Relay(
+                self,
+                direction,
+                self.link_params[direction[0]],
+                seed,
+                for_topic(direction[1], s.control_qos),
+            )
             for direction, seed in zip(DIRECTIONS, seeds)
         ]
         self._next_diagnostics = self.t0 + s.diagnostics_period_s

@@ -47,6 +47,7 @@ import time
 from quad_ftc_common.link import prefixed
 from quad_ftc_common.quaternion import angle_between_deg
 from quad_ftc_common.status import read_status
+from quad_ftc_common.topics import CONTROL_QOS
 from quad_ftc_experiment.config import paths
 from quad_ftc_experiment.config.scenario import (
     HOSTS_MODES,
@@ -61,6 +62,7 @@ from quad_ftc_experiment.config.scenario import (
     nested_link_parameters,
     registered_controller,
     resolvable_controller,
+    run_control_qos,
     scenario_variants,
     variant_controllers,
     write_params_file,
@@ -661,6 +663,14 @@ def parse_args(argv):
         'otherwise none. In lockstep the flight is the same; each loss costs one re-send '
         'period of wall time.',
     )
+    ap.add_argument(
+        '--control-qos',
+        choices=CONTROL_QOS,
+        default=None,
+        help='reliability of imu and rotors/thrust_cmd for every endpoint of the run (plant, '
+        "controller, link node); default: the scenario's control_qos, else its link's, else "
+        'reliable. Best effort drops a lost message instead of retransmitting it.',
+    )
     ap.add_argument('--no-report', action='store_true', help='do not write the report at the end')
     ap.add_argument(
         '--placement',
@@ -832,25 +842,39 @@ def run_plan(
     return summaries
 
 
-def experiment(args) -> int:
-    """The command after parsing: every run, the summaries, the report. Ctrl-C or SIGTERM while
-    the runs go stops their nodes (run_one's ``finally``) and ends it with 128 + the signal."""
+def scenario_of_args(args) -> dict | None:
+    """The scenario with the command line's changes (link file, seed, duration, hosts, control
+    QoS); None after a one-line error."""
     try:
         scenario = load_scenario(args.scenario)
         if args.link is not None:
             scenario['link'] = load_link_file(args.link)
+        if args.control_qos is not None:
+            scenario['control_qos'] = args.control_qos
+            if scenario.get('link'):  # the command line wins over the link's own
+                scenario['link'] = {**scenario['link'], 'control_qos': args.control_qos}
+        run_control_qos(scenario)
     except ScenarioError as exc:
         _error(str(exc))
-        return 2
+        return None
     if args.seed is not None:
         scenario['seed'] = args.seed
     if args.duration is not None:
         scenario['duration'] = args.duration
+    if args.hosts is not None:
+        scenario['hosts'] = args.hosts
+    return scenario
+
+
+def experiment(args) -> int:
+    """The command after parsing: every run, the summaries, the report. Ctrl-C or SIGTERM while
+    the runs go stops their nodes (run_one's ``finally``) and ends it with 128 + the signal."""
+    scenario = scenario_of_args(args)
+    if scenario is None:
+        return 2
     controllers = check_args(args, scenario)
     if controllers is None:
         return 2
-    if args.hosts is not None:
-        scenario['hosts'] = args.hosts
     if scenario['hosts'] == 'split' and not split_hosts_possible():
         return 2
     stamp = _dt.datetime.now().strftime('%Y%m%d-%H%M%S')
