@@ -1,11 +1,13 @@
 """Real-time scheduling of a run's node processes: SCHED_FIFO for the loop, locked memory.
 
-In a real-time run plant and controller (RT_NODES) run SCHED_FIFO at RT_PRIORITY, as a real-time
-executive would run them: other processes of the machine no longer preempt the IMU -> command
-round trip. The scheduling class and the affinity are set in the child between fork and exec
-(:func:`child_setup`), so every thread the node starts, the DDS threads included, inherits them.
-Without the permission (root or CAP_SYS_NICE) the child runs with normal scheduling, and the
-caller reads the class back (:func:`is_fifo`) to say so.
+In a real-time run plant and controller, and the link node between them when a run has one
+(RT_NODES), run SCHED_FIFO at RT_PRIORITY, as a real-time executive would run them: other processes
+of the machine no longer preempt the IMU -> command round trip. (The link node is on that path:
+each held message is released by its wake-up, so at normal priority a busy host adds its
+scheduling delay to the configured one.) The scheduling class and the affinity are set in the
+child between fork and exec (:func:`child_setup`), so every thread the node starts, the DDS
+threads included, inherits them. Without the permission (root or CAP_SYS_NICE) the child runs
+with normal scheduling, and the caller reads the class back (:func:`is_fifo`) to say so.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import resource
 
 from quad_ftc_experiment.host import placement
 
-RT_NODES = ('plant', 'controller')  # the real-time loop: SCHED_FIFO with --rt-priority
+RT_NODES = ('plant', 'controller', 'link')  # the real-time loop: SCHED_FIFO, --rt-priority
 RT_PRIORITY = 10  # default in real-time runs (0 = off)
 
 

@@ -99,7 +99,7 @@ class Child:
     proc: subprocess.Popen | None = None
     tail: collections.deque = field(default_factory=lambda: collections.deque(maxlen=30))
     reader: threading.Thread | None = None
-    rt_priority: int = 0  # > 0: SCHED_FIFO at this priority (real-time runs, plant, controller)
+    rt_priority: int = 0  # > 0: SCHED_FIFO at this priority (real-time runs: RT_NODES)
     cpus: frozenset | None = None  # the CPUs it may use (host.placement); None: any
     side: str = netns.LOCAL_SIDE  # --hosts split: the side it runs on (host.netns.SIDE_OF)
     namespace: str | None = None  # --hosts split: the network namespace of its side
@@ -635,8 +635,8 @@ def parse_args(argv):
         type=int,
         default=None,
         metavar='N',
-        help=f'run plant and controller SCHED_FIFO at priority N, as a real-time '
-        f'executive would (default: {RT_PRIORITY} with --realtime, 0 = normal '
+        help=f'run plant and controller (and the link node) SCHED_FIFO at priority N, as a '
+        f'real-time executive would (default: {RT_PRIORITY} with --realtime, 0 = normal '
         f'scheduling in lockstep; needs root or CAP_SYS_NICE, else a warning). '
         f'In lockstep it only makes the run faster on a loaded machine; the '
         f'flight is the same.',
