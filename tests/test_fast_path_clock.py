@@ -156,3 +156,46 @@ def test_the_fast_path_answers_the_newest_waiting_sample_and_counts_the_skipped(
     for k in range(6):
         out = ref.update(1.0 + k * 0.002, np.asarray(q), np.zeros(3))
     assert list(probe.cmds[-1].effort) == out.thrust.tolist()
+
+
+@pytest.mark.parametrize('fast_path', ['iifc'], indirect=True)
+def test_a_re_sent_copy_taken_with_its_original_is_answered_with_its_telemetry(fast_path):
+    """Lockstep over a slow or lossy link: the plant re-sends a sample whose answer is late, and
+    the original and its copy reach the controller together. The first is answered as if it came
+    alone (command and telemetry), the copy repeats the answer; nothing counts as skipped."""
+    fp, ctl, probe = fast_path, fast_path.ctl, fast_path.probe
+    entered, release = threading.Event(), threading.Event()
+    update = ctl.controller.update
+    telemetry_stamps = []
+
+    def slow_update(t, q, w):
+        if not entered.is_set():
+            entered.set()
+            release.wait(10.0)
+        return update(t, q, w)
+
+    ctl.controller.update = slow_update
+    ctl._telemetry_heard = lambda: True  # as with a recorder listening
+    publish_telemetry = ctl._publish_telemetry
+
+    def record_telemetry(ns, out):
+        telemetry_stamps.append(ns)
+        publish_telemetry(ns, out)
+
+    ctl._publish_telemetry = record_telemetry
+    fp.start()
+    try:
+        q = quat_about([0, 1, 0], 3.0)
+        probe.clock.publish(clock_msg(1 * NS))
+        assert fp.wait(lambda: ctl.clock_ns == 1 * NS)
+        probe.imu.publish(imu_msg(1 * NS, q, [0.0, 0.0, 0.0]))
+        assert entered.wait(5.0)
+        for _copy in range(2):  # sample 1.002 s and its re-sent copy wait together
+            probe.imu.publish(imu_msg(1 * NS + 2_000_000, q, [0.0, 0.0, 0.0]))
+        fp.settle(0.5)
+    finally:
+        release.set()
+    assert fp.wait(lambda: len(probe.cmds) == 3), ctl.counters
+    assert [stamp_ns(c) for c in probe.cmds] == [1 * NS, 1 * NS + 2_000_000, 1 * NS + 2_000_000]
+    assert telemetry_stamps == [1 * NS, 1 * NS + 2_000_000]
+    assert ctl.counters == {'answered': 2, 'repeated': 1, 'rejected_imu': 0, 'skipped': 0}

@@ -23,9 +23,11 @@ class SubscriptionWaiter:
     With ``extra`` subscriptions, their messages are taken before the main one's in the same
     wake-up: the controller's own ``/clock`` comes in ahead of the sample it judges against it.
     With ``on_older``, every message waiting on the main subscription is taken at once: the
-    older ones go, in order, to ``on_older`` and only the newest to the callback (the
-    controller's real-time rule: after a stall the plant has published every overdue sample, and
-    answering each in turn delayed the answer to the newest by the whole backlog)."""
+    earlier ones go, in order, to ``on_older(message, last)`` with the last one taken, which goes
+    to the callback (the controller's real-time rule: after a stall the plant has published every
+    overdue sample, and answering each in turn delayed the answer to the newest by the whole
+    backlog). ``on_older`` decides by the messages themselves whether one is older: a copy of the
+    last one (a lockstep re-send taken with its original) is not."""
 
     def __init__(self, context, subscription, *extra, on_older=None):
         self.sub = subscription
@@ -72,11 +74,12 @@ class SubscriptionWaiter:
         return taken
 
     def _deliver(self, taken: list) -> None:
-        """The main subscription's messages: the older ones to ``on_older``, the newest to its
-        callback."""
+        """The main subscription's messages: the earlier ones to ``on_older`` (with the last), the
+        last to its callback."""
+        last = taken[-1]
         for msg in taken[:-1]:
-            self.on_older(msg)
-        self.sub.callback(taken[-1])
+            self.on_older(msg, last)
+        self.sub.callback(last)
 
     def _wait_and_take_all(self, timeout_ns: int) -> bool:
         """As :meth:`wait_and_take` over every subscription (the extra ones first); True if the

@@ -202,10 +202,14 @@ class ControllerNode(Node):
         """The imu subscription (raw): the sample's numbers read in place."""
         self._on_sample(*conv.imu_sample_from_cdr(data))
 
-    def _on_older_imu_cdr(self, data: bytes) -> None:
-        """A sample with a newer one already waiting (fast path, after a stall): through the checks
-        and the core, in order, but not answered (see spin_fast)."""
-        self._on_sample(*conv.imu_sample_from_cdr(data), answer=False)
+    def _on_older_imu_cdr(self, data: bytes, last: bytes) -> None:
+        """A sample taken with others (fast path), ``last`` the last one taken: if that is newer
+        (a real-time backlog) through the checks and the core, in order, but not answered (see
+        spin_fast); if it is a copy of this one (a lockstep re-send taken with its original, or
+        the answer lost), answered as if it came alone, telemetry and all."""
+        stamp, newest = conv.time_ns_from_cdr(data), conv.time_ns_from_cdr(last)
+        older = stamp is not None and newest is not None and stamp < newest
+        self._on_sample(*conv.imu_sample_from_cdr(data), answer=not older)
 
     def _on_lambda_cdr(self, data: bytes) -> None:
         """fault/lambda (raw): the true lambda for a core that takes it: in stamped mode to the
@@ -496,8 +500,10 @@ def spin_fast(node: ControllerNode, executor, service_period: float = SERVICE_PE
     backlog. The older ones still go through the checks and the core, in order, so the
     controller's state is what every sample makes it (the headless replay of a real-time run stays
     exact); they count as ``skipped`` and get no command and no telemetry. Their answers could not
-    have acted anyway: the plant applies at D_k only the answer to sample k-1. A lockstep plant has
-    one sample out at a time: its flights do not change."""
+    have acted anyway: the newest answer the plant has by D_k is the one it applies. A lockstep
+    plant has one sample out at a time, though maybe in several copies (re-sent): a copy of the
+    last sample taken is answered as if it came alone, so its flight and its telemetry do not
+    change."""
     extra = tuple(s for s in (node._sub_lambda, node._sub_clock) if s is not None)
     spin_fast_path(
         node, executor, node._sub_imu, service_period, extra, on_older=node._on_older_imu_cdr
