@@ -1,8 +1,9 @@
 """Clean exits, as a user sees them (docs/robustness.md, "Exit codes"): every node stopped by
 Ctrl-C (SIGINT to its process group) or SIGTERM exits 0 without a traceback, in lockstep and in
 real time, in the middle of a run and alone waiting for its peers; the bag player too; the
-launcher interrupted mid-run stops its nodes and exits 130 (143 for SIGTERM) with one line; a
-successful run with ``--jobs 2`` (its report draws figures in a fork pool) prints no traceback.
+launcher interrupted mid-run stops its nodes and exits 130 (143 for SIGTERM) with one line. (That a
+successful run with ``--jobs 2`` and its report prints no traceback is checked with the variants
+run of tests/test_launcher_variants.py.)
 
 Every process is started in a session of its own and signalled as a group, as a terminal's Ctrl-C
 or a supervisor would; the tests check that none is left afterwards.
@@ -16,7 +17,7 @@ import subprocess
 import sys
 import time
 
-from helpers import ROOT, RUN_EXPERIMENT, processes_mentioning, ros_env, run_experiment
+from helpers import ROOT, RUN_EXPERIMENT, processes_mentioning, ros_env
 import pytest
 
 from quad_ftc_common.status import read_status
@@ -192,16 +193,3 @@ def test_run_experiment_interrupted_mid_run_stops_its_nodes_with_one_line(
         assert 'Traceback' not in log.read_text(), log
     assert (out / 'smc' / 'bag' / 'metadata.yaml').is_file()
     assert not (out / 'report').exists()  # no report after an interrupt
-
-
-def test_a_successful_run_with_two_jobs_and_its_report_prints_no_traceback(tmp_path, ros_domain):
-    """The README's first command, shortened: the report's figure workers (a fork pool) end
-    quietly when the pool closes."""
-    out = tmp_path / 'smoke'
-    proc = run_experiment(
-        ['smoke', '--jobs', '2', '--duration', '0.5', '--out', out], ros_domain, timeout=240
-    )
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    assert 'Traceback' not in proc.stdout + proc.stderr, proc.stderr[-3000:]
-    assert (out / 'report' / 'report.md').is_file()
-    assert processes_mentioning(str(out)) == []

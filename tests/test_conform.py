@@ -66,9 +66,18 @@ BREACHES = [
     'fault, rule, evidence', [pytest.param(*case, id=case[0]) for case in BREACHES]
 )
 def test_a_broken_controller_is_rejected_naming_the_rule(conformance, fault, rule, evidence):
-    # a best-effort command publisher never matches the plant: no need to wait long for it
-    quick = {'first_sample_timeout_s': 3.0} if fault == 'best_effort' else {}
-    report = conformance([sys.executable, BROKEN, fault], **{**SHORT, **quick})
+    # each breach shows in the first samples (or before them): a shorter flight and time-outs
+    # (a best-effort command publisher never matches the plant: no need to wait long for it)
+    quick = {
+        **SHORT,
+        'duration_s': 1.0,
+        'fault_times_s': (0.4, 0.7),
+        'resend_at_s': 0.2,
+        'hold_s': 0.3,
+        'answer_timeout_s': 0.8,
+        'first_sample_timeout_s': 3.0 if fault == 'best_effort' else 6.0,
+    }
+    report = conformance([sys.executable, BROKEN, fault], **quick)
     print('\n'.join(report.lines()))
     assert not report.passed
     got = report.rule(rule)

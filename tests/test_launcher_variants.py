@@ -4,7 +4,7 @@ column per (controller, variant) beside the paper's Table 1."""
 
 import json
 
-from helpers import run_experiment
+from helpers import processes_mentioning, run_experiment
 import pytest
 import yaml
 
@@ -28,11 +28,16 @@ SCENARIO = {
 
 
 def test_variants_run_apart_and_share_one_report(tmp_path, ros_domain):
+    """Two variants, two jobs at a time, and the report: also the README's first command in
+    small, so nothing prints a traceback (the report's figure workers, a fork pool, end quietly
+    when the pool closes) and no process is left."""
     scenario = tmp_path / 'variants.yaml'
     scenario.write_text(yaml.safe_dump(SCENARIO))
     out = tmp_path / 'out'
-    res = run_experiment([scenario, '--out', out], ros_domain)
+    res = run_experiment([scenario, '--jobs', '2', '--out', out], ros_domain)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    assert 'Traceback' not in res.stdout + res.stderr, res.stderr[-3000:]
+    assert processes_mentioning(str(out)) == []
     for variant in ('ideal', 'rig'):
         assert (out / variant / 'iifc' / 'bag' / 'metadata.yaml').is_file()
     summary = json.loads((out / 'summary.json').read_text())

@@ -29,7 +29,9 @@ RUNS = (
 def test_each_paper_run_is_reproduced_from_its_bag_within_1e_9_newton(tmp_path, ros_domain):
     out = tmp_path / 'paper'
     res = run_experiment(
-        ['paper', '--duration', '1.5', '--out', out, '--no-report'], ros_domain, timeout=400
+        ['paper', '--duration', '1.5', '--jobs', '2', '--out', out, '--no-report'],
+        ros_domain,
+        timeout=400,
     )
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     for name in RUNS:
