@@ -420,6 +420,72 @@ def test_lockstep_through_a_lossy_link_flies_the_headless_flight_bit_for_bit(ros
     assert len(flight['t']) == steps + 1
 
 
+def test_a_controller_node_of_your_own_runs_across_a_lossy_link_unchanged(ros_context, ros_domain):
+    """The example controller of examples/my_controller (rclpy and the messages only, nothing of
+    the rig's), a process of its own in the link's controller namespace (``-r __ns:=...``),
+    across a link losing both ways: every loss recovered by a re-send, and the plant's state is
+    the headless loop's with the same constant hover command, bit for bit."""
+    import signal
+    import subprocess
+    import sys
+
+    from helpers import ROOT, ros_env
+
+    from quad_ftc_sim.closed_loop import run_closed_loop
+    from quad_ftc_sim.plant import Plant, PlantParams
+
+    ns, steps, q0 = '/lnk_own', 100, [0.9990482215818578, 0.043619387365336, 0.0, 0.0]
+    example = ROOT / 'examples' / 'my_controller' / 'my_controller' / 'hover_node.py'
+    proc = subprocess.Popen(
+        [sys.executable, str(example), '--ros-args', '-r', f'__ns:={ns}/{CONTROLLER_PREFIX}'],
+        env=ros_env(ros_domain),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    plant = plant_node(ros_context, ns, q0)
+    lossy = {'loss_model': 'bernoulli', 'loss_prob': 0.1}
+    link = link_node(
+        ros_context,
+        ns,
+        seed=5,
+        **{f'{d}.{k}': v for d in ('imu', 'thrust_cmd') for k, v in lossy.items()},
+    )
+    link_ex, plant_ex = make_executor(ros_context, link), make_executor(ros_context, plant)
+    thread, stop = relay_thread(link, link_ex)
+    try:
+        assert spin_link(link, link_ex, lambda: matched(link), 30.0), 'the example never matched'
+        thread.start()
+        spin_until(plant_ex, lambda: False, 0.3)
+        plant.wait_for_peers(plant_ex, timeout=10.0)
+        plant.run_lockstep(plant_ex, max_steps=steps)
+    finally:
+        stop.set()
+        thread.join(timeout=5.0)
+        os.killpg(proc.pid, signal.SIGTERM)
+        _out, err = proc.communicate(timeout=20)
+        link_ex.shutdown()
+        plant_ex.shutdown()
+        for node in (link, plant):
+            node.destroy_node()
+    assert proc.returncode == 0 and 'Traceback' not in err, err
+    lost = [r.link.counters['lost'] for r in link.relays]
+    assert min(lost) >= 1 and plant.counters['imu_resent'] == sum(lost)
+    headless = Plant(PlantParams(initial_attitude_wxyz=q0))
+    run_closed_loop(headless, ConstantHover(), steps / 500.0, 500.0)
+    np.testing.assert_array_equal(plant.plant.true_state, headless.true_state)
+
+
+class ConstantHover:
+    """The example controller's law as a core: the hover thrust on every rotor, always."""
+
+    def update(self, t, q_wxyz, omega):
+        from collections import namedtuple
+
+        return namedtuple('Output', ['t', 'thrust'])(t, np.full(4, 14.715 / 4.0))  # its default
+
+
 def plant_node(context, namespace: str, q0):
     from quad_ftc_sim.plant_node import PlantNode
 
