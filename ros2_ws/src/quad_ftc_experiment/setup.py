@@ -39,6 +39,7 @@ setup(
             'analyze = quad_ftc_experiment.analysis.report:main',
             'bench = quad_ftc_experiment.bench.benchmark:main',
             'sweep = quad_ftc_experiment.sweep.engine:main',
+            'sensitivity = quad_ftc_experiment.sweep.sensitivity:main',
             'compare = quad_ftc_experiment.analysis.compare:main',
             'conform = quad_ftc_experiment.conform.kit:main',
             'link_node = quad_ftc_experiment.nodes.link:main',

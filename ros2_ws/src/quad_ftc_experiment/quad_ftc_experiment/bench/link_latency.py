@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from pathlib import Path
 import subprocess
 import sys
@@ -167,19 +166,9 @@ def floors(tmp: Path, split: bool) -> dict:
     return out
 
 
-def split_possible() -> str | None:
-    """None when split hosts can be made here, else why not."""
-    missing = netns.missing_capabilities()
-    if missing:
-        return f'needs root or {" and ".join(missing)}'
-    if not any(os.access(os.path.join(d, 'ip'), os.X_OK) for d in os.get_exec_path()):
-        return 'needs the ip command (iproute2)'
-    return None
-
-
 def bench_link(duration: float) -> dict:
     """Every configuration (the split ones only where split hosts can be made) and the floors."""
-    why_not = split_possible()
+    why_not = netns.why_not_possible()
     with tempfile.TemporaryDirectory(prefix='bench_link_') as tmp_name:
         tmp = Path(tmp_name)
         rows = []

@@ -144,6 +144,19 @@ def missing_capabilities(status_path: str = '/proc/self/status') -> list[str]:
 
 
 # ----- ip -------------------------------------------------------------------------------------
+def why_not_possible() -> str | None:
+    """None when this process can make the split topology, else why not (one phrase: the
+    capabilities it lacks, or the missing ip command)."""
+    import shutil
+
+    missing = missing_capabilities()
+    if missing:
+        return f'needs root or {" and ".join(missing)} (network namespaces and a veth pair)'
+    if shutil.which('ip') is None:
+        return 'needs the ip command (iproute2)'
+    return None
+
+
 def ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
     """``ip ARGS`` (iproute2); a TopologyError naming the command when it fails and ``check``."""
     cmd = ['ip', *args]

@@ -37,7 +37,6 @@ import json
 import math
 import os
 from pathlib import Path
-import shutil
 import signal
 import subprocess
 import sys
@@ -792,17 +791,12 @@ def check_args(args, scenario: dict) -> list | None:
 
 def split_hosts_possible() -> bool:
     """Whether this process may make network namespaces; else a one-line error (exit code 2)."""
-    missing = netns.missing_capabilities()
-    if missing:
-        _error(
-            f'--hosts split needs root or {" and ".join(missing)} (network namespaces and a veth '
-            f'pair); run as root, or with --hosts local'
-        )
-        return False
-    if shutil.which('ip') is None:
-        _error('--hosts split needs the ip command (iproute2); run with --hosts local')
-        return False
-    return True
+    why_not = netns.why_not_possible()
+    if why_not is None:
+        return True
+    fix = 'run as root, or with --hosts local' if 'root' in why_not else 'run with --hosts local'
+    _error(f'--hosts split {why_not}; {fix}')
+    return False
 
 
 def _error(text: str) -> None:

@@ -187,7 +187,7 @@ def table_lines(rows: list[dict]) -> list[str]:
 
 
 def main(argv=None) -> int:
-    from quad_ftc_experiment.bench.link_latency import split_possible
+    from quad_ftc_experiment.host import netns
     from quad_ftc_experiment.sweep.spec import load_spec
 
     ap = argparse.ArgumentParser(prog='refly', description=__doc__.splitlines()[0])
@@ -206,7 +206,7 @@ def main(argv=None) -> int:
     )
     ap.add_argument('--out', type=Path, help='write the rows as JSON here')
     args = ap.parse_args(argv)
-    hosts = args.hosts or ('split' if split_possible() is None else 'local')
+    hosts = args.hosts or ('split' if netns.why_not_possible() is None else 'local')
     cases = pick_cases(
         load_spec(args.spec),
         args.profile,

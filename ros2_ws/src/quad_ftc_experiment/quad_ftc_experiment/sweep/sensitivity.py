@@ -1,0 +1,358 @@
+"""Global sensitivity of the Table 1 metrics to the rig's non-idealities (Sobol indices, SALib),
+flown headless on the sweep engine.
+
+``scripts/sensitivity.py SPEC [--n N] [--workers N | --scheduler ADDRESS] [--out DIR]
+[--resume]`` (``ros2 run quad_ftc_experiment sensitivity``). SPEC is a name in
+``scenarios/sensitivity/`` or a path; it holds
+
+* ``sweep``: a sweep spec of one point per controller (docs/sweeps.md: base scenario, one plant
+  profile, the controllers, the faults, the success criterion), the flight every sample varies;
+* ``factors``: each non-ideality as ``{bounds: [lo, hi], kind: scale | integer, sets: {node:
+  [parameter, ...]}}``. A ``scale`` multiplies the profile's value of every parameter it sets (a
+  vector element by element; both motor lags together, say); an ``integer`` sets the parameter to
+  ``floor(x)`` of a draw uniform on [lo, hi) (hi excluded), e.g. ``command_delay_steps``;
+* ``n`` (a power of two), ``seed``, ``metrics`` (columns of the sweep's table: Table 1 per fault,
+  ``max_offset_1_deg``, ``rms_2_deg``, ...).
+
+Method: Saltelli's sampling for Sobol indices without second order (SALib.sample.sobol,
+N (D + 2) flights per controller, D factors), every flight with the profile's noise seed (common
+random numbers: the indices measure the factors, not the draw), and SALib.analyze.sobol with
+bootstrap 95 % confidence intervals. The controllers keep their profile settings (the rig's
+actuator model, gains): a factor the controller was tuned for at one value is felt at the others,
+as on a real rig. The
+rows go to ``<out>/cases.csv`` as they come (``--resume`` continues), the indices to
+``<out>/sobol.json`` and ``<out>/report.md`` with a figure per controller.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import math
+from pathlib import Path
+import sys
+import time
+
+import numpy as np
+import yaml
+
+FACTOR_KINDS = ('scale', 'integer')
+SPEC_KEYS = {'description', 'sweep', 'factors', 'n', 'seed', 'metrics'}
+
+
+class SensitivitySpecError(ValueError):
+    """A sensitivity spec is invalid (one line: the file, the key, what is accepted)."""
+
+
+def spec_path(name_or_path: str) -> Path:
+    from quad_ftc_experiment.config import paths
+
+    path = Path(name_or_path)
+    if path.suffix in ('.yaml', '.yml') or path.exists():
+        return path
+    return paths.scenarios_dir() / 'sensitivity' / f'{name_or_path}.yaml'
+
+
+def load_spec(name_or_path: str, out: Path) -> dict:
+    """The checked spec: its keys, the sweep spec (written to ``out/sweep_spec.yaml`` and loaded
+    by the sweep's loader) and the SALib problem."""
+    from quad_ftc_experiment.sweep.spec import SweepSpecError
+    from quad_ftc_experiment.sweep.spec import load_spec as load_sweep_spec
+
+    path = spec_path(name_or_path)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise SensitivitySpecError(f'{path}: {exc.strerror or exc}') from None
+    except yaml.YAMLError as exc:
+        raise SensitivitySpecError(f'{path}: invalid YAML: {str(exc).splitlines()[0]}') from None
+    if not isinstance(doc, dict) or set(doc) - SPEC_KEYS or not {'sweep', 'factors'} <= set(doc):
+        raise SensitivitySpecError(
+            f'{path}: expected the keys {sorted(SPEC_KEYS)} (sweep, factors)'
+        )
+    n = int(doc.get('n', 256))
+    if n < 2 or n & (n - 1):
+        raise SensitivitySpecError(f'{path}: n={n} is invalid; accepted: a power of two >= 2')
+    factors = _check_factors(path, doc['factors'])
+    out.mkdir(parents=True, exist_ok=True)
+    sweep_file = out / 'sweep_spec.yaml'
+    sweep_file.write_text(yaml.safe_dump(doc['sweep'], sort_keys=False))
+    try:
+        sweep = load_sweep_spec(str(sweep_file))
+    except SweepSpecError as exc:
+        raise SensitivitySpecError(f'{path}: sweep: {exc}') from None
+    metrics = list(doc.get('metrics') or ['max_offset_1_deg', 'max_offset_2_deg'])
+    problem = {
+        'num_vars': len(factors),
+        'names': list(factors),
+        'bounds': [factors[f]['bounds'] for f in factors],
+    }
+    return {
+        'path': path,
+        'text': path.read_text(),
+        'n': n,
+        'seed': int(doc.get('seed', 0)),
+        'factors': factors,
+        'metrics': metrics,
+        'sweep': sweep,
+        'problem': problem,
+    }
+
+
+def _check_factors(path: Path, raw) -> dict:
+    if not isinstance(raw, dict) or not raw:
+        raise SensitivitySpecError(f'{path}: factors: a mapping of names to factors')
+    out = {}
+    for name, f in raw.items():
+        where = f'{path}: factors.{name}'
+        if not isinstance(f, dict) or set(f) != {'bounds', 'kind', 'sets'}:
+            raise SensitivitySpecError(f'{where}: expected the keys bounds, kind, sets')
+        lo, hi = (float(b) for b in f['bounds'])
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise SensitivitySpecError(
+                f'{where}: bounds={f["bounds"]}; accepted: [lo, hi], lo < hi'
+            )
+        if f['kind'] not in FACTOR_KINDS:
+            raise SensitivitySpecError(f'{where}: kind={f["kind"]!r}; accepted: {FACTOR_KINDS}')
+        if f['kind'] == 'scale' and lo < 0:
+            raise SensitivitySpecError(f'{where}: a scale needs bounds >= 0')
+        sets = f['sets']
+        if not isinstance(sets, dict) or not all(isinstance(v, list) and v for v in sets.values()):
+            raise SensitivitySpecError(f'{where}: sets: {{node: [parameter, ...]}}')
+        out[name] = {'bounds': [lo, hi], 'kind': f['kind'], 'sets': sets}
+    return out
+
+
+def apply_factors(parameters: dict, factors: dict, values) -> dict:
+    """The effective parameters of one sample: each factor applied to the profile's values
+    (module docstring). An unknown parameter is a SensitivitySpecError."""
+    params = copy.deepcopy(parameters)
+    for (name, f), x in zip(factors.items(), values):
+        for node, names in f['sets'].items():
+            for p in names:
+                if p not in params.get(node, {}):
+                    raise SensitivitySpecError(f'factors.{name}: {node} has no parameter {p!r}')
+                if f['kind'] == 'integer':
+                    params[node][p] = int(math.floor(x))
+                else:
+                    base = params[node][p]
+                    scaled = np.asarray(base, dtype=float) * float(x)
+                    params[node][p] = scaled.tolist() if np.ndim(base) else float(scaled)
+    return params
+
+
+def samples(spec: dict) -> np.ndarray:
+    """The Saltelli samples of the spec's factors (rows: N (D + 2), deterministic in its seed)."""
+    from SALib.sample import sobol as sobol_sample
+
+    return sobol_sample.sample(
+        spec['problem'], spec['n'], calc_second_order=False, seed=spec['seed']
+    )
+
+
+def sample_cases(spec: dict) -> tuple[np.ndarray, list[dict]]:
+    """The Saltelli samples (:func:`samples`) and, per controller of the sweep, one case per
+    sample (``sample`` and the factor values among its axes)."""
+    from quad_ftc_experiment.sweep.spec import case_id, generate_cases
+
+    x = samples(spec)
+    bases = {}
+    for case in generate_cases(spec['sweep']):
+        bases.setdefault(case['axes']['controller'], case)
+    cases = []
+    for controller, base in bases.items():
+        for i, values in enumerate(x):
+            case = copy.deepcopy(base)
+            case.pop('link', None)
+            case['parameters'] = apply_factors(base['parameters'], spec['factors'], values)
+            case['axes'] = {
+                'profile': base['axes']['profile'],
+                'controller': controller,
+                'sample': float(i),
+                **{name: float(v) for name, v in zip(spec['factors'], values)},
+            }
+            case['case_id'] = case_id(case)
+            cases.append(case)
+    return x, cases
+
+
+def sobol_indices(spec: dict, x: np.ndarray, rows: list[dict]) -> dict:
+    """``{controller: {metric: {S1, S1_conf, ST, ST_conf} per factor}}`` from the rows (every
+    sample of a controller flown; a diverged or failed flight has no index: NaN for all)."""
+    from SALib.analyze import sobol
+
+    by_controller: dict[str, dict[int, dict]] = {}
+    for r in rows:
+        by_controller.setdefault(r['controller'], {})[int(r['sample'])] = r
+    out = {}
+    for controller, by_sample in by_controller.items():
+        out[controller] = {}
+        for metric in spec['metrics']:
+            y = np.array([_value(by_sample.get(i), metric) for i in range(len(x))])
+            if not np.all(np.isfinite(y)):
+                missing = int(np.sum(~np.isfinite(y)))
+                out[controller][metric] = {'missing': missing}
+                continue
+            si = sobol.analyze(
+                spec['problem'],
+                y,
+                calc_second_order=False,
+                seed=spec['seed'],
+                print_to_console=False,
+            )
+            out[controller][metric] = {
+                name: {k: float(si[k][j]) for k in ('S1', 'S1_conf', 'ST', 'ST_conf')}
+                for j, name in enumerate(spec['factors'])
+            }
+    return out
+
+
+def _value(row: dict | None, metric: str) -> float:
+    if row is None or row.get('status') != 'ok' or row.get(metric) is None:
+        return math.nan
+    return float(row[metric])
+
+
+def report_lines(spec: dict, indices: dict, rows: list[dict], wall_s: float) -> list[str]:
+    """report.md: per controller and metric, the first-order and total indices with their 95 %
+    intervals, and the factors' ranges."""
+    flights = len(rows)
+    lines = [
+        f'# Sensitivity: {spec["path"].stem}',
+        '',
+        f'Sobol indices (Saltelli sampling, N = {spec["n"]}, {len(spec["factors"])} factors, no '
+        f'second order: {flights} flights in {wall_s:.0f} s), bootstrap 95 % intervals. S1: the '
+        "share of the metric's variance a factor explains alone; ST: with all its interactions.",
+        '',
+        '| factor | kind | range | sets |',
+        '|---|---|---|---|',
+    ]
+    for name, f in spec['factors'].items():
+        sets = '; '.join(f'{node}: {", ".join(ps)}' for node, ps in f['sets'].items())
+        lo, hi = f['bounds']
+        lines.append(f'| {name} | {f["kind"]} | [{lo:g}, {hi:g}] | {sets} |')
+    for controller, by_metric in indices.items():
+        lines += ['', f'## {controller}', '']
+        for metric, by_factor in by_metric.items():
+            if 'missing' in by_factor:
+                lines.append(
+                    f'{metric}: {by_factor["missing"]} flights without a value (no index)'
+                )
+                continue
+            lines += [f'**{metric}**', '', '| factor | S1 | ST |', '|---|---|---|']
+            ranked = sorted(by_factor.items(), key=lambda kv: -kv[1]['ST'])
+            for name, s in ranked:
+                lines.append(
+                    f'| {name} | {s["S1"]:.3f} +- {s["S1_conf"]:.3f} | '
+                    f'{s["ST"]:.3f} +- {s["ST_conf"]:.3f} |'
+                )
+            lines.append('')
+        lines.append(f'![total indices of {controller}](fig_sobol_{controller}.png)')
+    return lines
+
+
+def figure(indices_of_controller: dict, controller: str, out: Path) -> Path:
+    """Bars of the total (and first-order) index of each factor, one panel per metric."""
+    import matplotlib
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    metrics = [m for m, v in indices_of_controller.items() if 'missing' not in v]
+    fig, axes = plt.subplots(1, max(1, len(metrics)), figsize=(3.2 * max(1, len(metrics)), 3.2))
+    axes = np.atleast_1d(axes)
+    for ax, metric in zip(axes, metrics):
+        names = list(indices_of_controller[metric])
+        s = indices_of_controller[metric]
+        pos = np.arange(len(names))
+        ax.bar(
+            pos - 0.2,
+            [s[n]['ST'] for n in names],
+            0.4,
+            yerr=[s[n]['ST_conf'] for n in names],
+            label='ST',
+        )
+        ax.bar(
+            pos + 0.2,
+            [s[n]['S1'] for n in names],
+            0.4,
+            yerr=[s[n]['S1_conf'] for n in names],
+            label='S1',
+        )
+        ax.set_xticks(pos, names, rotation=60, ha='right', fontsize=7)
+        ax.set_title(metric, fontsize=8)
+        ax.set_ylim(bottom=0)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(controller, fontsize=9)
+    fig.tight_layout()
+    path = out / f'fig_sobol_{controller}.png'
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def parse_args(argv):
+    ap = argparse.ArgumentParser(prog='sensitivity', description=__doc__.splitlines()[0])
+    ap.add_argument('spec', help='a name in scenarios/sensitivity/ or a YAML path')
+    ap.add_argument('--n', type=int, help="Saltelli's N (a power of two; default: the spec's)")
+    ap.add_argument('--workers', type=int, help='LocalCluster workers (default: one per core)')
+    ap.add_argument('--scheduler', help='a Dask scheduler address instead of a LocalCluster')
+    ap.add_argument('--out', type=Path, help='output directory (default runs/sensitivity-...)')
+    ap.add_argument('--resume', action='store_true', help='continue the study in --out')
+    return ap.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    import datetime as dt
+
+    from quad_ftc_experiment.config import paths
+    from quad_ftc_experiment.sweep.case import column_names
+    from quad_ftc_experiment.sweep.engine import Progress, engine, fly
+    from quad_ftc_experiment.sweep.table import Journal, TableError, columns_for
+
+    args = parse_args(argv)
+    stamp = dt.datetime.now().strftime('%Y%m%d-%H%M%S')
+    out = args.out or paths.runs_dir() / f'sensitivity-{Path(args.spec).stem}-{stamp}'
+    try:
+        spec = load_spec(args.spec, out)
+        if args.n is not None:
+            spec['n'] = int(args.n)
+        x, cases = sample_cases(spec)
+    except SensitivitySpecError as exc:
+        print(f'sensitivity: error: {exc}', file=sys.stderr)
+        return 2
+    n_faults = 2 if spec['sweep'].second_fault is not None else 1
+    axes = ['profile', 'controller', 'sample', *spec['factors']]
+    columns = columns_for(axes, column_names(spec['sweep'].metrics, n_faults))
+    try:
+        journal = Journal(out / 'cases.csv', columns, resume=args.resume)
+    except TableError as exc:
+        print(f'sensitivity: error: {exc}', file=sys.stderr)
+        return 2
+    todo = [c for c in cases if c['case_id'] not in journal.done]
+    print(f'sensitivity: {len(cases)} flights ({len(todo)} to fly) -> {out}', file=sys.stderr)
+    t0 = time.monotonic()
+    try:
+        with engine(args.workers, args.scheduler) as (client, description):
+            print(f'sensitivity: engine: {description}', file=sys.stderr)
+            progress = Progress(len(cases), len(cases) - len(todo))
+            fly(client, todo, journal, progress=progress)
+            progress.close()
+    except KeyboardInterrupt:
+        print(f'sensitivity: interrupted; continue with --resume --out {out}', file=sys.stderr)
+        return 130
+    finally:
+        journal.close()
+    wall = time.monotonic() - t0
+    indices = sobol_indices(spec, x, journal.rows)
+    (out / 'sobol.json').write_text(json.dumps({'n': spec['n'], 'indices': indices}, indent=1))
+    for controller, by_metric in indices.items():
+        figure(by_metric, controller, out)
+    (out / 'report.md').write_text('\n'.join(report_lines(spec, indices, journal.rows, wall)))
+    print(f'sensitivity: report {out / "report.md"}', file=sys.stderr)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
