@@ -90,18 +90,17 @@ def alive(pid: int) -> bool:
     return state != 'Z'
 
 
-def test_one_and_two_workers_give_the_table_of_the_cases_flown_one_by_one(tmp_path):
+def test_two_workers_give_the_table_of_the_cases_flown_one_by_one(tmp_path):
+    """(One worker is the same engine with one process: the external-scheduler test below flies
+    its cases on other workers again.)"""
     spec = write_spec(tmp_path, SMALL, 'small')
-    one = sweep(spec, '--workers', 1, '--out', tmp_path / 'one', '--no-report')
-    assert one.returncode == 0, one.stderr[-3000:]
     two = sweep(spec, '--workers', 2, '--out', tmp_path / 'two')
     assert two.returncode == 0, two.stderr[-3000:]
     assert 'LocalCluster, 2 worker processes x 1 thread' in two.stderr
-    rows_one, rows_two = table(tmp_path / 'one'), table(tmp_path / 'two')
+    rows_two = table(tmp_path / 'two')
     # ideal: 2 controllers x 2 lambdas, once (no noise); rig: the same x 2 seeds
-    assert len(rows_one) == len(rows_two) == 4 + 8
+    assert len(rows_two) == 4 + 8
     expected = in_process(spec)
-    assert {result_key(r) for r in rows_one} == expected
     assert {result_key(r) for r in rows_two} == expected
     assert all(r['status'] == 'ok' for r in rows_two)
     import pyarrow.parquet as pq
