@@ -22,7 +22,11 @@
     Beside each run, one watcher per CPU (the loop of (f), pinned, :class:`PlatformWatch`) lists
     the platform's late wake-ups with their times. Stall check (:func:`stall_check`): a command
     gap the watchers' lateness inside its own milliseconds does not explain (but 4 ms) is
-    flagged, and the bench exits 3;
+    flagged, and the bench exits 3. Each missed deadline is split the same way into the
+    platform's and the rig's (:func:`quad_ftc_experiment.bench.realtime_checks.miss_check`),
+    and beside each run the CPU per control period of every process (procstat, as in (a));
+(b1k) as (b) with control 1 kHz and plant 2 kHz; (bload) as (b) beside a 1-CPU background load
+    (one busy loop the bench starts before the part and stops after it, whatever happens);
 (c) headless run of the same scenario through the same cores (no ROS): RTF;
 (d) controller step compute time per call (smc, iifc);
 (e) floor: one-way latency of an rclpy ping-pong between two processes (through the executor,
@@ -36,7 +40,9 @@
     this package, built with the machine's cc; skipped, and said so, without one), wake-up
     lateness over 60 s: what it shows late, no node can be on time for (the real-time target's
     floor).
-Prints the machine (CPU, cores, load, hypervisor steal time per part), a markdown table
+``--parts`` runs only some parts (``--parts b,b1k,bload``: the real-time ones), ``--quick`` each
+shorter (a smoke check). Prints the machine (CPU, cores, load, hypervisor steal time per part), a
+markdown table
 (:mod:`quad_ftc_experiment.bench.tables`), writes bench.json. Speed is measured here, never in a
 test. Ctrl-C stops the part running (its processes too) and ends the bench with 130.
 """
@@ -44,6 +50,7 @@ test. Ctrl-C stops the part running (its processes too) and ends the bench with 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 from pathlib import Path
@@ -57,6 +64,7 @@ import numpy as np
 
 from quad_ftc_common.quaternion import error_angle_deg
 from quad_ftc_common.status import read_status
+from quad_ftc_experiment.bench.realtime_checks import BusyLoad, miss_check
 from quad_ftc_experiment.bench.tables import print_table
 from quad_ftc_experiment.config import paths
 from quad_ftc_experiment.host import placement, processes
@@ -224,14 +232,20 @@ class PlatformWatch:
 
 
 # ----- (a), (b): the launcher --------------------------------------------------------------
-def paper_scenario(tmp: Path) -> Path:
+def paper_scenario(tmp: Path, rates_hz: tuple[float, float] | None = None) -> Path:
     """The paper scenario (scenarios/paper.yaml) on its own profile, the ideal one: the file
-    without its profile ``variants`` (those run the rig profile too)."""
+    without its profile ``variants`` (those run the rig profile too). ``rates_hz``: (control,
+    plant) rates instead of the paper's 500 / 1000 Hz (the 1 kHz part: 1000 / 2000)."""
     import yaml
 
     doc = yaml.safe_load((paths.scenarios_dir() / 'paper.yaml').read_text())
     doc.pop('variants', None)
-    path = tmp / 'paper_bench.yaml'
+    name = 'paper_bench.yaml'
+    if rates_hz is not None:
+        plant = doc.setdefault('nodes', {}).setdefault('plant', {})
+        plant['control_rate'], plant['plant_rate'] = (float(r) for r in rates_hz)
+        name = f'paper_bench_{rates_hz[0]:g}hz.yaml'
+    path = tmp / name
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     return path
 
@@ -297,7 +311,7 @@ def launcher_run(run_dir: Path, st: dict | None, status_path: Path) -> dict:
     if stop.is_file():
         stopped = json.loads(stop.read_text())
         r['page_faults'] = stopped.get('page_faults_during_run')
-        if 'lockstep_us_per_step' in st and stopped.get('cpu_during_run'):
+        if stopped.get('cpu_during_run') and st.get('steps'):  # per step, or control period
             r['cpu'] = cpu_per_step(stopped['cpu_during_run'], st['wall_s'], st['steps'])
     rec = run_dir / 'logs' / 'recorder.log'
     if rec.is_file():
@@ -307,8 +321,9 @@ def launcher_run(run_dir: Path, st: dict | None, status_path: Path) -> dict:
 
 
 def cpu_per_step(cpu_run: dict, wall_s: float, steps: int, cpus: int | None = None) -> dict:
-    """Each process's CPU per lockstep step: its share of one CPU over the launcher's stepping
-    window (procstat, 0.1 s poll at either end) times the plant's own wall time per step.
+    """Each process's CPU per step: its share of one CPU over the launcher's stepping window
+    (procstat, 0.1 s poll at either end) times the plant's own wall time per step (in real time
+    that is the control period: CPU per control period).
     ``pair_us``: plant + controller, which share one CPU in the pair placement, so no step can be
     shorter than that; ``min_step_us``: all of it spread evenly over the ``cpus`` the run may use
     (default: this process's), the shortest step any placement could give."""
@@ -478,15 +493,94 @@ def cores_removed_env(environ=None) -> dict:
 
 
 def bench_realtime(
-    results: dict, key: str, scenario: Path, tmp: Path, duration: float, record: bool
+    results: dict,
+    key: str,
+    scenario: Path,
+    tmp: Path,
+    duration: float,
+    record: bool,
+    control_rate_hz: float = 500.0,
+    load: bool = False,
 ) -> dict:
+    """Part (b) and its variants: one real-time run per controller (``control_rate_hz``: the
+    scenario's control rate, which the misses are read against; ``load``: with a 1-CPU busy loop
+    in the background for the whole part, floors included, started and stopped here)."""
     extra = ['--realtime'] + ([] if record else ['--no-record'])
-    out = bench_bracketed(results, key, scenario, tmp, duration, extra, RT_PRIORITY, watch=True)
+    busy = BusyLoad() if load else contextlib.nullcontext()
+    t0 = time.monotonic()
+    with busy:
+        out = bench_bracketed(
+            results, key, scenario, tmp, duration, extra, RT_PRIORITY, watch=True
+        )
+    if load:
+        out['load'] = {
+            'kind': 'one Python busy loop, not pinned',
+            'cpu_s': busy.cpu_s,
+            'share_of_one_cpu': round((busy.cpu_s or 0.0) / (time.monotonic() - t0), 3),
+        }
     out['recording'] = record
+    out['control_rate_hz'] = control_rate_hz
+    out['under_load'] = load
     return out
 
 
 # ----- the command ----------------------------------------------------------------------------
+# (key in bench.json, label, duration (full, quick) [s] or None: the part's own, the bench_lockstep
+# options after the duration: record, rt_priority, placement, cores removed)
+LOCKSTEP_PARTS = {
+    'a1': ('a1_lockstep', '(a1) lockstep, no recorder', None, (False,)),
+    'a2': ('a2_lockstep_recorded', '(a2) lockstep with recorder', (40.0, 10.0), (True,)),
+    'a3': (
+        'a3_lockstep_fifo',
+        '(a3) lockstep, no recorder, SCHED_FIFO',
+        (40.0, 10.0),
+        (False, 10),
+    ),
+    'a4': (
+        'a4_lockstep_free',
+        '(a4) lockstep, no recorder, placement free',
+        (40.0, 10.0),
+        (False, 0, 'free'),
+    ),
+    # the bound of compiling the cores: the same runs with update(), step() and measure() removed
+    'a5': (
+        'a5_cores_removed',
+        '(a5) lockstep, no recorder, cores removed',
+        (40.0, 10.0),
+        (False, 0, 'pair', True),
+    ),
+    'a6': (
+        'a6_cores_removed_recorded',
+        '(a6) lockstep with recorder, cores removed',
+        (40.0, 10.0),
+        (True, 0, 'pair', True),
+    ),
+}
+# the real-time parts: (key in bench.json, label, (control rate, plant rate) [Hz], with the 1-CPU
+# background load)
+REALTIME_PARTS = {
+    'b': ('b_realtime', '(b) real time', (500.0, 1000.0), False),
+    'b1k': ('b_realtime_1k', '(b1k) real time, control 1 kHz', (1000.0, 2000.0), False),
+    'bload': ('b_realtime_load', '(bload) real time, 1-CPU busy loop', (500.0, 1000.0), True),
+}
+PART_NAMES = ('e', 'd', 'c', *LOCKSTEP_PARTS, *REALTIME_PARTS, 'f')  # in the order they run
+
+
+def part_list(text: str | None) -> tuple[str, ...]:
+    """``--parts``: comma-separated names of PART_NAMES (None: every part), in the bench's
+    order; argparse's error for an unknown one."""
+    if text is None:
+        return PART_NAMES
+    chosen = {p.strip() for p in text.split(',') if p.strip()}
+    unknown = sorted(chosen - set(PART_NAMES))
+    if unknown or not chosen:
+        raise argparse.ArgumentTypeError(
+            f'unknown part(s) {", ".join(unknown) or "(none given)"}; the parts: '
+            f'{",".join(PART_NAMES)}'
+        )
+    return tuple(p for p in PART_NAMES if p in chosen)
+
+
 def parse_args(argv):
     ap = argparse.ArgumentParser(prog='bench', description=__doc__.splitlines()[0])
     ap.add_argument('--quick', action='store_true', help='shorter runs (for a smoke check)')
@@ -496,6 +590,15 @@ def parse_args(argv):
         default=1,
         metavar='N',
         help='run part (b) N times in a row, in its place in the sequence (the stall check)',
+    )
+    ap.add_argument(
+        '--parts',
+        type=part_list,
+        default=PART_NAMES,
+        metavar='P,Q,...',
+        help='run only these parts, in the usual order: '
+        + ','.join(PART_NAMES)
+        + ' (b1k: control 1 kHz, plant 2 kHz; bload: (b) beside a 1-CPU busy loop)',
     )
     ap.add_argument('--out', default=str(paths.project_root() / 'bench.json'))
     return ap.parse_args(argv)
@@ -509,14 +612,17 @@ class Parts:
         self.out = Path(args.out)
         self.t_start = time.monotonic()
         repeats = args.realtime_repeats
+        chosen = tuple(args.parts)
         self.results = {
             'machine': machine(),
             'quick': args.quick,
+            'parts': list(chosen),
             'floors': [],
             '_t0': self.t_start,
             'command': 'scripts/bench.py'
             + (' --quick' if args.quick else '')
-            + (f' --realtime-repeats {repeats}' if repeats != 1 else ''),
+            + (f' --realtime-repeats {repeats}' if repeats != 1 else '')
+            + (f' --parts {",".join(chosen)}' if chosen != PART_NAMES else ''),
         }
 
     def save(self) -> None:
@@ -533,80 +639,64 @@ class Parts:
 
 
 def run_parts(parts: Parts, args) -> None:
-    """Every part: the floor (e) and the parts without ROS first, then the launcher runs."""
-    results, run = parts.results, parts.run
+    """The chosen parts: the floor (e) and the parts without ROS first, then the launcher runs."""
+    run, chosen = parts.run, set(args.parts)
     duration = 20.0 if args.quick else 170.0
-    short = 10.0 if args.quick else 40.0
     pings = 500 if args.quick else 3000
-    run('e_pingpong', '(e) executor ping-pong', bench_pingpong, pings, 'executor')
-    run('e_pingpong_waitset', '(e) wait-set ping-pong', bench_pingpong, pings, 'waitset')
-    run('e_pingpong_raw', '(e) raw wait-set ping-pong', bench_pingpong, pings, 'raw')
-    run('d_controller_step', '(d)', bench_controller_step, 2000 if args.quick else 20000)
-    run('c_headless', '(c)', bench_headless, duration)
+    for mode, key, what in (
+        ('executor', '', 'executor'),
+        ('waitset', '_waitset', 'wait-set'),
+        ('raw', '_raw', 'raw wait-set'),
+    ):
+        if 'e' in chosen:
+            run(f'e_pingpong{key}', f'(e) {what} ping-pong', bench_pingpong, pings, mode)
+    if 'd' in chosen:
+        run('d_controller_step', '(d)', bench_controller_step, 2000 if args.quick else 20000)
+    if 'c' in chosen:
+        run('c_headless', '(c)', bench_headless, duration)
     with tempfile.TemporaryDirectory(prefix='quad_ftc_bench-') as tmp:
         tmp = Path(tmp)
         scenario = paper_scenario(tmp)
-
-        def lockstep(key, label, tag, seconds, *options):
-            run(key, label, bench_lockstep, results, tag, scenario, tmp, seconds, *options)
-
-        lockstep('a1_lockstep', '(a1) lockstep, no recorder', 'a1', duration, False)
-        lockstep('a2_lockstep_recorded', '(a2) lockstep with recorder', 'a2', short, True)
-        lockstep(
-            'a3_lockstep_fifo', '(a3) lockstep, no recorder, SCHED_FIFO', 'a3', short, False, 10
-        )
-        lockstep(
-            'a4_lockstep_free',
-            '(a4) lockstep, no recorder, placement free',
-            'a4',
-            short,
-            False,
-            0,
-            'free',
-        )
-        # the bound of compiling the cores: the same runs with update(), step() and measure()
-        # removed
-        lockstep(
-            'a5_cores_removed',
-            '(a5) lockstep, no recorder, cores removed',
-            'a5',
-            short,
-            False,
-            0,
-            'pair',
-            True,
-        )
-        lockstep(
-            'a6_cores_removed_recorded',
-            '(a6) lockstep with recorder, cores removed',
-            'a6',
-            short,
-            True,
-            0,
-            'pair',
-            True,
-        )
-        for i in range(max(1, args.realtime_repeats)):
-            key = 'b_realtime' + (f'_{i + 1}' if i else '')
-            number = f' #{i + 1}' if args.realtime_repeats > 1 else ''
+        for name, (key, label, seconds, options) in LOCKSTEP_PARTS.items():
+            if name in chosen:
+                length = duration if seconds is None else seconds[bool(args.quick)]
+                args_of_part = (parts.results, name, scenario, tmp, length, *options)
+                run(key, label, bench_lockstep, *args_of_part)
+        run_realtime_parts(parts, args, tmp)
+        if 'f' in chosen:
             run(
+                'f_cyclictest',
+                '(f) platform floor, compiled FIFO loop',
+                bench_cyclictest,
+                5.0 if args.quick else 60.0,
+                tmp,
+            )
+
+
+def run_realtime_parts(parts: Parts, args, tmp: Path) -> None:
+    """The chosen real-time parts: (b) ``--realtime-repeats`` times, (b1k), (bload)."""
+    seconds = 5.0 if args.quick else 60.0
+    for name, (base_key, label, rates, load) in REALTIME_PARTS.items():
+        if name not in args.parts:
+            continue
+        scenario = paper_scenario(tmp, None if rates == (500.0, 1000.0) else rates)
+        repeats = max(1, args.realtime_repeats) if name == 'b' else 1
+        for i in range(repeats):
+            key = base_key + (f'_{i + 1}' if i else '')
+            number = f' #{i + 1}' if repeats > 1 else ''
+            parts.run(
                 key,
-                f'(b) real time{number}',
+                label + number,
                 bench_realtime,
-                results,
+                parts.results,
                 key,
                 scenario,
                 tmp,
-                5.0 if args.quick else 60.0,
+                seconds,
                 True,
+                rates[0],
+                load,
             )
-        run(
-            'f_cyclictest',
-            '(f) platform floor, compiled FIFO loop',
-            bench_cyclictest,
-            5.0 if args.quick else 60.0,
-            tmp,
-        )
 
 
 def bench(args) -> int:
@@ -622,6 +712,7 @@ def bench(args) -> int:
     )
     run_parts(parts, args)
     results['stall_check'] = stall_check(results)
+    results['miss_check'] = miss_check(results)
     results['bench_wall_s'] = time.monotonic() - parts.t_start
     parts.save()
     print_table(results)

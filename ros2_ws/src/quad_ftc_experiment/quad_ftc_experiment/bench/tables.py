@@ -74,9 +74,11 @@ def print_table(r: dict) -> None:
     for key, label in LOCKSTEP_PARTS:
         if r.get(key):
             print_lockstep_rows(label, r[key])
+    misses = {(m['part'], m['controller']): m for m in r.get('miss_check', [])}
     for key in sorted(k for k in r if k.startswith('b_realtime')):
-        tag = '(b)' if key == 'b_realtime' else f'(b#{key.rsplit("_", 1)[1]})'
-        print_realtime_rows(tag, r[key])
+        print_realtime_rows(realtime_tag(key), r[key], key, misses)
+    for row in load_rows(r, misses):
+        print(row)
     print_core_and_floor_rows(r)
     for row in floor_ratios(r):
         print(row)
@@ -121,8 +123,34 @@ def print_lockstep_rows(label: str, a: dict) -> None:
     )
 
 
-def print_realtime_rows(tag: str, b: dict) -> None:
-    """The rows of one real-time part (b)."""
+def realtime_tag(key: str) -> str:
+    """The table's name of a real-time part's key: (b), (b#2), (b1k), (bload)."""
+    rest = key[len('b_realtime') :].lstrip('_')
+    if not rest:
+        return '(b)'
+    if rest.isdigit():
+        return f'(b#{rest})'
+    return '(b' + rest.replace('_', '#') + ')'
+
+
+def _misses(m: dict | None) -> str:
+    """A run's missed deadlines split by the platform watchers (realtime_checks.miss_check)."""
+    if m is None:
+        return 'not split (no miss check)'
+    if m['explained'] is None:
+        return f'not split ({m["by"]})'
+    first = m.get('unexplained_first_s') or []
+    where = f' (first at t = {", ".join(f"{t:g}" for t in first[:5])} s)' if first else ''
+    return (
+        f'**{m["unexplained"]} unexplained**{where}, {m["explained"]} explained by the platform '
+        f'watchers ({100.0 * m["unexplained"] / max(1, m["steps"] or 1):.3f} % of the deadlines '
+        'unexplained)'
+    )
+
+
+def print_realtime_rows(tag: str, b: dict, key: str = '', misses: dict | None = None) -> None:
+    """The rows of one real-time part (b), (b#n), (b1k), (bload)."""
+    period_ms = 1e3 / float(b.get('control_rate_hz', 500.0))
     for ctl, x in b['runs'].items():
         s = x.get('realtime') or {}
         row = f'| {tag} real time `{ctl}`'
@@ -132,8 +160,8 @@ def print_realtime_rows(tag: str, b: dict) -> None:
         )
         print(f'{row} {x["sim_s"]:.0f} s | plant / IMU / control rate | {hz} |')
         print(
-            f'{row} | control-period jitter p50 / p99 / max (command inter-arrival - 2 ms) | '
-            f'{_pcts(s.get("command_period_jitter_us"))} |'
+            f'{row} | control-period jitter p50 / p99 / max (command inter-arrival - '
+            f'{period_ms:g} ms) | {_pcts(s.get("command_period_jitter_us"))} |'
         )
         print(
             f'{row} | plant wake-up lateness p50 / p99 / max | '
@@ -150,6 +178,18 @@ def print_realtime_rows(tag: str, b: dict) -> None:
             f'{s.get("missed_deadlines")} of {s.get("steps")} / {s.get("late_ticks")} / '
             f'{x["final_attitude_error_deg"]:.4f} deg{_missed_at(s.get("missed_at_s"))} |'
         )
+        print(
+            f'{row} | missed deadlines, by the platform watchers | '
+            f'{_misses((misses or {}).get((key, ctl)))} |'
+        )
+        c = x.get('cpu')
+        if c:
+            each = ', '.join(f'{n} {v:.0f}' for n, v in sorted(c['us_per_step'].items()))
+            print(
+                f'{row} | CPU per control period, every thread of each process (procstat) | '
+                f'{each}; total {c["total_us"]:.0f} us of the {c["step_us"]:.0f} us period '
+                f'({c["total_us"] / (c["cpus"] * c["step_us"]):.0%} of {c["cpus"]} CPUs) |'
+            )
         gaps = s.get('command_gaps') or {}
         shown = ', '.join(f'{g:.0f} ms at t = {t:g} s' for t, g in gaps.get('first', [])[:4])
         print(
@@ -160,21 +200,51 @@ def print_realtime_rows(tag: str, b: dict) -> None:
             f'{row} | major page faults while stepping, per process | '
             f'{_faults(x.get("page_faults"))} |'
         )
-    print(
-        f'| {tag} real time | SCHED_FIFO, recorder, steal time | '
-        f'{"yes" if b["fifo"] else "no"}, {"yes" if b["recording"] else "no"}, '
-        f'{b["steal_pct"]:.1f} % |'
+    load = b.get('load')
+    busy = (
+        f', background busy loop {load["share_of_one_cpu"]:.2f} of a CPU'
+        if load
+        else ', no background load'
     )
+    print(
+        f'| {tag} real time | SCHED_FIFO, recorder, steal time, load | '
+        f'{"yes" if b["fifo"] else "no"}, {"yes" if b["recording"] else "no"}, '
+        f'{b["steal_pct"]:.1f} %{busy} |'
+    )
+
+
+def load_rows(r: dict, misses: dict) -> list[str]:
+    """500 Hz misses without and with the background load, side by side (per controller)."""
+    loaded = r.get('b_realtime_load')
+    if not loaded:
+        return []
+    quiet_keys = sorted(k for k in r if k == 'b_realtime' or k[len('b_realtime_') :].isdigit())
+    rows = []
+    for ctl in loaded['runs']:
+        with_load = misses.get(('b_realtime_load', ctl))
+        without = [misses.get((k, ctl)) for k in quiet_keys]
+        without = [m for m in without if m is not None]
+
+        def said(m):
+            return f'{m["missed"]} ({m["unexplained"]} unexplained) of {m["steps"]}'
+
+        before = '; '.join(said(m) for m in without) or 'no (b) run'
+        after = said(with_load) if with_load else 'n/a'
+        rows.append(
+            f'| (bload) against (b) | `{ctl}` 500 Hz missed deadlines without / with a 1-CPU '
+            f'busy loop | {before} / {after} |'
+        )
+    return rows
 
 
 def print_core_and_floor_rows(r: dict) -> None:
     """The rows of the parts without the launcher: (c), (d), (e), (f)."""
-    for name, c in r['c_headless'].items():
+    for name, c in (r.get('c_headless') or {}).items():
         print(
             f'| (c) headless | `{name}` {c["sim_s"]:.0f} s scenario | RTF {c["rtf"]:.1f} '
             f'({c["wall_s"]:.1f} s wall) |'
         )
-    for name, d in r['d_controller_step'].items():
+    for name, d in (r.get('d_controller_step') or {}).items():
         print(
             f'| (d) controller step | `{name}` p50 / p99 | {d["p50_us"]:.1f} / '
             f'{d["p99_us"]:.1f} us |'
@@ -251,7 +321,7 @@ def _latency_ratios(r: dict) -> list[str]:
             if lat and h:
                 hop = 0.5 * (h[0] + h[1])
                 rows.append(
-                    f'| floor (e) | ({key.replace("b_realtime", "b")}) `{ctl}` '
+                    f'| floor (e) | {realtime_tag(key)} `{ctl}` '
                     f'IMU-to-command latency p50 / p99 over the adjacent two-hop round '
                     f'trip | {lat["p50"] / (2 * hop):.2f} / '
                     f'{lat["p99"] / (2 * hop):.2f} |'
@@ -270,7 +340,7 @@ def _stall_rows(r: dict) -> list[str]:
             else f'(f) max {g["platform_max_ms"] or 0:.1f} ms'
         )
         rows.append(
-            f'| stall check | ({g["part"].replace("b_realtime", "b")}) '
+            f'| stall check | {realtime_tag(g["part"])} '
             f'`{g["controller"]}` command gap {g["gap_ms"]:.0f} ms at t = '
             f'{g["at_s"]:g} s, {seen} | {verdict} |'
         )

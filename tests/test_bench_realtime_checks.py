@@ -1,0 +1,92 @@
+"""The bench's reading of real-time runs: which missed deadlines the platform watchers explain
+(bench.realtime_checks), the part selection (``--parts``) and the background load, which the
+bench always stops."""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+import pytest
+
+from quad_ftc_experiment.bench import benchmark, realtime_checks, tables
+
+pytestmark = pytest.mark.unit
+
+T = 0.002  # 500 Hz control period [s]
+T0 = 1000.0  # the run's start on CLOCK_MONOTONIC [s]
+
+
+def test_a_miss_is_the_platforms_only_with_a_late_wake_up_in_its_two_periods():
+    # watchers late 1.5 ms from 1000.0100 s (covers D_5 - 2T = 1000.006 .. D_5 = 1000.010 at
+    # its end) and 3 ms from 1000.0500 s; D_k = 1000 + 0.002 k
+    events = [[1000.0100, 1500.0], [1000.0500, 3000.0]]
+    explained, unexplained = realtime_checks.classify_misses([5, 8, 20, 26, 27, 40], T0, T, events)
+    # D_5 = 1000.010: the first span starts at its deadline -> explained
+    # D_8 = 1000.016, window [1000.012, 1000.016]: the first span ended at 1000.0115 -> rig's
+    # D_20 = 1000.040, window [1000.036, 1000.040]: nothing -> rig's
+    # D_26 = 1000.052 and D_27 = 1000.054 lie in or after [1000.050, 1000.053] within 2 T
+    # D_40 = 1000.080: nothing -> rig's
+    assert explained == [5, 26, 27]
+    assert unexplained == [8, 20, 40]
+
+
+def test_overlapping_late_wake_ups_of_two_cpus_merge_into_one_span():
+    starts, ends = realtime_checks.merged_spans([[2.0, 500.0], [1.0, 1500.0], [1.001, 200.0]])
+    assert starts == [1.0, 2.0]
+    assert ends == pytest.approx([1.0015, 2.0005])
+    assert realtime_checks.overlaps(starts, ends, 1.0016, 1.9999) is False
+    assert realtime_checks.overlaps(starts, ends, 1.0014, 1.2) is True
+
+
+def run_of(missed, cpus):
+    return {
+        'realtime': {'missed_steps': missed, 't0_monotonic_s': T0, 'steps': 3000},
+        'platform_watch': {'cpus': cpus},
+    }
+
+
+def test_misses_are_not_split_when_a_watcher_dropped_events():
+    x = run_of([5, 8], [{'events': [[1000.01, 1500.0]]}, {'events': [], 'events_dropped': 3}])
+    m = realtime_checks.run_misses('b_realtime', 'iifc', x, T)
+    assert (m['missed'], m['explained'], m['unexplained']) == (2, None, 2)
+
+
+def test_miss_check_reads_each_part_at_its_own_control_rate():
+    watch = [{'events': [[1000.0100, 1500.0]]}]
+    results = {
+        'b_realtime': {'control_rate_hz': 500.0, 'runs': {'iifc': run_of([5], watch)}},
+        # at 1 kHz D_5 = 1000.005, window [1000.003, 1000.005]: before the late wake-up
+        'b_realtime_1k': {'control_rate_hz': 1000.0, 'runs': {'iifc': run_of([5], watch)}},
+    }
+    got = {m['part']: m['unexplained'] for m in realtime_checks.miss_check(results)}
+    assert got == {'b_realtime': 0, 'b_realtime_1k': 1}
+
+
+def test_parts_keep_the_bench_order_and_refuse_unknown_names():
+    assert benchmark.part_list('bload, b,e') == ('e', 'b', 'bload')
+    assert benchmark.part_list(None) == benchmark.PART_NAMES
+    with pytest.raises(argparse.ArgumentTypeError, match='b2'):
+        benchmark.part_list('b,b2')
+
+
+def test_realtime_tags_name_repeats_and_variants():
+    names = ['b_realtime', 'b_realtime_2', 'b_realtime_1k', 'b_realtime_load']
+    assert [tables.realtime_tag(k) for k in names] == ['(b)', '(b#2)', '(b1k)', '(bload)']
+
+
+def test_the_busy_loop_runs_inside_the_block_and_is_gone_after_it():
+    with realtime_checks.BusyLoad() as load:
+        pid = load.proc.pid
+        os.kill(pid, 0)  # running
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)
+    assert load.cpu_s is not None and load.cpu_s >= 0.0
+
+
+def test_the_busy_loop_is_stopped_when_the_block_fails():
+    with pytest.raises(RuntimeError), realtime_checks.BusyLoad() as load:
+        pid = load.proc.pid
+        raise RuntimeError('the part failed')
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)
