@@ -142,13 +142,14 @@ class SubscriptionSet:
         self._entries.insert(0 if first else len(self._entries), entry)
         self._ws = None  # a wait set has a fixed size: the next wait rebuilds
 
-    def wait_and_take_all(self, timeout_ns: int, burst: int = 1000) -> int:
-        """Wait up to ``timeout_ns`` for a message on any subscription; then take up to ``burst``
-        messages of each ready one and run its callback on each. Returns how many were taken
-        (with no subscription yet, it sleeps ``timeout_ns``: rcl refuses an empty wait)."""
+    def wait_ready(self, timeout_ns: int) -> list:
+        """Wait up to ``timeout_ns`` for a message on any subscription; the ready subscriptions'
+        ``(handle, msg_type, raw, callback)``, in serving order (the caller takes their messages
+        with ``handle.take_message(msg_type, raw)``; with no subscription yet, it sleeps
+        ``timeout_ns``: rcl refuses an empty wait)."""
         if not self._entries:
             time.sleep(timeout_ns * 1e-9)
-            return 0
+            return []
         if self._ws is None:
             with self.context.handle:
                 self._ws = self._binding.WaitSet(
@@ -161,12 +162,19 @@ class SubscriptionSet:
         ws.wait(timeout_ns)
         ready = ws.get_ready_entities('subscription')
         if not ready:
-            return 0
+            return []
         ready = set(ready)
+        return [
+            (handle, msg_type, raw, callback)
+            for handle, pointer, msg_type, raw, callback in self._entries
+            if pointer in ready
+        ]
+
+    def wait_and_take_all(self, timeout_ns: int, burst: int = 1000) -> int:
+        """:meth:`wait_ready`, then take up to ``burst`` messages of each ready subscription and
+        run its callback on each. Returns how many were taken."""
         taken = 0
-        for handle, pointer, msg_type, raw, callback in self._entries:
-            if pointer not in ready:
-                continue
+        for handle, msg_type, raw, callback in self.wait_ready(timeout_ns):
             take = handle.take_message
             for _ in range(burst):
                 got = take(msg_type, raw)

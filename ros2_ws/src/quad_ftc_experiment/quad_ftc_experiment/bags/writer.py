@@ -105,7 +105,9 @@ class BagWriter:
             compression=CompressionType.ZSTD if compress else CompressionType.NONE,
         )
         self._mcap.start(profile='ros2', library=f'quad_ftc_experiment; {LIBRARY_IDENTIFIER}')
-        self._add_message = self._mcap.add_message
+        # mcap's own add_message(channel_id, log_time, data, publish_time): a caller that writes
+        # a batch through it (the recorder) counts it with count_added
+        self.add_message = self._mcap.add_message
         self.typestore = jazzy_typestore()
         self.custom_data: dict[str, str] = {}
         self._schemas: dict[str, tuple[int, str]] = {}  # msgtype -> (schema id, RIHS01 hash)
@@ -157,12 +159,17 @@ class BagWriter:
 
     def write(self, channel_id: int, log_time_ns: int, data) -> None:
         """One message: its CDR bytes, logged at ``log_time_ns`` (also its publish time)."""
-        self._add_message(channel_id, log_time_ns, data, log_time_ns)
-        self._counts[channel_id] += 1
-        if log_time_ns < self._start_ns:
-            self._start_ns = log_time_ns
-        if log_time_ns > self._end_ns:
-            self._end_ns = log_time_ns
+        self.add_message(channel_id, log_time_ns, data, log_time_ns)
+        self.count_added(channel_id, 1, log_time_ns, log_time_ns)
+
+    def count_added(self, channel_id: int, n: int, first_ns: int, last_ns: int) -> None:
+        """``n`` messages of ``channel_id`` written through :attr:`add_message`, their log times
+        within [``first_ns``, ``last_ns``] (for ``metadata.yaml``'s counts and times)."""
+        self._counts[channel_id] += n
+        if first_ns < self._start_ns:
+            self._start_ns = first_ns
+        if last_ns > self._end_ns:
+            self._end_ns = last_ns
 
     def flush(self) -> None:
         """Close the open chunk and push everything written to the OS."""

@@ -19,10 +19,16 @@ What it does, like ``ros2 bag record -s mcap`` (rosbag2_py is not on PyPI):
   time that is the latest ``/clock`` value received, which the recorder tracks from its own
   reliable ``/clock`` subscription (rclpy's TimeSource would use a best-effort depth-1 one and
   needs an executor), so under lockstep no tick is skipped;
-* it takes its messages without an executor, through
-  :class:`quad_ftc_common.waitset.SubscriptionSet` (rclpy's SingleThreadedExecutor is slower
-  than the rig's message rate); the message info gives the publisher sequence numbers that count
-  messages lost before the recorder
+* it takes its messages without an executor, in batches: one wait on a
+  :class:`quad_ftc_common.waitset.SubscriptionSet` of every subscription at most every
+  ``--batch-period`` s (wall, default 0.01), then every message waiting on each ready one, taken
+  as bytes and handed straight to the MCAP writer (a wait over every subscription costs more than
+  a message does, and in lockstep the messages of one step come one by one: waking for each would
+  spend most of the recorder's CPU on waits; DDS keeps them meanwhile, ``--depth`` deep). The log
+  time of a message is then the newest ``/clock`` received (by DDS, the message info's
+  ``received_timestamp``) before the message itself was received, not when it was taken; without
+  sim time, that reception time. The message info also gives the publisher sequence numbers that
+  count messages lost before the recorder
   (:class:`quad_ftc_experiment.nodes.sequence_gaps.SequenceGaps`).
 
 Readiness contract (the plant waits for 2 ``imu`` subscribers before its first step): every other
@@ -37,8 +43,9 @@ Every topic of the table is recorded whether waited for or not.
 
 Crash safety: the open MCAP chunk is closed and the file flushed every ``--flush-period`` s (wall,
 default 0.5) and whenever the chunk reaches 1 MiB, so ``kill -9`` loses at most the messages
-received in the last flush period (plus any still queued in DDS); the file then has no summary or
-footer, which mcap's linear reader and :func:`quad_ftc_experiment.bags.repair.repair_bag` handle.
+received in the last flush period (plus any still queued in DDS, at most a batch period's); the
+file then has no summary or footer, which mcap's linear reader and
+:func:`quad_ftc_experiment.bags.repair.repair_bag` handle.
 On SIGINT/SIGTERM it drains what DDS has already delivered (a second signal cuts that short),
 closes the bag (summary, footer, ``metadata.yaml``), prints per-topic counts and
 ``recorder: wrote N messages ...``, and exits 0.
@@ -47,6 +54,7 @@ closes the bag (summary, footer, ``metadata.yaml``), prints per-topic counts and
 from __future__ import annotations
 
 import argparse
+import bisect
 from dataclasses import dataclass, field
 import json
 from pathlib import Path
@@ -69,6 +77,7 @@ from quad_ftc_experiment.nodes.sequence_gaps import SequenceGaps
 # Subscriber history depth: at 1 kHz this buffers 10 s per topic before DDS would drop.
 DEFAULT_DEPTH = 10000
 DEFAULT_FLUSH_PERIOD = 0.5  # s, wall time
+DEFAULT_BATCH_PERIOD = 0.01  # s, wall time between two waits of the recording loop
 DEFAULT_WAIT_TIMEOUT = 10.0  # s
 DEFAULT_SETTLE = 0.2  # s between the last matched topic and the imu subscription
 EXIT_ERROR = 1
@@ -84,6 +93,15 @@ class TopicStats:
     sequence: SequenceGaps = field(default_factory=SequenceGaps)
     qos_note: str = ''
     publishers_at_subscribe: int = 0
+
+
+MAX_LOG_TIME_NS = 2**63 - 1
+
+
+def _taken_by_the_recorder(_data, _info=None) -> None:
+    """The subscriptions' callback, never run: the recorder takes its messages itself
+    (:meth:`Recorder.spin_once`), in batches, with no executor."""
+    raise RuntimeError('the recorder takes its messages in Recorder.spin_once, not an executor')
 
 
 def adapted_qos(spec: TopicSpec, offered: list, depth: int) -> tuple[QoSProfile, str]:
@@ -156,6 +174,8 @@ class Recorder(Node):
         zstd-compress the MCAP chunks.
     flush_period : float
         Wall seconds between forced chunk flushes (kill -9 loss bound).
+    batch_period : float
+        Wall seconds between two waits of :meth:`pace` (the recording loop's batches).
     custom_data : dict
         Strings stored in metadata.yaml ``custom_data``.
     **kwargs
@@ -171,12 +191,14 @@ class Recorder(Node):
         flush_period: float = DEFAULT_FLUSH_PERIOD,
         custom_data: dict | None = None,
         node_name: str = 'recorder',
+        batch_period: float = DEFAULT_BATCH_PERIOD,
         **kwargs,
     ):
         super().__init__(node_name, **kwargs)
         self.output = Path(output)
         self.depth = depth
         self.flush_period = flush_period
+        self.batch_period = batch_period
         self.topics = list(topics)
         try:
             self.bag = BagWriter(self.output, compress=compress)
@@ -190,6 +212,14 @@ class Recorder(Node):
         )
         self.use_sim_time = bool(self.get_parameter('use_sim_time').value)
         self.sim_now_ns = 0  # latest /clock received (the node's ROS time under use_sim_time)
+        # the /clock values taken in the current batch and when DDS received each [ns, system
+        # clock]: a message's log time is the newest of them received before it
+        self._clock_rx: list[int] = []
+        self._clock_ns: list[int] = []
+        self._clock_before = 0  # the newest /clock of the batches before
+        self._sim_log = self.use_sim_time and any(s.name == '/clock' for s in self.topics)
+        self._takers: dict[int, object] = {}  # subscription handle pointer -> its batch taker
+        self._last_wake = 0.0
         self.bag.set_custom_data(
             run_info.LOG_TIME_KEY,
             run_info.LOG_TIME_SIM if self.use_sim_time else run_info.LOG_TIME_WALL,
@@ -234,39 +264,65 @@ class Recorder(Node):
             spec=spec, full_name=full, qos_note=note, publishers_at_subscribe=len(infos)
         )
         self.stats[spec.name] = stats
-        handler = self._handler(channel, stats, is_clock=(full == '/clock'))
-        sub = self.create_subscription(message_class(spec.msgtype), full, handler, qos, raw=True)
+        sub = self.create_subscription(
+            message_class(spec.msgtype), full, _taken_by_the_recorder, qos, raw=True
+        )
         self._subs[spec.name] = sub
+        self._takers[sub.handle.pointer] = self._taker(channel, stats, is_clock=(full == '/clock'))
         self._waiting.add(sub, first=(full == '/clock'))
 
     def matched(self, name: str) -> int:
         sub = self._subs.get(name)
         return sub.get_publisher_count() if sub is not None else 0
 
-    def _handler(self, channel: int, stats: TopicStats, is_clock: bool):
-        """The subscription's callback: log time, write, count (one message and its info)."""
-        write = self.bag.write
+    def _taker(self, channel: int, stats: TopicStats, is_clock: bool):
+        """The batch taker of one subscription: ``take(handle, msg_type, burst)`` takes up to
+        ``burst`` waiting messages, writes each (its bytes, its log time) and counts them;
+        returns how many."""
+        add_message = self.bag.add_message
         note_sequence = stats.sequence.note
+        clock_rx, clock_ns = self._clock_rx, self._clock_ns
         clock = self.get_clock()
-        sim = self.use_sim_time and any(s.name == '/clock' for s in self.topics)
         wall_ns = time.time_ns
+        sim_log, sim_clock = self._sim_log, self.use_sim_time
+        before = bisect.bisect_right
 
-        def on_message(data: bytes, info: dict) -> None:
-            if sim:
-                if is_clock:  # what rclpy's TimeSource does, from our reliable subscription
+        def take(handle, msg_type, burst: int) -> int:
+            take_message = handle.take_message
+            n, lo, hi = 0, MAX_LOG_TIME_NS, 0
+            while n < burst:
+                got = take_message(msg_type, True)
+                if got is None:
+                    break
+                data, info = got
+                received = info.get('received_timestamp') or wall_ns()
+                if is_clock and sim_log:  # what rclpy's TimeSource does, from our reliable sub
                     ns = time_ns_from_cdr(data)
                     if ns is not None:
                         self.sim_now_ns = ns
-                stamp = self.sim_now_ns
-            elif self.use_sim_time:
-                stamp = clock.now().nanoseconds
-            else:
-                stamp = wall_ns()
-            write(channel, stamp, data)
-            stats.count += 1
-            note_sequence(info.get('publication_sequence_number'))
+                        clock_rx.append(received)
+                        clock_ns.append(ns)
+                    stamp = self.sim_now_ns
+                elif sim_log:  # the newest /clock received before this message
+                    i = before(clock_rx, received)
+                    stamp = clock_ns[i - 1] if i else self._clock_before
+                elif sim_clock:
+                    stamp = clock.now().nanoseconds
+                else:
+                    stamp = received
+                add_message(channel, stamp, data, stamp)
+                note_sequence(info.get('publication_sequence_number'))
+                n += 1
+                if stamp < lo:
+                    lo = stamp
+                if stamp > hi:
+                    hi = stamp
+            if n:
+                stats.count += n
+                self.bag.count_added(channel, n, lo, hi)
+            return n
 
-        return on_message
+        return take
 
     def spin_once(self, timeout_sec: float = 0.05, burst: int = 1000) -> int:
         """Wait up to ``timeout_sec`` for messages; take and write everything ready.
@@ -274,7 +330,13 @@ class Recorder(Node):
         Returns the number of messages written. Each ready subscription is emptied up to
         ``burst`` messages per call; ``/clock`` is served first so log times follow it.
         """
-        n = self._waiting.wait_and_take_all(int(timeout_sec * 1e9), burst)
+        self._last_wake = time.monotonic()
+        self._clock_before = self.sim_now_ns
+        n = 0
+        for handle, msg_type, _raw, _callback in self._waiting.wait_ready(int(timeout_sec * 1e9)):
+            n += self._takers[handle.pointer](handle, msg_type, burst)
+        self._clock_rx.clear()
+        self._clock_ns.clear()
         if n:
             now = time.monotonic()
             if self.t_first_wall is None:
@@ -282,6 +344,13 @@ class Recorder(Node):
             self.t_last_wall = now
         self.maybe_flush()
         return n
+
+    def pace(self, stop_now=lambda: False) -> None:
+        """Sleep out the rest of the batch period since the last :meth:`spin_once` (the
+        recording loop's rhythm: one wait per batch; the module docstring says why)."""
+        rest = self._last_wake + self.batch_period - time.monotonic()
+        if rest > 0 and not stop_now():
+            time.sleep(rest)
 
     # -- readiness -------------------------------------------------------------------------------
     def setup(
@@ -428,6 +497,12 @@ def parse_args(argv):
     )
     ap.add_argument('--depth', type=int, default=DEFAULT_DEPTH)
     ap.add_argument('--flush-period', type=float, default=DEFAULT_FLUSH_PERIOD)
+    ap.add_argument(
+        '--batch-period',
+        type=float,
+        default=DEFAULT_BATCH_PERIOD,
+        help='s (wall) between two takes of every waiting message (0: take as they come)',
+    )
     ap.add_argument('--no-compression', action='store_true', help='uncompressed MCAP chunks')
     ap.add_argument(
         '--run-info',
@@ -443,6 +518,8 @@ def startup_problem(args) -> str | None:
     """What is wrong with the arguments, before anything starts (None: nothing)."""
     if args.depth < 1 or args.flush_period <= 0 or args.wait_timeout < 0:
         return '--depth >= 1, --flush-period > 0, --wait-timeout >= 0 required'
+    if not 0 <= args.batch_period < args.flush_period:
+        return '0 <= --batch-period < --flush-period required'
     if Path(args.output).exists():
         return f'output {args.output} exists already, not overwriting'
     return None
@@ -478,6 +555,7 @@ def record(recorder: Recorder, args, stop: StopRequests) -> int:
             print('recorder: ready', flush=True)
         while not stop:
             recorder.spin_once(timeout_sec=0.05)
+            recorder.pace(stop_now=lambda: stop.count > 0)
         recorder.drain(stop_now=lambda: stop.count > 1)
         recorder.close()
         for line in recorder.summary_lines():
@@ -514,6 +592,7 @@ def main(argv=None) -> int:
                 compress=not args.no_compression,
                 flush_period=args.flush_period,
                 custom_data=custom,
+                batch_period=args.batch_period,
                 namespace=args.namespace or None,
             )
         except OSError as exc:
