@@ -247,9 +247,8 @@ class ControllerNode(Node):
         self._on_sample(*conv.imu_values_from_msg(msg))
 
     def _on_sample(self, sec: int, nanosec: int, q: list, w: list, answer: bool = True) -> None:
-        arguments = (sec, nanosec, q, w, answer)
         try:
-            ns, t, q, w = conv.imu_values_checked(
+            ns, t, q_checked, w_checked = conv.imu_values_checked(
                 sec, nanosec, q, w, QUATERNION_NORM_TOLERANCE, self.max_rate
             )
         except conv.InputRejected as exc:
@@ -262,10 +261,13 @@ class ControllerNode(Node):
         if decision != STEP:
             self._not_stepped(decision, ns, now_ns, answer)
             return
-        if self._lambda_feed is not None and not self._true_lambda_at(ns, arguments):
+        # stamped mode only: a held sample is answered later from these very arguments
+        if self._lambda_feed is not None and not self._true_lambda_at(
+            ns, (sec, nanosec, q, w, answer)
+        ):
             return
         try:
-            out = self.controller.update(t, q, w)
+            out = self.controller.update(t, q_checked, w_checked)
         except ValueError as exc:  # the core's own checks (not expected after ours)
             self._reject('invalid', str(exc))
             return

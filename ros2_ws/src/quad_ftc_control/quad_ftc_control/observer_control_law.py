@@ -138,11 +138,9 @@ class ControlLaw:
         e1 = d0 * q1 - q0 * d1 + (q2 * d3 - q3 * d2)
         e2 = d0 * q2 - q0 * d2 + (q3 * d1 - q1 * d3)
         e3 = d0 * q3 - q0 * d3 + (q1 * d2 - q2 * d1)
-        return (
-            (e0, e1, e2, e3),
-            desired_to_body_floats((e0, e1, e2, e3), self.omega_d),
-            desired_to_body_floats((e0, e1, e2, e3), self.omega_d_dot),
-        )
+        e = (e0, e1, e2, e3)
+        to_body = desired_to_body_floats
+        return e, to_body(e, self.omega_d), to_body(e, self.omega_d_dot)
 
     def prepare(self, q) -> tuple:
         """The constants of u(omega) for the attitude q, flat: C row-major (9), c0 (3), s_off (3),
