@@ -78,6 +78,10 @@ class InjectorSettings(ParamsBase):
         )
 
 
+# the patterns whose lambda_at(t) changes while they are in force
+TIME_VARYING_PATTERNS = ('loe_ramp', 'intermittent')
+
+
 class SimTimeTicker:
     """When a periodic task on sim time is due, from the clock's ticks: at the first tick at or
     after each multiple of ``period_ns`` (a tick that skips several periods fires once), as an rcl
@@ -320,6 +324,22 @@ class FaultSchedule:
             if e is not None:
                 lam[i] = e.lambda_at(t)
         return lam
+
+    def constant_span(self, t: float) -> tuple[float, float] | None:
+        """[t_lo, t_hi) around t [s] over which :meth:`lambda_truth` and :meth:`describe` give
+        what they give at t: no entry starts inside, and none in force at t varies with time
+        (``loe_ramp``, ``intermittent``); None when one does."""
+        for i in range(N_ROTORS):
+            e = self.active_entry(i, t)
+            if e is not None and e.pattern in TIME_VARYING_PATTERNS:
+                return None
+        lo, hi = -math.inf, math.inf
+        for e in self.entries:
+            if e.start <= t:
+                lo = max(lo, e.start)
+            else:
+                hi = min(hi, e.start)
+        return lo, hi
 
     def transition_times(self) -> list[float]:
         """Sorted distinct entry start times [s] (the paper's fault times)."""

@@ -78,12 +78,15 @@ class FaultStateCdr:
     def __init__(self):
         self._key: str | None = None
         self._data = b''
+        self._last = None  # the describe of the previous call: the same object, nothing to compare
 
     def __call__(self, ns: int, describe) -> bytes:
-        key = repr(describe)
-        if key != self._key:
-            self._data = conv.cdr_bytes(fault_state_msg(conv.stamp_from_ns(0), describe))
-            self._key = key
+        if describe is not self._last:
+            key = repr(describe)
+            if key != self._key:
+                self._data = conv.cdr_bytes(fault_state_msg(conv.stamp_from_ns(0), describe))
+                self._key = key
+            self._last = describe
         return conv.with_stamp(self._data, ns)
 
 
@@ -107,6 +110,7 @@ class InjectorNode(Node):
         # time-varying pattern
         self._lambda_cdr = conv.position_cdr(conv.make_joint_state())
         self._state_cdr = FaultStateCdr()
+        self._constant: tuple | None = None  # (t_lo, t_hi, lambda, describe) of _truth_at
         self.ticks = 0
         period_ns = int(round(1e9 / self.settings.publish_rate))
         if self.get_parameter('use_sim_time').value:
@@ -145,9 +149,23 @@ class InjectorNode(Node):
 
     def _publish(self, ns: int) -> None:
         t = ns * 1e-9
-        self._pub_lambda.publish(self._lambda_cdr.pack(ns, self.schedule.lambda_truth(t).tolist()))
-        self._pub_state.publish(self._state_cdr(ns, self.schedule.describe(t)))
+        lam, describe = self._truth_at(t)
+        self._pub_lambda.publish(self._lambda_cdr.pack(ns, lam))
+        self._pub_state.publish(self._state_cdr(ns, describe))
         self.ticks += 1
+
+    def _truth_at(self, t: float) -> tuple[list, list]:
+        """lambda per rotor and the schedule's describe() at t [s]; between two entry starts with
+        no time-varying pattern in force they stay what they were, so they are evaluated once per
+        such span (FaultSchedule.constant_span), not at every tick."""
+        span = self._constant
+        if span is not None and span[0] <= t < span[1]:
+            return span[2], span[3]
+        lam = self.schedule.lambda_truth(t).tolist()
+        describe = self.schedule.describe(t)
+        bounds = self.schedule.constant_span(t)
+        self._constant = None if bounds is None else (*bounds, lam, describe)
+        return lam, describe
 
     def publish_diagnostics(self) -> None:
         """About once per wall second (not sim time: it goes on when the plant is gone)."""
