@@ -232,14 +232,21 @@ class PlatformWatch:
 
 
 # ----- (a), (b): the launcher --------------------------------------------------------------
-def paper_scenario(tmp: Path, rates_hz: tuple[float, float] | None = None) -> Path:
+def paper_scenario(
+    tmp: Path, rates_hz: tuple[float, float] | None = None, telemetry_every: int = 1
+) -> Path:
     """The paper scenario (scenarios/paper.yaml) on its own profile, the ideal one: the file
     without its profile ``variants`` (those run the rig profile too). ``rates_hz``: (control,
-    plant) rates instead of the paper's 500 / 1000 Hz (the 1 kHz part: 1000 / 2000)."""
+    plant) rates instead of the paper's 500 / 1000 Hz (the 1 kHz part: 1000 / 2000);
+    ``telemetry_every``: the controller's parameter of that name (1: every sample, as shipped)."""
     import yaml
 
     doc = yaml.safe_load((paths.scenarios_dir() / 'paper.yaml').read_text())
     doc.pop('variants', None)
+    if telemetry_every != 1:
+        doc.setdefault('nodes', {}).setdefault('controller', {})['telemetry_every'] = int(
+            telemetry_every
+        )
     name = 'paper_bench.yaml'
     if rates_hz is not None:
         plant = doc.setdefault('nodes', {}).setdefault('plant', {})
@@ -600,8 +607,19 @@ def parse_args(argv):
         + ','.join(PART_NAMES)
         + ' (b1k: control 1 kHz, plant 2 kHz; bload: (b) beside a 1-CPU busy loop)',
     )
+    ap.add_argument(
+        '--telemetry-every',
+        type=int,
+        default=1,
+        metavar='N',
+        help="the controller's telemetry_every in every launcher run (default 1: every sample, "
+        'as shipped; N: control/* and observer/* every N-th sample)',
+    )
     ap.add_argument('--out', default=str(paths.project_root() / 'bench.json'))
-    return ap.parse_args(argv)
+    args = ap.parse_args(argv)
+    if args.telemetry_every < 1:
+        ap.error('--telemetry-every must be >= 1')
+    return args
 
 
 class Parts:
@@ -622,7 +640,9 @@ class Parts:
             'command': 'scripts/bench.py'
             + (' --quick' if args.quick else '')
             + (f' --realtime-repeats {repeats}' if repeats != 1 else '')
-            + (f' --parts {",".join(chosen)}' if chosen != PART_NAMES else ''),
+            + (f' --parts {",".join(chosen)}' if chosen != PART_NAMES else '')
+            + (f' --telemetry-every {args.telemetry_every}' if args.telemetry_every != 1 else ''),
+            'telemetry_every': args.telemetry_every,
         }
 
     def save(self) -> None:
@@ -656,7 +676,7 @@ def run_parts(parts: Parts, args) -> None:
         run('c_headless', '(c)', bench_headless, duration)
     with tempfile.TemporaryDirectory(prefix='quad_ftc_bench-') as tmp:
         tmp = Path(tmp)
-        scenario = paper_scenario(tmp)
+        scenario = paper_scenario(tmp, telemetry_every=args.telemetry_every)
         for name, (key, label, seconds, options) in LOCKSTEP_PARTS.items():
             if name in chosen:
                 length = duration if seconds is None else seconds[bool(args.quick)]
@@ -679,7 +699,8 @@ def run_realtime_parts(parts: Parts, args, tmp: Path) -> None:
     for name, (base_key, label, rates, load) in REALTIME_PARTS.items():
         if name not in args.parts:
             continue
-        scenario = paper_scenario(tmp, None if rates == (500.0, 1000.0) else rates)
+        own_rates = None if rates == (500.0, 1000.0) else rates
+        scenario = paper_scenario(tmp, own_rates, args.telemetry_every)
         repeats = max(1, args.realtime_repeats) if name == 'b' else 1
         for i in range(repeats):
             key = base_key + (f'_{i + 1}' if i else '')
