@@ -177,6 +177,41 @@ def test_record_short_scenario_in_process_and_read_back_with_both_readers(ctx, t
     check_loaded_stream(bag)
 
 
+def test_one_batch_logs_each_message_at_the_clock_received_before_it(ctx, tmp_path):
+    """Steps that waited in DDS and are taken in one batch keep their own log times: each imu at
+    the /clock of its step, received just before it (a log time read at the take would put all
+    of them at the last step's clock)."""
+    ns = '/rec_batch'
+    pubs = TablePublishers(ctx, namespace=ns)
+    bag = tmp_path / 'bag'
+    rec = Recorder(
+        bag, namespace=ns, context=ctx, parameter_overrides=[Parameter('use_sim_time', value=True)]
+    )
+    steps = 40
+    try:
+        assert rec.setup([s.name for s in topics.TOPICS], timeout=10.0) == []
+        assert pubs.wait_matched(1, 10.0, spin=lambda: rec.spin_once(0.01))
+        deadline = time.monotonic() + 5
+        while rec.stats['fault/schedule'].count < 1 and time.monotonic() < deadline:
+            rec.spin_once(0.01)
+        for i in range(steps):
+            pubs.step(i, 1.0 + i * DT)
+        per_step = len(topics.TOPICS) - 1
+        time.sleep(0.3)  # every step arrives in DDS before the first take
+        first_batch = rec.spin_once(0.1, burst=100000)
+        assert first_batch > 2 * per_step  # several steps in one take
+        deadline = time.monotonic() + 5
+        while rec.total < 1 + steps * per_step and time.monotonic() < deadline:
+            rec.spin_once(0.01)
+        assert rec.total == 1 + steps * per_step
+        rec.close()
+    finally:
+        rec.destroy_node()
+        pubs.destroy()
+    _, _, values = read_anyreader(bag)
+    assert_allclose(np.array(values['imu_log']) * 1e-9, 1.0 + np.arange(steps) * DT, atol=1e-9)
+
+
 def check_loaded_stream(bag):
     """The loader on the recorded table stream: arrays by topic, wxyz, stamps, fault times from the
     schedule, and the numpy fast path equal to rosbags' deserialiser."""

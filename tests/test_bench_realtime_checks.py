@@ -90,3 +90,49 @@ def test_the_busy_loop_is_stopped_when_the_block_fails():
         raise RuntimeError('the part failed')
     with pytest.raises(ProcessLookupError):
         os.kill(pid, 0)
+
+
+def realtime_run(missed_steps, cpu_s):
+    """One controller's real-time numbers as the bench keeps them (5 s at 500 Hz)."""
+    return {
+        'sim_s': 5.0,
+        'final_attitude_error_deg': 0.01,
+        'realtime': {
+            'steps': 2500,
+            'missed_deadlines': len(missed_steps),
+            'missed_steps': missed_steps,
+            't0_monotonic_s': T0,
+        },
+        'platform_watch': {'cpus': [{'events': [[1000.0100, 1500.0]]}]},
+        'cpu': benchmark.cpu_per_step({'window_s': 5.0, 'cpu_s': cpu_s}, 5.0, 2500, cpus=2),
+    }
+
+
+def test_the_table_of_real_time_parts_alone_gives_cpu_per_period_and_the_miss_split(capsys):
+    results = {
+        'machine': {'cpu': 'test', 'cores': 2, 'load_at_start': [0.0, 0.0, 0.0]},
+        'b_realtime': {
+            'control_rate_hz': 500.0,
+            'fifo': True,
+            'recording': True,
+            'steal_pct': 0.0,
+            'runs': {'iifc': realtime_run([5, 8], {'plant': 1.0, 'recorder': 0.5})},
+        },
+        'b_realtime_load': {
+            'control_rate_hz': 500.0,
+            'fifo': True,
+            'recording': True,
+            'steal_pct': 0.0,
+            'load': {'share_of_one_cpu': 0.9},
+            'runs': {'iifc': realtime_run([], {'plant': 1.2, 'recorder': 0.5})},
+        },
+    }
+    results['miss_check'] = realtime_checks.miss_check(results)
+    tables.print_table(results)  # no (a), (c), (d), (e), (f): --parts b,bload
+    out = capsys.readouterr().out
+    # 1.0 s of plant CPU in a 5 s window = 0.2 of a CPU, times the 2 ms period: 400 us
+    assert 'plant 400, recorder 200; total 600 us of the 2000 us period (15% of 2 CPUs)' in out
+    # D_5 explained by the late wake-up at its deadline, D_8 not (as in the first test)
+    assert '**1 unexplained** (first at t = 0.016 s), 1 explained' in out
+    assert '2 (1 unexplained) of 2500 / 0 (0 unexplained) of 2500' in out
+    assert 'background busy loop 0.90 of a CPU' in out
