@@ -25,6 +25,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 import os
 import sys
+import time
 from typing import Any
 
 from rclpy.clock import Clock, ClockType
@@ -112,7 +113,7 @@ class InjectorNode(Node):
         self._state_cdr = FaultStateCdr()
         self._constant: tuple | None = None  # (t_lo, t_hi, lambda, describe) of _truth_at
         self.ticks = 0
-        period_ns = int(round(1e9 / self.settings.publish_rate))
+        period_ns = self.period_ns = int(round(1e9 / self.settings.publish_rate))
         if self.get_parameter('use_sim_time').value:
             self.ticker = SimTimeTicker(period_ns, self.settings.publish_at_start)
             self._clock_sub = qos.subscription(self, '/clock', self._on_clock, raw=True)
@@ -184,8 +185,44 @@ class InjectorNode(Node):
 
 def spin_fast(node: InjectorNode, executor) -> None:
     """/clock ticks on the wait-set fast path, the rest through the executor every SERVICE_PERIOD_S
-    (wall; quad_ftc_common.waitset); without sim time ``executor.spin()``."""
-    spin_fast_path(node, executor, node._clock_sub, SERVICE_PERIOD_S)
+    (wall; quad_ftc_common.waitset); without sim time :func:`spin_wall_clock`."""
+    if node._clock_sub is None:
+        spin_wall_clock(node, executor)
+    else:
+        spin_fast_path(node, executor, node._clock_sub, SERVICE_PERIOD_S)
+
+
+def spin_wall_clock(node: InjectorNode, executor) -> None:
+    """Without sim time: publish from a plain loop that sleeps until each period is due, instead
+    of the node's rcl timer (cancelled here), and let the executor run the rest (diagnostics,
+    parameter services) every SERVICE_PERIOD_S: rclpy's executor spends about as much per timer
+    callback as the whole 50 Hz publishing costs otherwise. The ticks are those of an rcl timer
+    created now: one period after the start, then every period; a wake-up late by several
+    periods publishes once. Returns when the context shuts down (SIGINT)."""
+    from quad_ftc_common.node_main import freeze_startup_objects, lower_dds_event_threads
+
+    node._timer.cancel()
+    context = node.context
+    period_s = node.period_ns * 1e-9
+    freeze_startup_objects()
+    lower_dds_event_threads()
+    next_tick = time.monotonic() + period_s
+    next_service = time.monotonic()
+    try:
+        while context.ok():
+            now = time.monotonic()
+            if now >= next_tick:
+                node._on_timer()
+                next_tick += period_s * (int((now - next_tick) / period_s) + 1)
+            if now >= next_service:
+                executor.spin_once(timeout_sec=0)
+                next_service = now + SERVICE_PERIOD_S
+            rest = min(next_tick, next_service) - time.monotonic()
+            if rest > 0:
+                time.sleep(rest)
+    except Exception:  # noqa: BLE001 - a publish or the executor fails once the context is down
+        if context.ok():
+            raise
 
 
 def main(args=None) -> int:
