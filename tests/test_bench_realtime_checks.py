@@ -10,6 +10,7 @@ import os
 import pytest
 
 from quad_ftc_experiment.bench import benchmark, realtime_checks, tables
+from quad_ftc_experiment.config import paths
 
 pytestmark = pytest.mark.unit
 
@@ -136,3 +137,25 @@ def test_the_table_of_real_time_parts_alone_gives_cpu_per_period_and_the_miss_sp
     assert '**1 unexplained** (first at t = 0.016 s), 1 explained' in out
     assert '2 (1 unexplained) of 2500 / 0 (0 unexplained) of 2500' in out
     assert 'background busy loop 0.90 of a CPU' in out
+
+
+def test_against_reads_the_issues_figures_and_gives_each_runs_ratio():
+    ref = benchmark.reference_cpu(paths.project_root() / 'docs/bench/issue25_amd_epyc.json')
+    assert ref['machine'] == 'AMD EPYC'
+    iifc = ref['parts']['a2_lockstep_recorded']['iifc']
+    assert iifc['total_us'] == 1584 and iifc['us_per_step']['recorder'] == 568
+    # a run of 792 us in all, 142 us of it the recorder's: half and a quarter of the figures
+    cpu = {
+        'total_us': 792.0,
+        'us_per_step': {'plant': 300.0, 'controller': 350.0, 'recorder': 142},
+    }
+    results = {
+        'machine': {'cpu': 'AMD EPYC 7B13'},
+        'against': ref,
+        'a2_lockstep_recorded': {'runs': {'iifc': {'cpu': cpu}}},
+    }
+    (row,) = tables.against_rows(results)  # smc: not run, no row
+    assert '792 / 1584 us = 0.50; recorder 142 / 568 us = 0.25' in row
+    assert 'ANOTHER MACHINE KIND' not in row
+    results['machine']['cpu'] = 'Intel Xeon'
+    assert 'ANOTHER MACHINE KIND' in tables.against_rows(results)[0]

@@ -615,6 +615,13 @@ def parse_args(argv):
         help="the controller's telemetry_every in every launcher run (default 1: every sample, "
         'as shipped; N: control/* and observer/* every N-th sample)',
     )
+    ap.add_argument(
+        '--against',
+        metavar='FILE',
+        default=None,
+        help='a bench.json, or docs/bench/issue25_*.json (the figures before the headroom work): '
+        "each run's CPU per step also as a ratio to that file's same part and controller",
+    )
     ap.add_argument('--out', default=str(paths.project_root() / 'bench.json'))
     args = ap.parse_args(argv)
     if args.telemetry_every < 1:
@@ -720,11 +727,26 @@ def run_realtime_parts(parts: Parts, args, tmp: Path) -> None:
             )
 
 
+def reference_cpu(path) -> dict:
+    """What ``--against`` compares with: the file, its machine and the CPU per step of each of its
+    runs (``{part key: {controller: cpu}}``, the shape of bench.json's ``runs[ctl]['cpu']``)."""
+    doc = json.loads(Path(path).read_text())
+    parts = {}
+    for key, part in doc.items():
+        if isinstance(part, dict) and isinstance(part.get('runs'), dict):
+            cpu = {ctl: x['cpu'] for ctl, x in part['runs'].items() if x.get('cpu')}
+            if cpu:
+                parts[key] = cpu
+    return {'file': str(path), 'machine': doc.get('machine', {}).get('cpu'), 'parts': parts}
+
+
 def bench(args) -> int:
     """The command after parsing: the parts, the table, the stall check's verdict (exit 3 when a
     stall is not the platform's)."""
     parts = Parts(args)
     results = parts.results
+    if args.against:
+        reference_cpu(args.against)  # unreadable: fail now, not after the parts
     m = results['machine']
     print(
         f'machine: {m["cpu"]}, {m["cores"]} cores, Python {m["python"]}, kernel {m["kernel"]}, '
@@ -734,6 +756,8 @@ def bench(args) -> int:
     run_parts(parts, args)
     results['stall_check'] = stall_check(results)
     results['miss_check'] = miss_check(results)
+    if args.against:
+        results['against'] = reference_cpu(args.against)
     results['bench_wall_s'] = time.monotonic() - parts.t_start
     parts.save()
     print_table(results)

@@ -79,6 +79,8 @@ def print_table(r: dict) -> None:
         print_realtime_rows(realtime_tag(key), r[key], key, misses)
     for row in load_rows(r, misses):
         print(row)
+    for row in against_rows(r):
+        print(row)
     print_core_and_floor_rows(r)
     for row in floor_ratios(r):
         print(row)
@@ -234,6 +236,33 @@ def load_rows(r: dict, misses: dict) -> list[str]:
             f'| (bload) against (b) | `{ctl}` 500 Hz missed deadlines without / with a 1-CPU '
             f'busy loop | {before} / {after} |'
         )
+    return rows
+
+
+def against_rows(r: dict) -> list[str]:
+    """Each run's CPU per step (all processes, and the recorder's) over that of the same part and
+    controller in the ``--against`` file (bench.against)."""
+    ref = r.get('against')
+    if not ref:
+        return []
+    here = r['machine']['cpu']
+    kind = '' if ref['machine'] is None or ref['machine'] in here else ' (ANOTHER MACHINE KIND)'
+    rows = []
+    for key, runs in ref['parts'].items():
+        for ctl, then in runs.items():
+            now = ((r.get(key) or {}).get('runs') or {}).get(ctl, {}).get('cpu')
+            if not now:
+                continue
+            total, total_then = now['total_us'], then['total_us']
+            text = f'{total:.0f} / {total_then:.0f} us = {total / total_then:.2f}'
+            rec_then = (then.get('us_per_step') or {}).get('recorder')
+            rec_now = now['us_per_step'].get('recorder')
+            if rec_then and rec_now is not None:
+                text += f'; recorder {rec_now:.0f} / {rec_then:.0f} us = {rec_now / rec_then:.2f}'
+            rows.append(
+                f'| against {ref["file"]}{kind} | {key} `{ctl}` CPU per step (real time: per '
+                f'period), all processes, this run / then | {text} |'
+            )
     return rows
 
 
