@@ -275,11 +275,12 @@ class ControllerNode(Node):
         self.stamps.stepped(ns)
         if self.last_output is None:
             self._check_output_fields(out)
-        if not _output_finite(out, self.telemetry):
+        values = _finite_values(out, self.telemetry)  # the thrust, then each telemetry field
+        if values is None:
             self._output_fault(ns, t)
             return
         self.last_output = out
-        self._m_cmd = self._cmd.pack(ns, out.thrust.tolist())
+        self._m_cmd = self._cmd.pack(ns, values[0])
         if not answer:  # a newer sample waits: its answer is the one due
             self.counters['skipped'] += 1
             return
@@ -287,7 +288,7 @@ class ControllerNode(Node):
         self.counters['answered'] += 1
         if (self.counters['answered'] - 1) % self.telemetry_every or not self._telemetry_heard():
             return
-        self._publish_telemetry(ns, out)
+        self._publish_telemetry(ns, values)
 
     def _true_lambda_at(self, ns: int, arguments: tuple) -> bool:
         """Stamped mode: give the core the lambda in force at the sample and return True, or hold
@@ -346,10 +347,13 @@ class ControllerNode(Node):
                 f'{tolerance_s:g} s)',
             )
 
-    def _publish_telemetry(self, ns: int, out) -> None:
-        """The telemetry topics of the core's fields, in the topic table's order."""
+    def _publish_telemetry(self, ns: int, values: list) -> None:
+        """The telemetry topics of the core's fields, in the topic table's order; ``values``: the
+        output's numbers as _finite_values gives them (each field at 1 + its index in
+        ``self.telemetry``)."""
+        telemetry = self.telemetry
         for field, attr, template in self._telemetry:
-            getattr(self, attr).publish(template.pack(ns, _numbers(getattr(out, field))))
+            getattr(self, attr).publish(template.pack(ns, values[1 + telemetry.index(field)]))
 
     def _reject(self, reason: str, text: str) -> None:
         """Count a rejected sample; warn at most once per WARN_PERIOD_S per reason."""
@@ -461,15 +465,20 @@ class ControllerNode(Node):
         return values
 
 
-def _output_finite(out, telemetry) -> bool:
-    """The thrust and every published telemetry field of an output are finite: one sum over all
-    of them (NaN and Inf propagate through it). A sum that overflows with finite terms (values
-    near 1e308) also reads as non-finite, which is the conservative side (the safe output goes
-    out instead)."""
-    total = sum(_numbers(out.thrust))
+def _finite_values(out, telemetry) -> list | None:
+    """The thrust and every published telemetry field of an output as lists of floats (thrust
+    first, then ``telemetry``'s order), or None unless all are finite: one sum over all of them
+    (NaN and Inf propagate through it). A sum that overflows with finite terms (values near
+    1e308) also reads as non-finite, which is the conservative side (the safe output goes out
+    instead). The lists are what the command and the telemetry are packed from."""
+    thrust = _numbers(out.thrust)
+    values = [thrust]
+    total = sum(thrust)
     for field in telemetry:
-        total += sum(_numbers(getattr(out, field)))
-    return math.isfinite(total)
+        numbers = _numbers(getattr(out, field))
+        values.append(numbers)
+        total += sum(numbers)
+    return values if math.isfinite(total) else None
 
 
 BY_FIELD = {spec.field: spec for spec in TELEMETRY_TOPICS}
