@@ -41,9 +41,11 @@
     lateness over 60 s: what it shows late, no node can be on time for (the real-time target's
     floor).
 ``--parts`` runs only some parts (``--parts b,b1k,bload``: the real-time ones), ``--quick`` each
-shorter (a smoke check). Prints the machine (CPU, cores, load, hypervisor steal time per part), a
-markdown table
-(:mod:`quad_ftc_experiment.bench.tables`), writes bench.json. Speed is measured here, never in a
+shorter (a smoke check), ``--telemetry-every N`` decimates the controller's telemetry in every run,
+``--against FILE`` reads each run's CPU per step as a ratio to an earlier bench.json or to the
+figures from before issue 25's work (docs/bench/). Prints the machine (CPU, cores, load,
+hypervisor steal time per part), a markdown table (:mod:`quad_ftc_experiment.bench.tables`), writes
+bench.json. Speed is measured here, never in a
 test. Ctrl-C stops the part running (its processes too) and ends the bench with 130.
 """
 
