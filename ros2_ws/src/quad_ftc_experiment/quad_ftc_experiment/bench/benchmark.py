@@ -650,7 +650,8 @@ class Parts:
             + (' --quick' if args.quick else '')
             + (f' --realtime-repeats {repeats}' if repeats != 1 else '')
             + (f' --parts {",".join(chosen)}' if chosen != PART_NAMES else '')
-            + (f' --telemetry-every {args.telemetry_every}' if args.telemetry_every != 1 else ''),
+            + (f' --telemetry-every {args.telemetry_every}' if args.telemetry_every != 1 else '')
+            + (f' --against {args.against}' if args.against else ''),
             'telemetry_every': args.telemetry_every,
         }
 
