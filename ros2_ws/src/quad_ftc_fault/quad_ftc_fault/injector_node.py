@@ -25,6 +25,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 import os
 import sys
+import time
 from typing import Any
 
 from rclpy.clock import Clock, ClockType
@@ -78,12 +79,15 @@ class FaultStateCdr:
     def __init__(self):
         self._key: str | None = None
         self._data = b''
+        self._last = None  # the describe of the previous call: the same object, nothing to compare
 
     def __call__(self, ns: int, describe) -> bytes:
-        key = repr(describe)
-        if key != self._key:
-            self._data = conv.cdr_bytes(fault_state_msg(conv.stamp_from_ns(0), describe))
-            self._key = key
+        if describe is not self._last:
+            key = repr(describe)
+            if key != self._key:
+                self._data = conv.cdr_bytes(fault_state_msg(conv.stamp_from_ns(0), describe))
+                self._key = key
+            self._last = describe
         return conv.with_stamp(self._data, ns)
 
 
@@ -107,8 +111,9 @@ class InjectorNode(Node):
         # time-varying pattern
         self._lambda_cdr = conv.position_cdr(conv.make_joint_state())
         self._state_cdr = FaultStateCdr()
+        self._constant: tuple | None = None  # (t_lo, t_hi, lambda, describe) of _truth_at
         self.ticks = 0
-        period_ns = int(round(1e9 / self.settings.publish_rate))
+        period_ns = self.period_ns = int(round(1e9 / self.settings.publish_rate))
         if self.get_parameter('use_sim_time').value:
             self.ticker = SimTimeTicker(period_ns, self.settings.publish_at_start)
             self._clock_sub = qos.subscription(self, '/clock', self._on_clock, raw=True)
@@ -145,9 +150,23 @@ class InjectorNode(Node):
 
     def _publish(self, ns: int) -> None:
         t = ns * 1e-9
-        self._pub_lambda.publish(self._lambda_cdr.pack(ns, self.schedule.lambda_truth(t).tolist()))
-        self._pub_state.publish(self._state_cdr(ns, self.schedule.describe(t)))
+        lam, describe = self._truth_at(t)
+        self._pub_lambda.publish(self._lambda_cdr.pack(ns, lam))
+        self._pub_state.publish(self._state_cdr(ns, describe))
         self.ticks += 1
+
+    def _truth_at(self, t: float) -> tuple[list, list]:
+        """lambda per rotor and the schedule's describe() at t [s]; between two entry starts with
+        no time-varying pattern in force they stay what they were, so they are evaluated once per
+        such span (FaultSchedule.constant_span), not at every tick."""
+        span = self._constant
+        if span is not None and span[0] <= t < span[1]:
+            return span[2], span[3]
+        lam = self.schedule.lambda_truth(t).tolist()
+        describe = self.schedule.describe(t)
+        bounds = self.schedule.constant_span(t)
+        self._constant = None if bounds is None else (*bounds, lam, describe)
+        return lam, describe
 
     def publish_diagnostics(self) -> None:
         """About once per wall second (not sim time: it goes on when the plant is gone)."""
@@ -166,8 +185,44 @@ class InjectorNode(Node):
 
 def spin_fast(node: InjectorNode, executor) -> None:
     """/clock ticks on the wait-set fast path, the rest through the executor every SERVICE_PERIOD_S
-    (wall; quad_ftc_common.waitset); without sim time ``executor.spin()``."""
-    spin_fast_path(node, executor, node._clock_sub, SERVICE_PERIOD_S)
+    (wall; quad_ftc_common.waitset); without sim time :func:`spin_wall_clock`."""
+    if node._clock_sub is None:
+        spin_wall_clock(node, executor)
+    else:
+        spin_fast_path(node, executor, node._clock_sub, SERVICE_PERIOD_S)
+
+
+def spin_wall_clock(node: InjectorNode, executor) -> None:
+    """Without sim time: publish from a plain loop that sleeps until each period is due, instead
+    of the node's rcl timer (cancelled here), and let the executor run the rest (diagnostics,
+    parameter services) every SERVICE_PERIOD_S: rclpy's executor spends about as much per timer
+    callback as the whole 50 Hz publishing costs otherwise. The ticks are those of an rcl timer
+    created now: one period after the start, then every period; a wake-up late by several
+    periods publishes once. Returns when the context shuts down (SIGINT)."""
+    from quad_ftc_common.node_main import freeze_startup_objects, lower_dds_event_threads
+
+    node._timer.cancel()
+    context = node.context
+    period_s = node.period_ns * 1e-9
+    freeze_startup_objects()
+    lower_dds_event_threads()
+    next_tick = time.monotonic() + period_s
+    next_service = time.monotonic()
+    try:
+        while context.ok():
+            now = time.monotonic()
+            if now >= next_tick:
+                node._on_timer()
+                next_tick += period_s * (int((now - next_tick) / period_s) + 1)
+            if now >= next_service:
+                executor.spin_once(timeout_sec=0)
+                next_service = now + SERVICE_PERIOD_S
+            rest = min(next_tick, next_service) - time.monotonic()
+            if rest > 0:
+                time.sleep(rest)
+    except Exception:  # noqa: BLE001 - a publish or the executor fails once the context is down
+        if context.ok():
+            raise
 
 
 def main(args=None) -> int:
