@@ -204,7 +204,8 @@ def test_a_real_time_run_over_the_link_is_reproduced_headless_from_its_records(
     lost = sorted(round(s * 1e-9 * 500) for s, d, _dr in events['imu'] if math.isnan(d))
     assert lost and set(lost) <= set(record.unstepped)  # the lost samples were never stepped
     assert record.late  # late answers acted (how many depends on the host)
-    assert replay['max_q_error'] < 1e-9 and replay['max_omega_error_rad_s'] < 1e-9, replay
+    # bit for bit: each sample given as the node gives it (stamp time, renormalised q)
+    assert replay['max_q_error'] == 0.0 and replay['max_omega_error_rad_s'] == 0.0, replay
     print(
         f'real time over the link: {record.steps} deadlines, {len(record.missed)} missed, '
         f'{len(record.late)} late answers acted, {len(record.unstepped)} samples unstepped; '

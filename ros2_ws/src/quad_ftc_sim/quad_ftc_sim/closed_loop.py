@@ -100,10 +100,14 @@ def run_realtime(
     late=None,
     unstepped=(),
     record_every: int = 1,
+    controller_inputs=None,
 ) -> dict:
     """The flight of a real-time run from what it recorded (module docstring): ``missed``, the
     missed deadlines; ``late``, {k: j} (or [[k, j], ...]) for those at which the late answer to
-    sample j took over; ``unstepped``, the samples the controller never stepped. Returns what
+    sample j took over; ``unstepped``, the samples the controller never stepped;
+    ``controller_inputs(k, sample) -> (t, q, w)``, what the controller is given of sample k (the
+    node's stamp conversion and input check, to replay a node's flight to the last bit; default
+    the sample's own fields). Returns what
     :func:`run_over_link` returns: per recorded step the state rows, thrust_cmd (the command acting
     over [t_k, t_k+1)), cmd_sample_k (the sample it answers, -1 before any) and rotor_thrust; per
     controller step stepped_k and the output fields (``ctrl_`` prefixed). A record that names an
@@ -111,7 +115,7 @@ def run_realtime(
     period = 1.0 / control_rate
     n_steps = int(round(duration * control_rate))
     missed, unstepped, late = frozenset(missed), frozenset(unstepped), dict(late or {})
-    loop = _ControllerSteps(plant, controller)
+    loop = _ControllerSteps(plant, controller, controller_inputs)
     answers: dict[int, list] = {}  # sample k -> the controller's answer to it
     applied, applied_k = [plant.params.initial_rotor_thrust] * 4, -1
     rows: dict[str, list] = {}
@@ -153,17 +157,22 @@ def record_state(rec, plant, sample) -> None:
 
 class _ControllerSteps:
     """The controller's steps of a flight that does not step it on every sample, with its
-    outputs per step (``stepped_k`` and the ``ctrl_`` fields)."""
+    outputs per step (``stepped_k`` and the ``ctrl_`` fields). ``inputs(k, sample) -> (t, q, w)``:
+    what the controller is given of sample k (default: the sample's own fields)."""
 
-    def __init__(self, plant, controller):
+    def __init__(self, plant, controller, inputs=None):
         self.plant, self.controller = plant, controller
+        self.inputs = inputs
         self.set_true_lambda = getattr(controller, 'set_true_lambda', None)
         self.outputs: dict[str, list] = {}
 
     def step(self, k: int, sample):
         if self.set_true_lambda is not None:
             self.set_true_lambda(self.plant.true_lambda(sample.t))
-        out = self.controller.update(sample.t, sample.q_wxyz, sample.omega)
+        if self.inputs is None:
+            out = self.controller.update(sample.t, sample.q_wxyz, sample.omega)
+        else:
+            out = self.controller.update(*self.inputs(k, sample))
         self.outputs.setdefault('stepped_k', []).append(k)
         for name, value in out._asdict().items():
             if name not in ('t', 'thrust'):

@@ -112,12 +112,41 @@ def period_ns_of(run) -> int:
     return round(1e9 / float(_parameters(run)['plant']['control_rate']))
 
 
+def node_inputs(period_ns: int, settings):
+    """``inputs(k, sample) -> (t, q, w)`` as the controller node gives them to its core: sample k
+    stamped k * period_ns, through the node's input check and stamp conversion
+    (quad_ftc_common.conversions.imu_values_checked: the time from the stamp, the quaternion
+    renormalised). The headless plant's own sample time and raw quaternion differ from those in
+    the last bits, which a sliding-mode loop amplifies over a flight; ``settings``: the run's
+    ControllerNodeSettings."""
+    from quad_ftc_common.conversions import imu_values_checked
+    from quad_ftc_common.stamps import NS_PER_S
+    from quad_ftc_control.controller import QUATERNION_NORM_TOLERANCE
+
+    max_rate = settings.max_angular_rate
+
+    def inputs(k: int, sample):
+        sec, nanosec = divmod(k * period_ns, NS_PER_S)
+        _ns, t, q, w = imu_values_checked(
+            sec,
+            nanosec,
+            sample.q_wxyz.tolist(),
+            sample.omega.tolist(),
+            QUATERNION_NORM_TOLERANCE,
+            max_rate,
+        )
+        return t, q, w
+
+    return inputs
+
+
 def replay_run(run_dir: Path) -> dict:
     """Fly the real-time run in ``run_dir`` headless from its records and compare it with its
     recorded ground truth: ``{'flight': the headless flight, 'record': ReplayRecord,
     'max_q_error': the largest |q_replay - q_recorded| over the truth's samples,
     'max_omega_error_rad_s': the same for omega}``."""
     from quad_ftc_control import registry
+    from quad_ftc_experiment.analysis.rerun import node_settings_of
     from quad_ftc_experiment.bags.reader import load_run
     from quad_ftc_experiment.config import scenario
     from quad_ftc_sim.closed_loop import run_realtime
@@ -142,6 +171,7 @@ def replay_run(run_dir: Path) -> dict:
         record.missed,
         record.late,
         record.unstepped,
+        controller_inputs=node_inputs(period_ns_of(run), node_settings_of(run)),
     )
     truth = run.truth
     k = np.rint(truth.t * control_rate).astype(int)

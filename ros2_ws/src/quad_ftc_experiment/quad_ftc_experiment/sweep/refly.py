@@ -9,7 +9,7 @@ link node between plant and controller, split hosts when permitted). For each it
 
 * the real-time flight's metrics, from its bag (the sweep's own metrics, sweep.case);
 * ``replay``: the largest attitude difference between the real-time flight and its headless
-  replay from its records (analysis.realtime_replay): zero up to rounding, or the records are
+  replay from its records (analysis.realtime_replay): zero (bit for bit), or the records are
   wrong;
 * ``model``: the headless link model (quad_ftc_sim.closed_loop.run_over_link) with the same
   controller and faults, at the one-way delay that gives the real run's median round trip (half
