@@ -572,7 +572,8 @@ REALTIME_PARTS = {
     'b1k': ('b_realtime_1k', '(b1k) real time, control 1 kHz', (1000.0, 2000.0), False),
     'bload': ('b_realtime_load', '(bload) real time, 1-CPU busy loop', (500.0, 1000.0), True),
 }
-PART_NAMES = ('e', 'd', 'c', *LOCKSTEP_PARTS, *REALTIME_PARTS, 'f')  # in the order they run
+# link: real time across the link node (bench.link_latency: local, split, split + impairments)
+PART_NAMES = ('e', 'd', 'c', *LOCKSTEP_PARTS, *REALTIME_PARTS, 'link', 'f')  # in running order
 
 
 def part_list(text: str | None) -> tuple[str, ...]:
@@ -607,7 +608,8 @@ def parse_args(argv):
         metavar='P,Q,...',
         help='run only these parts, in the usual order: '
         + ','.join(PART_NAMES)
-        + ' (b1k: control 1 kHz, plant 2 kHz; bload: (b) beside a 1-CPU busy loop)',
+        + ' (b1k: control 1 kHz, plant 2 kHz; bload: (b) beside a 1-CPU busy loop; link: real '
+        'time across the link node, local, split and split with impairments)',
     )
     ap.add_argument(
         '--telemetry-every',
@@ -693,6 +695,15 @@ def run_parts(parts: Parts, args) -> None:
                 args_of_part = (parts.results, name, scenario, tmp, length, *options)
                 run(key, label, bench_lockstep, *args_of_part)
         run_realtime_parts(parts, args, tmp)
+        if 'link' in chosen:
+            from quad_ftc_experiment.bench.link_latency import bench_link
+
+            run(
+                'link_latency',
+                '(link) real time across the link',
+                bench_link,
+                10.0 if args.quick else 60.0,
+            )
         if 'f' in chosen:
             run(
                 'f_cyclictest',
@@ -764,6 +775,10 @@ def bench(args) -> int:
     results['bench_wall_s'] = time.monotonic() - parts.t_start
     parts.save()
     print_table(results)
+    if 'link_latency' in results:
+        from quad_ftc_experiment.bench.link_latency import table_lines
+
+        print('\n'.join(['', *table_lines(results['link_latency'])]), flush=True)
     flagged = [g for g in results['stall_check'] if not g['explained']]
     for g in flagged:
         if 'platform_covered_ms' in g:
