@@ -7,8 +7,9 @@ seconds, integrating at ``plant_rate``: classical RK4 on [q (wxyz), omega], the 
 ``plant.measure(sample_period)`` returns an IMU sample.
 
 Signal chain per rotor: command -> clamp to [thrust_min, thrust_max] -> first-order motor lag (time
-constant ``motor_time_constant``; 0 = ideal, the rotor follows the command at once) -> fault
-(quad_ftc_fault, applied to the actual thrust) -> torque through L of eq. (3) -> eq. (5).
+constant ``motor_time_constant``; 0 = ideal, the rotor follows the command at once) -> thrust
+scale (``thrust_scale``: the rotor's thrust coefficient against the nominal one; 1 by default) ->
+fault (quad_ftc_fault, applied to the actual thrust) -> torque through L of eq. (3) -> eq. (5).
 
 The hot path uses plain Python floats: for 3- and 4-vectors numpy's per-call overhead dominates the
 arithmetic.
@@ -62,6 +63,7 @@ class PlantParams(ParamsBase):
     gyro_bias: tuple = (0.0, 0.0, 0.0)  # constant gyro bias [rad/s]
     attitude_noise_std: float = 0.0  # attitude-estimate noise, per axis [rad]
     disturbance_torque: tuple = (0.0, 0.0, 0.0)  # constant body torque, e.g. CoG offset [N m]
+    thrust_scale: tuple = (1.0, 1.0, 1.0, 1.0)  # per rotor: actual / nominal thrust coefficient
     seed: int = 0  # numpy.random.default_rng seed for all noise
 
     def validate(self) -> None:
@@ -129,7 +131,30 @@ class PlantParams(ParamsBase):
         require(
             self.attitude_noise_std >= 0, w, 'attitude_noise_std', self.attitude_noise_std, '>= 0'
         )
+        require(
+            len(self.thrust_scale) == 4 and all(x > 0 for x in self.thrust_scale),
+            w,
+            'thrust_scale',
+            self.thrust_scale,
+            'four positive factors (1 = the nominal thrust coefficient)',
+        )
         require(self.seed >= 0, w, 'seed', self.seed, 'an integer >= 0')
+
+
+class ScaledThrust:
+    """A rotor whose thrust coefficient is ``scale`` times the nominal one makes ``scale`` times
+    the motor's thrust at the same speed; the fault then acts on that thrust: f' = fault(s m),
+    as the affine map (gain s, offset) of the motor thrust m for the plant's sub-step."""
+
+    def __init__(self, applier: FaultApplier, scale: tuple):
+        self.applier, self.scale = applier, scale
+        self.schedule = applier.schedule
+
+    def affine(self, t: float, motor_thrust) -> tuple[list[float], list[float]]:
+        s0, s1, s2, s3 = self.scale
+        m0, m1, m2, m3 = motor_thrust
+        gain, offset = self.applier.affine(t, [s0 * m0, s1 * m1, s2 * m2, s3 * m3])
+        return [gain[0] * s0, gain[1] * s1, gain[2] * s2, gain[3] * s3], offset
 
 
 class ImuSample(NamedTuple):
@@ -147,7 +172,7 @@ class Plant:
         self._jx, self._jy, self._jz = params.inertia
         self._L = thrust_map(params.arm_length, params.yaw_coefficient).tolist()  # Python floats
         self._tau_d = tuple(params.disturbance_torque)
-        self._faults = FaultApplier(fault_schedule, params.thrust_min, params.thrust_max)
+        self._faults = self._fault_applier(fault_schedule)
         self._rng = np.random.default_rng(params.seed)
         self._noise: list = []  # normals drawn ahead from _rng, 6 per measure(); see measure
         self._noise_at = 0
@@ -225,7 +250,14 @@ class Plant:
         return self._faults.schedule.lambda_truth(t)
 
     def set_fault_schedule(self, schedule: FaultSchedule) -> None:
-        self._faults = FaultApplier(schedule, self.params.thrust_min, self.params.thrust_max)
+        self._faults = self._fault_applier(schedule)
+
+    def _fault_applier(self, schedule: FaultSchedule | None):
+        """The faults of ``schedule``, with the rotors' thrust scale in front when it is not 1
+        (the default path is the FaultApplier itself, unchanged)."""
+        applier = FaultApplier(schedule, self.params.thrust_min, self.params.thrust_max)
+        scale = tuple(float(x) for x in self.params.thrust_scale)
+        return applier if scale == (1.0, 1.0, 1.0, 1.0) else ScaledThrust(applier, scale)
 
     def substeps_for(self, duration: float) -> int:
         """Number of plant sub-steps in ``duration`` [s]; it must be a whole multiple of the plant
