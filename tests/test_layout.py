@@ -21,6 +21,7 @@ EXPERIMENT_LAYERS = (
     'runner',
     'conform',
     'sweep',
+    'calibrate',
     'bench',
 )
 

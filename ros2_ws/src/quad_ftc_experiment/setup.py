@@ -42,6 +42,7 @@ setup(
             'compare = quad_ftc_experiment.analysis.compare:main',
             'conform = quad_ftc_experiment.conform.kit:main',
             'link_node = quad_ftc_experiment.nodes.link:main',
+            'calibrate = quad_ftc_experiment.calibrate.command:main',
         ],
     },
 )

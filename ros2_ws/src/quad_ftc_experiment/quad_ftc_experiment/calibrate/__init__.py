@@ -1,0 +1,1 @@
+"""Plant calibration: fit the plant's parameters to a recorded flight (``calibrate --bag``)."""
