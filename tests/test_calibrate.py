@@ -7,14 +7,19 @@ within 4 of its reported standard deviations of the truth (the uncertainty is ho
 standard deviations are well inside the tolerance (the flight is informative enough for it).
 docs/calibration.md has the numbers and a longer study."""
 
+import io
 import json
 from pathlib import Path
 import subprocess
 import sys
 
 from calibration_flight import TRUE_PLANT, write_flight_bag
+from helpers import write_scenario
+import numpy as np
 import pytest
 import yaml
+
+from quad_ftc_experiment.config import scenario as sc
 
 pytestmark = pytest.mark.integration
 
@@ -79,6 +84,15 @@ def test_the_plant_is_recovered_from_imu_and_commands_alone(flight_bag, tmp_path
     overlay = yaml.safe_load((out / 'plant_fit.yaml').read_text())['plant']['ros__parameters']
     assert overlay['command_delay_steps'] == 2
     assert overlay['thrust_scale'] == pytest.approx(TRUE_PLANT['thrust_scale'], rel=0.03)
+    # the overlay in a scenario: its plant flies with the fitted values
+    scenario = write_scenario(tmp_path, 'fitted', {
+        'description': 'the fitted plant', 'duration': 1.0, 'controllers': ['iifc'],
+        'params_files': {'plant': ['plant_rig.yaml', str(out / 'plant_fit.yaml')]},
+    })  # fmt: skip
+    plant, _, _ = sc.core_parameters(
+        sc.effective_parameters(sc.load_scenario(str(scenario)), 'iifc')
+    )
+    assert plant.command_delay_steps == 2 and plant.thrust_scale == tuple(overlay['thrust_scale'])
     report = (out / 'report.md').read_text()
     for figure in ('convergence.png', 'residuals.png', 'signals.png'):
         assert f']({figure})' in report and (out / figure).stat().st_size > 1000
@@ -140,3 +154,48 @@ def test_a_bag_without_the_commands_is_a_one_line_error(tmp_path, capsys):
     assert capsys.readouterr().err.strip().splitlines() == [
         f'calibrate: error: {bag}: the fit needs imu and rotors/thrust_cmd; the bag has none'
     ]
+
+
+class LinearObjective:
+    """r(x) = A x - b (integer: an offset of b), the engine's objective shape with a known
+    minimum (numpy's least squares)."""
+
+    integer_name = 'offset'
+
+    def __init__(self, seed: int = 0):
+        rng = np.random.default_rng(seed)
+        self.a = rng.normal(size=(60, 3))
+        self.b = rng.normal(size=60)
+        self.lower, self.upper, self.start = [-5.0] * 3, [5.0] * 3, [0.0] * 3
+        self.integers = [0, 1]
+
+    def residuals(self, x, integer):
+        return self.a @ x - (self.b + integer), np.arange(60)
+
+    def cost(self, x, integer):
+        r, _ = self.residuals(x, integer)
+        return float(r @ r)
+
+
+def test_the_engine_is_deterministic_and_finds_the_least_squares_minimum(tmp_path):
+    from distributed import Client
+
+    from quad_ftc_experiment.calibrate import engine
+
+    objective = LinearObjective()
+    found = []
+    with Client(processes=False, n_workers=1, threads_per_worker=2, dashboard_address=':0') as c:
+        remote = engine.share(c, objective)
+        for _ in range(2):
+            search = engine.new_search(objective, 7, 'key', None, 6)
+            search = engine.run_generations(c, objective, remote, search, tmp_path, io.StringIO())
+            starts = {k: x for k, (x, _) in engine.best_points(objective, search).items()}
+            polished = engine.levenberg_marquardt(c, objective, remote, starts)
+            found.append((search.history, polished))
+    assert found[0][0] == found[1][0]  # the same search, generation by generation
+    for integer in objective.integers:
+        exact = np.linalg.lstsq(objective.a, objective.b + integer, rcond=None)[0]
+        # (Levenberg-Marquardt stops once a step lowers the cost by less than 1e-6 of it)
+        np.testing.assert_allclose(found[0][1][integer][0], exact, atol=1e-6)
+    assert engine.load_checkpoint(tmp_path, 'key').generation == 6
+    assert engine.load_checkpoint(tmp_path, 'other inputs') is None

@@ -58,13 +58,13 @@ class Flight:
 def _on_grid(series, grid_ns: np.ndarray, fields: tuple) -> tuple | None:
     """The fields of ``series`` at the stamps ``grid_ns`` (the first message of each stamp: a
     re-sent sample repeats its values), or None when a stamp is missing."""
-    ns = np.asarray(series.ns, dtype=np.int64)
-    first = np.unique(ns, return_index=True)
-    pos = np.searchsorted(first[0], grid_ns)
-    pos = np.minimum(pos, len(first[0]) - 1)
-    if len(first[0]) == 0 or np.any(first[0][pos] != grid_ns):
+    stamps, first = np.unique(np.asarray(series.ns, dtype=np.int64), return_index=True)
+    if len(stamps) == 0:
         return None
-    idx = first[1][pos]
+    pos = np.minimum(np.searchsorted(stamps, grid_ns), len(stamps) - 1)
+    if np.any(stamps[pos] != grid_ns):
+        return None
+    idx = first[pos]
     return tuple(np.asarray(getattr(series, f), dtype=float)[idx] for f in fields)
 
 

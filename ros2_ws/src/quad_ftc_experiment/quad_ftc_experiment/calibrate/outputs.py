@@ -52,6 +52,19 @@ def write_overlay(path: Path, fit, plant_values: dict) -> Path:
     return path
 
 
+def _likelihood_ratios(fit) -> dict:
+    """G ln(cost / lowest cost) per delay value, G the number of shooting horizons (report.md
+    says what it means)."""
+    if not fit.delay_profile:
+        return {}
+    lowest = min(fit.delay_profile.values())
+    horizons = len(fit.objective.problem.starts)
+    return {
+        str(k): float(horizons * np.log(max(v, 1e-300) / max(lowest, 1e-300)))
+        for k, v in fit.delay_profile.items()
+    }
+
+
 def fit_document(fit, plant_values: dict) -> dict:
     """The content of fit.json."""
     params = {}
@@ -82,6 +95,7 @@ def fit_document(fit, plant_values: dict) -> dict:
         'parameters': params,
         'plant_overlay': overlay(fit, plant_values)['plant']['ros__parameters'],
         'delay_profile': {str(k): v for k, v in fit.delay_profile.items()},
+        'delay_likelihood_ratio': _likelihood_ratios(fit),
         'cost': fit.cost,
         'start_cost': fit.start_cost,
         'evaluations': fit.evaluations,

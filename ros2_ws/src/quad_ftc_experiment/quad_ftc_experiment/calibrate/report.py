@@ -114,13 +114,17 @@ def figure_signals(fit, fitted: dict, out: Path) -> str | None:
     return 'signals.png'
 
 
+def _number(x) -> str:
+    return '-' if x is None else f'{x:.4g}'
+
+
 def _value_lines(doc: dict) -> list[str]:
     lines = [
         '| parameter | value | uncertainty (1 sd) | unit | method | bounds | start |',
         '|---|---|---|---|---|---|---|',
     ]
     for label, p in doc['parameters'].items():
-        sd = '-' if p['uncertainty'] is None else f'{p["uncertainty"]:.3g}'
+        sd = 'exact' if p['uncertainty_method'].startswith('exact') else _number(p['uncertainty'])
         lines.append(
             f'| `{label}` | {p["value"]:.6g} | {sd} | {p["unit"]} | {p["method"].split(":")[0]} '
             f'| [{p["bounds"][0]:g}, {p["bounds"][1]:g}] | {p["start"]:g} |'
@@ -141,8 +145,8 @@ def write_report(out: Path, fit, doc: dict, plant_values: dict) -> Path:
         f'Topics used: {", ".join(doc["topics_used"])}; the horizons start from and are compared '
         f'with the rate of `{doc["reference_rate"]}`; horizon {doc["horizon_steps"]} control '
         f'steps. Engine: {doc["engine"] or "-"}; {doc["evaluations"]} cost evaluations in '
-        f'{doc["generations"]} CMA-ES generations. Cost {doc["start_cost"]} at the start, '
-        f'{doc["cost"]} at the fit.',
+        f'{doc["generations"]} CMA-ES generations. Cost {_number(doc["start_cost"])} at the '
+        f'start, {_number(doc["cost"])} at the fit.',
         '',
         *_value_lines(doc),
         '',
@@ -152,8 +156,20 @@ def write_report(out: Path, fit, doc: dict, plant_values: dict) -> Path:
         '',
     ]
     if doc['delay_profile']:
-        lines += ['| command_delay_steps | cost after its fit |', '|---|---|']
-        lines += [f'| {k} | {v:.6g} |' for k, v in doc['delay_profile'].items()] + ['']
+        ratio = doc['delay_likelihood_ratio']
+        lines += [
+            '| command_delay_steps | cost after its fit | G ln(cost / lowest cost) |',
+            '|---|---|---|',
+        ]
+        lines += [f'| {k} | {v:.6g} | {ratio[k]:.4g} |' for k, v in doc['delay_profile'].items()]
+        lines += [
+            '',
+            'G ln(cost ratio), G the number of horizons: twice the log-likelihood ratio of the '
+            'delay values for Gaussian residuals counting one independent residual per horizon '
+            '(the residuals within a horizon are correlated: a conservative count); above about '
+            '10 a value is ruled out.',
+            '',
+        ]
     for name, how in doc['statistics_methods'].items():
         lines.append(f'- `{name}`: {how}')
     lines.append('')
