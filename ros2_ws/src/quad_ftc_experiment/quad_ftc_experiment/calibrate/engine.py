@@ -34,6 +34,7 @@ CHECKPOINT = 'checkpoint.pkl'
 SIGMA0 = 0.2  # CMA-ES's initial step, in the [0, 1]-scaled coordinates
 JACOBIAN_STEP = 1e-4  # central-difference step, in the scaled coordinates
 LM_TOLERANCE = 1e-6  # Levenberg-Marquardt stops when a step lowers the cost by less (relative)
+LM_STEP_TOLERANCE = 1e-9  # or moves by less (of each bound range): a residual-free fit's end
 
 
 def _evaluate_cost(objective, x, integer) -> float:
@@ -176,27 +177,35 @@ def run_generations(
     return search
 
 
-def _difference_points(objective, x: np.ndarray) -> tuple[list, list]:
-    """The points of a central-difference Jacobian at ``x`` (``x`` first, then +h and -h of each
-    dimension, h = JACOBIAN_STEP of its bound range, kept within the bounds) and the steps."""
+def _difference_points(objective, x: np.ndarray, central: bool) -> tuple[list, list]:
+    """The points of a difference Jacobian at ``x``: ``x`` first, then per dimension +h and -h
+    (central) or the one of them inside the bounds (forward), h = JACOBIAN_STEP of its bound
+    range; and the pairs (index of the upper point, of the lower point, their distance)."""
     width = np.asarray(objective.upper) - np.asarray(objective.lower)
-    points, steps = [np.asarray(x, dtype=float)], []
+    points, pairs = [np.asarray(x, dtype=float)], []
     for i in range(len(x)):
         h = JACOBIAN_STEP * width[i]
         plus, minus = min(x[i] + h, objective.upper[i]), max(x[i] - h, objective.lower[i])
+        if not central:  # one side: the step that stays inside the bounds
+            plus, minus = (plus, x[i]) if plus > x[i] else (x[i], minus)
+        ends = []
         for value in (plus, minus):
+            if value == x[i] and not central:
+                ends.append(0)
+                continue
             p = np.array(x, dtype=float)
             p[i] = value
             points.append(p)
-        steps.append(plus - minus)
-    return points, steps
+            ends.append(len(points) - 1)
+        pairs.append((ends[0], ends[1], plus - minus))
+    return points, pairs
 
 
-def jacobians(client, objective, remote, at: dict) -> dict:
+def jacobians(client, objective, remote, at: dict, central: bool = True) -> dict:
     """{integer: (r, J)}: the residuals at ``at[integer]`` and their Jacobian d r / d x (physical
-    units) by central differences, every point of every integer evaluated on the workers at
-    once."""
-    plan = {k: _difference_points(objective, x) for k, x in at.items()}
+    units) by central (or forward) differences, every point of every integer evaluated on the
+    workers at once."""
+    plan = {k: _difference_points(objective, x, central) for k, x in at.items()}
     points = [(k, p) for k, (pts, _) in plan.items() for p in pts]
     futures = client.map(
         _evaluate_residuals, [remote] * len(points), [p for _, p in points],
@@ -204,10 +213,10 @@ def jacobians(client, objective, remote, at: dict) -> dict:
     )  # fmt: skip
     rows = client.gather(futures)
     out, i = {}, 0
-    for k, (pts, steps) in plan.items():
+    for k, (pts, pairs) in plan.items():
         mine = rows[i : i + len(pts)]
         i += len(pts)
-        columns = [(mine[1 + 2 * j] - mine[2 + 2 * j]) / steps[j] for j in range(len(steps))]
+        columns = [(mine[hi] - mine[lo]) / step for hi, lo, step in pairs]
         out[k] = (mine[0], np.column_stack(columns) if columns else np.zeros((len(mine[0]), 0)))
     return out
 
@@ -225,6 +234,7 @@ def _damped_step(objective, state: dict, integer) -> bool:
         c = _evaluate_cost(objective, trial, integer)
         if c < state['cost']:
             state['relative'] = (state['cost'] - c) / max(state['cost'], 1e-300)
+            state['moved'] = float(np.max(np.abs(trial - state['x']) / (hi - lo), initial=0.0))
             state['x'], state['cost'] = trial, c
             state['damping'] = max(state['damping'] / 10.0, 1e-9)
             return True
@@ -234,14 +244,16 @@ def _damped_step(objective, state: dict, integer) -> bool:
 
 def levenberg_marquardt(client, objective, remote, starts: dict, iterations: int = 12) -> dict:
     """{integer: (x, cost, r, J)} after at most ``iterations`` damped Gauss-Newton steps from
-    each of ``starts`` ({integer: x}), all integers' Jacobians computed together; each stops when
-    a step lowers its cost by less than LM_TOLERANCE (relative)."""
+    each of ``starts`` ({integer: x}), all integers' forward-difference Jacobians computed
+    together (the covariance takes a central one: :func:`jacobians`); each stops when
+    a step lowers its cost by less than LM_TOLERANCE (relative) or moves less than
+    LM_STEP_TOLERANCE."""
     lo, hi = np.asarray(objective.lower, dtype=float), np.asarray(objective.upper, dtype=float)
     states = {k: {'x': np.clip(np.asarray(x, dtype=float), lo, hi)} for k, x in starts.items()}
     moved = {k: s['x'] for k, s in states.items()}
     done = set()
     for _ in range(iterations + 1):
-        for k, (r, jac) in jacobians(client, objective, remote, moved).items():
+        for k, (r, jac) in jacobians(client, objective, remote, moved, central=False).items():
             states[k].update(r=r, J=jac, cost=float(r @ r))
             states[k].setdefault('damping', 1e-3)
         moved = {}
@@ -250,7 +262,7 @@ def levenberg_marquardt(client, objective, remote, starts: dict, iterations: int
                 continue
             if _damped_step(objective, state, k):
                 moved[k] = state['x']
-                if state['relative'] < LM_TOLERANCE:
+                if state['relative'] < LM_TOLERANCE or state['moved'] < LM_STEP_TOLERANCE:
                     done.add(k)
             else:
                 done.add(k)

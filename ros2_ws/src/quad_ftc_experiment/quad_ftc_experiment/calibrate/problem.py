@@ -120,6 +120,13 @@ def shooting_fit(client, fit: Fit, search, out: Path, stream) -> None:
         search = engine.run_generations(client, objective, remote, search, out, stream)
         fit.history, fit.evaluations = search.history, search.evaluations
         starts = {k: x for k, (x, _cost) in engine.best_points(objective, search).items()}
+        if stream is not None:
+            print(
+                f'calibrate: Levenberg-Marquardt from each CMA-ES result ({len(starts)}), '
+                'then the covariance',
+                file=stream,
+                flush=True,
+            )
         polished = engine.levenberg_marquardt(client, objective, remote, starts)
     else:  # the delay alone: its cost at each value
         polished = {}
@@ -129,6 +136,8 @@ def shooting_fit(client, fit: Fit, search, out: Path, stream) -> None:
     fit.delay_profile = {k: v[1] for k, v in polished.items()}
     best = min(polished, key=lambda k: polished[k][1])
     x, fit.cost, r, jac = polished[best]
+    if objective.components:  # the covariance from central differences at the fit
+        r, jac = engine.jacobians(client, objective, remote, {best: x})[best]
     fit.delay = best
     if fit.objective.delay is not None:
         fit.values[fit.objective.delay.label] = best
