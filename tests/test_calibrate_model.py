@@ -192,3 +192,27 @@ def test_the_catalogue_expands_components_and_lays_them_on_the_bags_plant():
 def test_bad_choices_are_one_line_errors(fit, start, bounds, message):
     with pytest.raises(CalibrationError, match=message.replace('[', r'\[').replace(']', r'\]')):
         parse_fit(fit, start, bounds)
+
+
+def test_the_plants_thrust_scale_multiplies_the_thrust_before_the_fault():
+    # ideal rotors: the actual thrust is fault(s f_cmd): LOE on rotor 2, rotor 3 hard over at
+    # the thrust limit (not s times it), stuck rotor 4 keeps s f at its onset; the torque of
+    # eq. (3) from rest gives J omega' = L f'
+    scale = (1.1, 0.9, 1.2, 1.05)
+    faults = [
+        {'rotor': 2, 'pattern': 'loe', 'start': 0.0, 'lambda': 0.5},
+        {'rotor': 3, 'pattern': 'hard_over', 'start': 0.0, 'level': 'max'},
+        {'rotor': 4, 'pattern': 'stuck', 'start': 0.0},
+    ]
+    plant = Plant(PlantParams(thrust_scale=scale), FaultSchedule.from_entries(faults))
+    cmd = np.array([4.0, 3.0, 3.5, 2.0])
+    plant.step(cmd, 0.001)
+    initial = PlantParams().initial_rotor_thrust
+    expected = [1.1 * 4.0, 0.5 * 0.9 * 3.0, 8.0, 1.05 * initial]  # stuck: s f(t_f), f = initial
+    np.testing.assert_allclose(plant.rotor_thrust, expected, rtol=0, atol=1e-12)
+    lmap = np.array([[-0.225, -0.225, 0.225, 0.225], [-0.225, 0.225, 0.225, -0.225],
+                     [-0.25, 0.25, -0.25, 0.25]])  # fmt: skip
+    omega_dot = lmap @ np.array(expected) / np.array(PlantParams().inertia)
+    # (over the 1 ms step the rate grows to 0.1 rad/s: its -omega x J omega is of order 1e-4 of it)
+    np.testing.assert_allclose(plant.omega / 0.001, omega_dot, rtol=1e-3)
+    assert PlantParams().thrust_scale == (1.0, 1.0, 1.0, 1.0)
