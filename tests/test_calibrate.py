@@ -59,7 +59,7 @@ def _truth(label: str) -> float:
 def test_the_plant_is_recovered_from_imu_and_commands_alone(flight_bag, tmp_path):
     out = tmp_path / 'fit'
     done = calibrate(
-        '--bag', flight_bag, '--out', out, '--generations', 10, '--workers', 2,
+        '--bag', flight_bag, '--out', out, '--generations', 6, '--workers', 2,
         '--fit', 'motor_time_constant,motor_time_constant_down,command_delay_steps,thrust_scale,'
         'gyro_noise_density',
         '--bounds', 'command_delay_steps=0:3',

@@ -142,6 +142,8 @@ def run_generations(
 ) -> Search:
     """CMA-ES generations until every strategy stops (``remote``: :func:`share` of
     ``objective``); a checkpoint after each."""
+    if all(es.stop() for es in search.strategies.values()):
+        return search  # (a resumed search that had finished)
     limit = max(int(es.opts['maxiter']) for es in search.strategies.values())
     bar = _progress(limit, search.generation, stream)
     try:
