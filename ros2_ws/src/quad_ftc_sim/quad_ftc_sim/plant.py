@@ -28,7 +28,7 @@ from quad_ftc_common.rotor_geometry import thrust_map
 from quad_ftc_fault.faults import FaultApplier, FaultSchedule
 from quad_ftc_sim.dynamics import quat_times_rotvec_wxyz
 
-__all__ = ['PlantParams', 'Plant', 'ImuSample', 'ParamError']
+__all__ = ['PlantParams', 'Plant', 'ImuSample', 'ParamError', 'ScaledThrust']
 
 _F64 = np.dtype(np.float64)
 _NOISE_BLOCK = 256  # IMU samples of noise drawn per call of the generator
