@@ -67,6 +67,12 @@ import numpy as np
 from quad_ftc_common.quaternion import error_angle_deg
 from quad_ftc_common.status import read_status
 from quad_ftc_experiment.bench.realtime_checks import BusyLoad, miss_check
+from quad_ftc_experiment.bench.runs import (
+    LAUNCHER_STOP_STEPS,
+    LAUNCHER_TIMEOUT_S,
+    launcher_command,
+    paper_scenario,
+)
 from quad_ftc_experiment.bench.tables import print_table
 from quad_ftc_experiment.config import paths
 from quad_ftc_experiment.host import placement, processes
@@ -77,8 +83,6 @@ from quad_ftc_experiment.host.realtime import RT_PRIORITY, child_setup
 EQ63_PACKAGE, EQ63_FILE = 'quad_ftc_fault', 'config/eq63_schedule.yaml'
 # the launcher stops its nodes on SIGINT (the recorder closes its bag, up to about 15 s): its
 # group gets that long before SIGTERM
-LAUNCHER_STOP_STEPS = ((signal.SIGINT, 30.0), (signal.SIGTERM, 5.0), (signal.SIGKILL, 3.0))
-LAUNCHER_TIMEOUT_S = 1200.0
 
 
 def pct(values, q) -> float:
@@ -234,31 +238,6 @@ class PlatformWatch:
 
 
 # ----- (a), (b): the launcher --------------------------------------------------------------
-def paper_scenario(
-    tmp: Path, rates_hz: tuple[float, float] | None = None, telemetry_every: int = 1
-) -> Path:
-    """The paper scenario (scenarios/paper.yaml) on its own profile, the ideal one: the file
-    without its profile ``variants`` (those run the rig profile too). ``rates_hz``: (control,
-    plant) rates instead of the paper's 500 / 1000 Hz (the 1 kHz part: 1000 / 2000);
-    ``telemetry_every``: the controller's parameter of that name (1: every sample, as shipped)."""
-    import yaml
-
-    doc = yaml.safe_load((paths.scenarios_dir() / 'paper.yaml').read_text())
-    doc.pop('variants', None)
-    if telemetry_every != 1:
-        doc.setdefault('nodes', {}).setdefault('controller', {})['telemetry_every'] = int(
-            telemetry_every
-        )
-    name = 'paper_bench.yaml'
-    if rates_hz is not None:
-        plant = doc.setdefault('nodes', {}).setdefault('plant', {})
-        plant['control_rate'], plant['plant_rate'] = (float(r) for r in rates_hz)
-        name = f'paper_bench_{rates_hz[0]:g}hz.yaml'
-    path = tmp / name
-    path.write_text(yaml.safe_dump(doc, sort_keys=False))
-    return path
-
-
 def run_launcher(
     scenario: Path, out: Path, duration: float, extra: list, env: dict | None = None
 ) -> dict:
@@ -266,16 +245,7 @@ def run_launcher(
     this process's), in a process group of its own (stopped with its nodes when the bench is
     interrupted); per-controller numbers from each plant's status file (the plant's own wall time
     and RTF of the stepping loop)."""
-    cmd = [
-        str(paths.executable('quad_ftc_experiment', 'run_experiment')),
-        str(scenario),
-        '--duration',
-        f'{duration:g}',
-        '--out',
-        str(out),
-        '--no-report',
-        *extra,
-    ]
+    cmd = launcher_command(scenario, out, duration, extra)
     s0 = cpu_ticks()
     t0 = time.monotonic()
     res = processes.run(cmd, timeout=LAUNCHER_TIMEOUT_S, steps=LAUNCHER_STOP_STEPS, env=env)

@@ -92,7 +92,12 @@ def run_configuration(
     """One real-time run of the paper scenario (iifc) in configuration ``name`` (number
     ``index``)."""
     from quad_ftc_common.status import read_status
-    from quad_ftc_experiment.bench.benchmark import paper_scenario, run_launcher
+    from quad_ftc_experiment.bench.runs import (
+        LAUNCHER_STOP_STEPS,
+        LAUNCHER_TIMEOUT_S,
+        launcher_command,
+        paper_scenario,
+    )
 
     args = ['--realtime', '--controller', 'iifc', *extra]
     if link is not None:
@@ -100,7 +105,10 @@ def run_configuration(
         link_file.write_text(yaml.safe_dump(link))
         args += ['--link', str(link_file)]
     out = tmp / f'run_{index}'
-    run_launcher(paper_scenario(tmp), out, duration, args)
+    cmd = launcher_command(paper_scenario(tmp), out, duration, args)
+    res = processes.run(cmd, timeout=LAUNCHER_TIMEOUT_S, steps=LAUNCHER_STOP_STEPS)
+    if res.returncode != 0:
+        raise RuntimeError(f'{" ".join(cmd)} exited {res.returncode}:\n{res.stderr[-1500:]}')
     row = realtime_row(read_status(out / 'iifc' / 'status' / 'plant.json'))
     return {'configuration': name, 'link': link, **row}
 
