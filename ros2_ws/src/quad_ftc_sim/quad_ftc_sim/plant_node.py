@@ -108,6 +108,7 @@ class PlantNode(Node):
         self.realtime: RealtimeLoop | None = None
         self.rt_stats: dict | None = None  # realtime: the summary at the end
         self._next_progress = s.progress_period
+        self._report_rest: list = []  # real time: the pieces of a progress report still to do
         self._wall0 = time.monotonic()
 
     @property
@@ -177,13 +178,27 @@ class PlantNode(Node):
         self._pub_diag.publish(conv.diagnostic_array(conv.stamp_from_ns(t_ns), [status]))
 
     def _progress(self, t: float) -> None:
+        """The progress report when due: the status file, a log line, diagnostics. In real time
+        one piece per call (per control period): together they took more than a 1 kHz period
+        and made the plant miss the next two deadlines once a second; each alone fits."""
+        if self._report_rest:
+            self._report_rest.pop(0)()
+            return
         period = self.settings.progress_period
         if period > 0 and t + 1e-9 >= self._next_progress:
             self.status.write(
                 'running', t=t, steps=self.steps, wall_s=time.monotonic() - self._wall0
             )
-            self.get_logger().info(f'progress t={t:.3f} s')
-            self.publish_diagnostics(conv.ns_from_sec(t))
+            t_ns = conv.ns_from_sec(t)
+            rest = [
+                lambda: self.get_logger().info(f'progress t={t:.3f} s'),
+                lambda: self.publish_diagnostics(t_ns),
+            ]
+            if self.realtime is None:  # lockstep: no deadline to keep, all at once
+                for piece in rest:
+                    piece()
+            else:
+                self._report_rest = rest
             self._next_progress += period
 
     # ----- start-up ---------------------------------------------------------------------------
