@@ -71,8 +71,13 @@ def stop_and_check(children: list, sig: int) -> None:
         assert not c.group_alive(), c.name
 
 
-@pytest.mark.parametrize('sig', SIGNALS)
-@pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
+# each mode with one of the signals: a node handles both signals on one path in either mode (the
+# plant alone below takes each signal in turn)
+@pytest.mark.parametrize(
+    'mode, sig',
+    [('lockstep', signal.SIGTERM), ('realtime', signal.SIGINT)],
+    ids=['lockstep-SIGTERM', 'realtime-SIGINT'],
+)
 def test_every_node_stopped_mid_run_by_a_signal_exits_0_quietly(tmp_path, ros_domain, mode, sig):
     children = prepared_run(tmp_path, mode == 'realtime')
     env = launcher.child_env(ros_domain, tmp_path / 'run')

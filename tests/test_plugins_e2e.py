@@ -45,7 +45,9 @@ def headless(run):
 def test_the_launcher_flies_pid_and_the_oracle_by_name(tmp_path, ros_domain):
     path = write_scenario(tmp_path, 'plugins', SCENARIO)
     out = tmp_path / 'out'
-    res = run_experiment([path, '--controller', 'pid,oracle', '--out', out], ros_domain)
+    res = run_experiment(
+        [path, '--controller', 'pid,oracle', '--jobs', '2', '--out', out], ros_domain
+    )
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     runs = {name: load_run(out / name / 'bag') for name in ('pid', 'oracle')}
     for name, run in runs.items():
