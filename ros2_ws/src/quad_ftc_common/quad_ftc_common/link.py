@@ -44,8 +44,7 @@ import re
 
 import numpy as np
 
-from quad_ftc_common.params import ParamsBase, require
-from quad_ftc_common.topics import CONTROL_QOS
+from quad_ftc_common.params import ParamsBase, require, require_control_qos
 
 JITTER_DISTRIBUTIONS = ('uniform', 'normal')
 LOSS_MODELS = ('none', 'bernoulli', 'gilbert_elliott')
@@ -314,13 +313,7 @@ class LinkRelaySettings(ParamsBase):
             f'its own output)',
         )
         require(self.seed >= 0, w, 'seed', self.seed, 'an integer >= 0')
-        require(
-            self.control_qos in CONTROL_QOS,
-            w,
-            'control_qos',
-            self.control_qos,
-            ' or '.join(repr(q) for q in CONTROL_QOS),
-        )
+        require_control_qos(w, self.control_qos)
         require(
             self.diagnostics_period_s > 0,
             w,

@@ -104,6 +104,14 @@ def require(condition: bool, what: str, name: str, value: Any, accepted: str) ->
         raise ParamError(f'{what}: {name}={value!r} is invalid; accepted: {accepted}')
 
 
+def require_control_qos(what: str, value: str) -> None:
+    """The ``control_qos`` parameter of a node on the control topics (plant, controller, link
+    node): one of topics.CONTROL_QOS, else ParamError."""
+    from quad_ftc_common.topics import CONTROL_QOS
+
+    require(value in CONTROL_QOS, what, 'control_qos', value, ' or '.join(map(repr, CONTROL_QOS)))
+
+
 def defaults(cls) -> dict[str, Any]:
     """``{field: default}`` of a parameter dataclass."""
     return {f.name: f.default for f in dataclasses.fields(cls)}

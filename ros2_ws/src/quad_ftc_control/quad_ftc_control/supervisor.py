@@ -14,8 +14,7 @@ import math
 import time
 
 from quad_ftc_common.lockstep import FUTURE_TOLERANCE_S
-from quad_ftc_common.params import ParamsBase, require
-from quad_ftc_common.topics import CONTROL_QOS
+from quad_ftc_common.params import ParamsBase, require, require_control_qos
 
 
 @dataclass(frozen=True)
@@ -43,13 +42,7 @@ class ControllerNodeSettings(ParamsBase):
 
     def validate(self) -> None:
         w = 'controller'
-        require(
-            self.control_qos in CONTROL_QOS,
-            w,
-            'control_qos',
-            self.control_qos,
-            ' or '.join(repr(q) for q in CONTROL_QOS),
-        )
+        require_control_qos(w, self.control_qos)
         require(bool(self.controller), w, 'controller', self.controller, 'a controller name')
         require(bool(self.frame_id), w, 'frame_id', self.frame_id, 'a non-empty string')
         require(

@@ -30,8 +30,7 @@ import numpy as np
 
 from quad_ftc_common.lockstep import TIME_MODES
 from quad_ftc_common.node_main import StartupError
-from quad_ftc_common.params import ParamsBase, require
-from quad_ftc_common.topics import CONTROL_QOS
+from quad_ftc_common.params import ParamsBase, require, require_control_qos
 
 COMMAND_GAP_S = 0.020  # real time: a longer inter-arrival of commands is reported as a gap [s]
 
@@ -64,13 +63,7 @@ class PlantNodeSettings(ParamsBase):
 
     def validate(self) -> None:
         w = 'plant'
-        require(
-            self.control_qos in CONTROL_QOS,
-            w,
-            'control_qos',
-            self.control_qos,
-            ' or '.join(repr(q) for q in CONTROL_QOS),
-        )
+        require_control_qos(w, self.control_qos)
         require(
             self.time_mode in TIME_MODES,
             w,
