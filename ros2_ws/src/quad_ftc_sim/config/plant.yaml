@@ -28,4 +28,7 @@ plant:
     gyro_bias: [0.0, 0.0, 0.0]               # [rad/s]
     attitude_noise_std: 0.0                  # [rad] per axis
     disturbance_torque: [0.0, 0.0, 0.0]      # [N m]
+    thrust_scale: [1.0, 1.0, 1.0, 1.0]       # actual / nominal thrust coefficient, per rotor
+    gimbal_viscous_friction: [0.0, 0.0, 0.0] # b [N m s/rad] per body axis: tau = -b omega
+    gimbal_coulomb_friction: [0.0, 0.0, 0.0] # c [N m] per body axis: tau = -c tanh(omega / 0.01 rad/s)
     seed: 0

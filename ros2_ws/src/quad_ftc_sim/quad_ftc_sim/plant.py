@@ -37,6 +37,13 @@ _NOISE_BLOCK = 256  # IMU samples of noise drawn per call of the generator
 # mass 1.5 kg, g = 9.81 m/s^2 -> 14.715 N in all, 3.67875 N per rotor.
 HOVER_THRUST_PER_ROTOR = 1.5 * 9.81 / 4.0
 
+# [rad/s] Coulomb friction of the gimbal as c tanh(omega / FRICTION_SMOOTHING_RATE): a smooth sign,
+# so RK4 sees a continuous right-hand side. Below ~0.01 rad/s (0.6 deg/s) the friction torque
+# fades to zero instead of holding the gimbal (no stiction model): the rig's attitude errors of
+# interest move the gimbal faster than that. Its slope c / (J * rate) stays below 4 1/ms for
+# c <= 0.5 N m, well inside RK4's stability at the 1 ms plant step.
+FRICTION_SMOOTHING_RATE = 0.01
+
 
 @dataclass(frozen=True)
 class PlantParams(ParamsBase):
@@ -64,6 +71,8 @@ class PlantParams(ParamsBase):
     attitude_noise_std: float = 0.0  # attitude-estimate noise, per axis [rad]
     disturbance_torque: tuple = (0.0, 0.0, 0.0)  # constant body torque, e.g. CoG offset [N m]
     thrust_scale: tuple = (1.0, 1.0, 1.0, 1.0)  # per rotor: actual / nominal thrust coefficient
+    gimbal_viscous_friction: tuple = (0.0, 0.0, 0.0)  # b per body axis [N m s/rad]; 0 = none
+    gimbal_coulomb_friction: tuple = (0.0, 0.0, 0.0)  # c per body axis [N m]; 0 = none
     seed: int = 0  # numpy.random.default_rng seed for all noise
 
     def validate(self) -> None:
@@ -138,7 +147,20 @@ class PlantParams(ParamsBase):
             self.thrust_scale,
             'four positive factors (1 = the nominal thrust coefficient)',
         )
+        self._validate_friction()
         require(self.seed >= 0, w, 'seed', self.seed, 'an integer >= 0')
+
+    def _validate_friction(self) -> None:
+        w = 'plant'
+        for name in ('gimbal_viscous_friction', 'gimbal_coulomb_friction'):
+            value = getattr(self, name)
+            require(
+                len(value) == 3 and all(math.isfinite(x) and x >= 0 for x in value),
+                w,
+                name,
+                value,
+                'three finite values >= 0, one per body axis (0 = no friction)',
+            )
 
 
 class ScaledThrust:
@@ -202,6 +224,10 @@ class Plant:
             self._lag_up = (math.exp(-0.5 * h / self._tau_up), math.exp(-h / self._tau_up))
             self._lag_down = (math.exp(-0.5 * h / self._tau_down), math.exp(-h / self._tau_down))
         self._substeps_of = (None, 0)  # (duration, substeps_for(duration)) of the last step()
+        self._friction = (
+            tuple(float(x) for x in params.gimbal_viscous_friction),
+            tuple(float(x) for x in params.gimbal_coulomb_friction),
+        )
 
     # ----- state access --------------------------------------------------------------------------
     @property
@@ -330,6 +356,9 @@ class Plant:
         l00, l01, l02, l03, l10, l11, l12, l13, l20, l21, l22, l23 = self._L_flat
         d0, d1, d2 = self._tau_d
         ideal = self._tau_up == 0.0
+        (bx, by, bz), (cx, cy, cz) = self._friction
+        friction = bool(bx or by or bz or cx or cy or cz)
+        tanh, sr = math.tanh, FRICTION_SMOOTHING_RATE
         if not ideal:
             up, down = self._lag_up, self._lag_down
         u0, u1, u2, u3 = cmd
@@ -380,9 +409,14 @@ class Plant:
             a1 = 0.5 * ((q2 * wz - q3 * wy) + q0 * wx)
             a2 = 0.5 * ((q3 * wx - q1 * wz) + q0 * wy)
             a3 = 0.5 * ((q1 * wy - q2 * wx) + q0 * wz)
-            a4 = (tx0 - (wy * hz - wz * hy)) / jx
-            a5 = (ty0 - (wz * hx - wx * hz)) / jy
-            a6 = (tz0 - (wx * hy - wy * hx)) / jz
+            if friction:  # (the order of _derivative's terms: the same bits)
+                a4 = (tx0 - (wy * hz - wz * hy) - bx * wx - cx * tanh(wx / sr)) / jx
+                a5 = (ty0 - (wz * hx - wx * hz) - by * wy - cy * tanh(wy / sr)) / jy
+                a6 = (tz0 - (wx * hy - wy * hx) - bz * wz - cz * tanh(wz / sr)) / jz
+            else:
+                a4 = (tx0 - (wy * hz - wz * hy)) / jx
+                a5 = (ty0 - (wz * hx - wx * hz)) / jy
+                a6 = (tz0 - (wx * hy - wy * hx)) / jz
             p0, p1, p2, p3 = q0 + hh * a0, q1 + hh * a1, q2 + hh * a2, q3 + hh * a3
             vx, vy, vz = wx + hh * a4, wy + hh * a5, wz + hh * a6
             hx, hy, hz = jx * vx, jy * vy, jz * vz
@@ -390,9 +424,14 @@ class Plant:
             b1 = 0.5 * ((p2 * vz - p3 * vy) + p0 * vx)
             b2 = 0.5 * ((p3 * vx - p1 * vz) + p0 * vy)
             b3 = 0.5 * ((p1 * vy - p2 * vx) + p0 * vz)
-            b4 = (tx1 - (vy * hz - vz * hy)) / jx
-            b5 = (ty1 - (vz * hx - vx * hz)) / jy
-            b6 = (tz1 - (vx * hy - vy * hx)) / jz
+            if friction:  # (the order of _derivative's terms: the same bits)
+                b4 = (tx1 - (vy * hz - vz * hy) - bx * vx - cx * tanh(vx / sr)) / jx
+                b5 = (ty1 - (vz * hx - vx * hz) - by * vy - cy * tanh(vy / sr)) / jy
+                b6 = (tz1 - (vx * hy - vy * hx) - bz * vz - cz * tanh(vz / sr)) / jz
+            else:
+                b4 = (tx1 - (vy * hz - vz * hy)) / jx
+                b5 = (ty1 - (vz * hx - vx * hz)) / jy
+                b6 = (tz1 - (vx * hy - vy * hx)) / jz
             p0, p1, p2, p3 = q0 + hh * b0, q1 + hh * b1, q2 + hh * b2, q3 + hh * b3
             vx, vy, vz = wx + hh * b4, wy + hh * b5, wz + hh * b6
             hx, hy, hz = jx * vx, jy * vy, jz * vz
@@ -400,9 +439,14 @@ class Plant:
             c1 = 0.5 * ((p2 * vz - p3 * vy) + p0 * vx)
             c2 = 0.5 * ((p3 * vx - p1 * vz) + p0 * vy)
             c3 = 0.5 * ((p1 * vy - p2 * vx) + p0 * vz)
-            c4 = (tx1 - (vy * hz - vz * hy)) / jx
-            c5 = (ty1 - (vz * hx - vx * hz)) / jy
-            c6 = (tz1 - (vx * hy - vy * hx)) / jz
+            if friction:  # (the order of _derivative's terms: the same bits)
+                c4 = (tx1 - (vy * hz - vz * hy) - bx * vx - cx * tanh(vx / sr)) / jx
+                c5 = (ty1 - (vz * hx - vx * hz) - by * vy - cy * tanh(vy / sr)) / jy
+                c6 = (tz1 - (vx * hy - vy * hx) - bz * vz - cz * tanh(vz / sr)) / jz
+            else:
+                c4 = (tx1 - (vy * hz - vz * hy)) / jx
+                c5 = (ty1 - (vz * hx - vx * hz)) / jy
+                c6 = (tz1 - (vx * hy - vy * hx)) / jz
             p0, p1, p2, p3 = q0 + h * c0, q1 + h * c1, q2 + h * c2, q3 + h * c3
             vx, vy, vz = wx + h * c4, wy + h * c5, wz + h * c6
             hx, hy, hz = jx * vx, jy * vy, jz * vz
@@ -410,9 +454,14 @@ class Plant:
             e1 = 0.5 * ((p2 * vz - p3 * vy) + p0 * vx)
             e2 = 0.5 * ((p3 * vx - p1 * vz) + p0 * vy)
             e3 = 0.5 * ((p1 * vy - p2 * vx) + p0 * vz)
-            e4 = (tx2 - (vy * hz - vz * hy)) / jx
-            e5 = (ty2 - (vz * hx - vx * hz)) / jy
-            e6 = (tz2 - (vx * hy - vy * hx)) / jz
+            if friction:  # (the order of _derivative's terms: the same bits)
+                e4 = (tx2 - (vy * hz - vz * hy) - bx * vx - cx * tanh(vx / sr)) / jx
+                e5 = (ty2 - (vz * hx - vx * hz) - by * vy - cy * tanh(vy / sr)) / jy
+                e6 = (tz2 - (vx * hy - vy * hx) - bz * vz - cz * tanh(vz / sr)) / jz
+            else:
+                e4 = (tx2 - (vy * hz - vz * hy)) / jx
+                e5 = (ty2 - (vz * hx - vx * hz)) / jy
+                e6 = (tz2 - (vx * hy - vy * hx)) / jz
             # y + h/6 (a + 2 b + 2 c + e), the quaternion renormalised
             p0 = q0 + h6 * (a0 + 2.0 * b0 + 2.0 * c0 + e0)
             p1 = q1 + h6 * (a1 + 2.0 * b1 + 2.0 * c1 + e1)
@@ -428,6 +477,83 @@ class Plant:
         self._steps = steps
         if n:  # (step() never integrates n = 0 sub-steps)
             self._thrust_out = [g0 * m0 + k0, g1 * m1 + k1, g2 * m2 + k2, g3 * m3 + k3]
+
+    def _rotor_torques(self, steps: int, m: list, u: list) -> tuple:
+        """One sub-step of the rotor chain from the motor thrusts ``m`` under the command ``u``:
+        the body torques L f' + tau_d (eq. 3) at the sub-step's start, middle and end, the motor
+        thrusts at its end and the actual thrusts there (the fast path's rotor chain, the same
+        formulas)."""
+        gain, offset = self._faults.affine(steps / self.params.plant_rate, m)
+        if self._tau_up == 0.0:
+            stages = [list(u)] * 3
+        else:
+            mid, end = [], []
+            for mi, ui in zip(m, u):
+                e_half, e_full = self._lag_up if ui >= mi else self._lag_down
+                mid.append(ui + (mi - ui) * e_half)
+                end.append(ui + (mi - ui) * e_full)
+            stages = [m, mid, end]
+        torques = []
+        for stage in stages:
+            f = [g * x + k for g, x, k in zip(gain, stage, offset)]
+            torques.append(
+                [
+                    sum(lij * fi for lij, fi in zip(row, f)) + d
+                    for row, d in zip(self._L, self._tau_d)
+                ]
+            )
+        f_end = [g * x + k for g, x, k in zip(gain, stages[2], offset)]
+        return torques, stages[2], f_end
+
+    def _derivative(self, q: list, w: list, tau: list) -> list:
+        """[q', omega'] of eqs. (9) and (1) with the gimbal's friction torque
+        -(b omega + c tanh(omega / FRICTION_SMOOTHING_RATE)) per body axis."""
+        q0, q1, q2, q3 = q
+        wx, wy, wz = w
+        j = (self._jx, self._jy, self._jz)
+        h = (j[0] * wx, j[1] * wy, j[2] * wz)
+        gyro = (wy * h[2] - wz * h[1], wz * h[0] - wx * h[2], wx * h[1] - wy * h[0])
+        viscous, coulomb = self._friction
+        dw = [
+            (tau[i] - gyro[i] - viscous[i] * w[i]
+             - coulomb[i] * math.tanh(w[i] / FRICTION_SMOOTHING_RATE)) / j[i]
+            for i in range(3)
+        ]  # fmt: skip
+        return [
+            -0.5 * (q1 * wx + q2 * wy + q3 * wz),
+            0.5 * ((q2 * wz - q3 * wy) + q0 * wx),
+            0.5 * ((q3 * wx - q1 * wz) + q0 * wy),
+            0.5 * ((q1 * wy - q2 * wx) + q0 * wz),
+            *dw,
+        ]
+
+    def _integrate_general(self, cmd: list, n: int) -> None:
+        """:meth:`_integrate` written with helper functions: the same rotor chain, RK4 scheme and
+        gimbal friction (at each stage's rate), in the same floating-point operations, readable
+        and four times slower. The reference the hot path is tied to, bit for bit
+        (tests/test_plant_friction.py)."""
+        h = self._dt
+        y = self._y
+        q, w, m = y[0:4], y[4:7], y[7:11]
+        f_end = self._thrust_out
+        for _ in range(n):
+            (t0, t1, t2), m_next, f_end = self._rotor_torques(self._steps, m, cmd)
+            a = self._derivative(q, w, t0)
+            s = [x + 0.5 * h * d for x, d in zip(q + w, a)]
+            b = self._derivative(s[0:4], s[4:7], t1)
+            s = [x + 0.5 * h * d for x, d in zip(q + w, b)]
+            c = self._derivative(s[0:4], s[4:7], t1)
+            s = [x + h * d for x, d in zip(q + w, c)]
+            e = self._derivative(s[0:4], s[4:7], t2)
+            new = [
+                x + h / 6.0 * (da + 2.0 * db + 2.0 * dc + de)
+                for x, da, db, dc, de in zip(q + w, a, b, c, e)
+            ]
+            nq = math.sqrt(sum(x * x for x in new[0:4]))
+            q, w, m = [x / nq for x in new[0:4]], new[4:7], m_next
+            self._steps += 1
+        self._y = [*q, *w, *m]
+        self._thrust_out = f_end
 
     # ----- sensing -------------------------------------------------------------------------------
     def measure(self, sample_period: float) -> ImuSample:
