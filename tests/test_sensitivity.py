@@ -37,6 +37,7 @@ def tiny_spec(tmp_path, **changes) -> dict:
     doc['sweep']['fault']['onset_s'] = [0.5]
     doc['sweep']['second_fault']['after_s'] = [0.5]
     doc['n'] = 2
+    doc['metrics'] = ['max_offset_1_deg', 'max_offset_2_deg']  # (no RMS window in 2 s)
     doc.update(changes)
     path = tmp_path / 'tiny.yaml'
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
@@ -96,6 +97,11 @@ def test_the_indices_of_a_linear_function_are_its_variance_shares(tmp_path):
             {'factors': {'f': {'bounds': [0, 1], 'kind': 'log', 'sets': {'plant': ['seed']}}}},
             "kind='log'",
         ),
+        (
+            {'metrics': ['max_offset_1_deg', 'rms_1_deg']},
+            'metrics: rms_1_deg has no value: its window starts 5 s after the fault and the '
+            'flight gives it 0.5 s',
+        ),
     ],
 )
 def test_a_bad_spec_is_a_one_line_error(tmp_path, changes, message):
@@ -144,3 +150,8 @@ def test_the_command_flies_every_sample_and_writes_the_indices(tmp_path):
     assert '| motor_lag_scale |' in (out / 'report.md').read_text()
     assert (out / 'fig_sobol_iifc.png').stat().st_size > 5000
     assert np.isfinite(expected['max_offset_1_deg'])
+    # --reanalyse: the same indices from the rows, without flying (in this process: no workers)
+    from quad_ftc_experiment.sweep.sensitivity import main
+
+    assert main([str(path), '--out', str(out), '--reanalyse']) == 0
+    assert json.loads((out / 'sobol.json').read_text()) == saved

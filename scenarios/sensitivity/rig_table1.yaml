@@ -1,12 +1,14 @@
 # Which of the rig's non-idealities decides each controller's Table 1 (issue 23, item 5): Sobol
-# indices of the MAX and RMS offsets of both faults over six factors of plant_rig.yaml, on the
-# paper's eq. (63) shortened as the link and loe_severity sweeps shorten it (from rest, the first
-# fault 1 s in, the second 3 s after it, 8 s after that).
+# indices of the MAX offsets of both faults and the RMS of the second over six factors of
+# plant_rig.yaml, on the paper's eq. (63) shortened as the link and loe_severity sweeps shorten it
+# (from rest, the first fault 1 s in, the second 3 s after it, 8 s after that). The first fault's RMS
+# has no value in this flight (its window starts 5 s after the fault, the second comes at 3 s), and
+# the regulating times are ">10 s" (no number) in many flights: neither has an index.
 #   scripts/sensitivity.py rig_table1            (N = 256: 2048 flights per controller)
 # Each scale multiplies the rig profile's value (1 = the profile); 0 takes the non-ideality away.
 # The controllers keep the rig's settings (controller_rig.yaml: the actuator model of the nominal
 # motor lag and one step of delay), so a lag or a delay away from nominal is also a model mismatch.
-description: "Table 1 offsets (MAX, RMS, both faults) over motor lag, delay, gyro noise, gyro bias, attitude noise, CoG torque on the rig"
+description: "Table 1 offsets (MAX of both faults, RMS of the second) over motor lag, delay, gyro noise, gyro bias, attitude noise, CoG torque on the rig"
 sweep:
   base_scenario: paper
   duration: {after_last_fault: 8.0}
@@ -47,4 +49,4 @@ factors:
     sets: {plant: [disturbance_torque]}
 n: 256
 seed: 7
-metrics: [max_offset_1_deg, max_offset_2_deg, rms_1_deg, rms_2_deg]
+metrics: [max_offset_1_deg, max_offset_2_deg, rms_2_deg]

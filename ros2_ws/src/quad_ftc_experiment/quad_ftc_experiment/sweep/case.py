@@ -149,7 +149,7 @@ def desired_attitude(controller_params: dict, t):
     return metrics.desired_attitudes_wxyz(controller_params, t)
 
 
-def _fault_times(case: dict) -> list[float]:
+def fault_times(case: dict) -> list[float]:
     return sorted(
         {float(f['start']) for f in case['fault_schedule']['faults'] if f['pattern'] != 'none'}
     )
@@ -170,11 +170,11 @@ def case_link(case: dict):
     )
 
 
-def fly_headless(case: dict) -> dict:
-    """The case through the cores (quad_ftc_sim.closed_loop.run_closed_loop with the case's
-    registered controller), the nodes' lockstep flight, over the case's link if it has one;
-    returns its metrics row. A non-finite state (the controller refuses the sample) is a
-    divergence, not an error."""
+def headless_flight(case: dict) -> tuple[dict, object]:
+    """The case flown through the cores (quad_ftc_sim.closed_loop.run_closed_loop with the case's
+    registered controller), the nodes' lockstep flight, over the case's link if it has one:
+    ``(flight arrays, PlantParams)``. Raises :class:`Diverged` for a non-finite state (the
+    controller refuses the sample), ValueError for anything else."""
     from quad_ftc_experiment.config.scenario import controller_core, core_parameters
     from quad_ftc_sim.closed_loop import run_closed_loop
     from quad_ftc_sim.plant import Plant
@@ -188,7 +188,21 @@ def fly_headless(case: dict) -> dict:
     except ValueError as exc:
         if np.all(np.isfinite(plant.q_wxyz)) and np.all(np.isfinite(plant.omega)):
             raise
-        return _diverged_row(case, f'non-finite state at t = {plant.t:.3f} s ({exc})')
+        raise Diverged(f'non-finite state at t = {plant.t:.3f} s ({exc})') from None
+    return flight, plant_params
+
+
+class Diverged(ValueError):
+    """A headless flight whose state went non-finite (its message says when)."""
+
+
+def fly_headless(case: dict) -> dict:
+    """The case's metrics row from :func:`headless_flight`. A non-finite state is a divergence,
+    not an error."""
+    try:
+        flight, plant_params = headless_flight(case)
+    except Diverged as exc:
+        return _diverged_row(case, str(exc))
     return flight_metrics(
         flight['t'],
         flight['q_wxyz'],
@@ -196,7 +210,7 @@ def fly_headless(case: dict) -> dict:
         flight['t'],
         flight['thrust_cmd'],
         (plant_params.thrust_min, plant_params.thrust_max),
-        _fault_times(case),
+        fault_times(case),
         case['success'],
         case['metrics'],
     )
@@ -220,7 +234,7 @@ def metrics_from_bag(case: dict, bag: Path) -> dict:
         cmd.t,
         cmd.thrust,
         limits,
-        _fault_times(case),
+        fault_times(case),
         case['success'],
         case['metrics'],
     )
@@ -272,14 +286,14 @@ def fly_through_ros(case: dict, flights_dir: Path, keep_bags: bool) -> dict:
 
 
 def _diverged_row(case: dict, message: str) -> dict:
-    row = dict.fromkeys(column_names(case['metrics'], len(_fault_times(case))), math.nan)
+    row = dict.fromkeys(column_names(case['metrics'], len(fault_times(case))), math.nan)
     row.update(status='diverged', message=message, success=False)
     return row
 
 
 def error_row(case: dict, message: str) -> dict:
     """The row of a case that raised: every metric empty, the message on one line."""
-    row = dict.fromkeys(column_names(case['metrics'], len(_fault_times(case))), math.nan)
+    row = dict.fromkeys(column_names(case['metrics'], len(fault_times(case))), math.nan)
     row.update(status='error', message=' | '.join(str(message).split('\n'))[:2000], success=False)
     return row
 

@@ -7,10 +7,13 @@ flown headless on the sweep engine.
 
 * ``sweep``: a sweep spec of one point per controller (docs/sweeps.md: base scenario, one plant
   profile, the controllers, the faults, the success criterion), the flight every sample varies;
-* ``factors``: each non-ideality as ``{bounds: [lo, hi], kind: scale | integer, sets: {node:
-  [parameter, ...]}}``. A ``scale`` multiplies the profile's value of every parameter it sets (a
-  vector element by element; both motor lags together, say); an ``integer`` sets the parameter to
-  ``floor(x)`` of a draw uniform on [lo, hi) (hi excluded), e.g. ``command_delay_steps``;
+* ``factors``: each non-ideality as ``{bounds: [lo, hi], kind: scale | integer | value, sets:
+  {node: [parameter, ...]}}``. A ``scale`` multiplies the profile's value of every parameter it
+  sets (a vector element by element; both motor lags together, say), and divides it for a name
+  written ``/parameter`` (a unit change that multiplies one gain divides another); an ``integer``
+  sets the parameter to ``floor(x)`` of a draw uniform on [lo, hi) (hi excluded), e.g.
+  ``command_delay_steps``; a ``value`` sets it to x (every element of a vector: a non-ideality the
+  profile does not have, such as the gimbal's friction);
 * ``n`` (a power of two), ``seed``, ``metrics`` (columns of the sweep's table: Table 1 per fault,
   ``max_offset_1_deg``, ``rms_2_deg``, ...).
 
@@ -37,7 +40,7 @@ import time
 import numpy as np
 import yaml
 
-FACTOR_KINDS = ('scale', 'integer')
+FACTOR_KINDS = ('scale', 'integer', 'value')
 SPEC_KEYS = {'description', 'sweep', 'factors', 'n', 'seed', 'metrics'}
 
 
@@ -74,7 +77,7 @@ def load_spec(name_or_path: str, out: Path) -> dict:
     n = int(doc.get('n', 256))
     if n < 2 or n & (n - 1):
         raise SensitivitySpecError(f'{path}: n={n} is invalid; accepted: a power of two >= 2')
-    factors = _check_factors(path, doc['factors'])
+    factors = check_factors(path, doc['factors'])
     out.mkdir(parents=True, exist_ok=True)
     sweep_file = out / 'sweep_spec.yaml'
     sweep_file.write_text(yaml.safe_dump(doc['sweep'], sort_keys=False))
@@ -83,6 +86,7 @@ def load_spec(name_or_path: str, out: Path) -> dict:
     except SweepSpecError as exc:
         raise SensitivitySpecError(f'{path}: sweep: {exc}') from None
     metrics = list(doc.get('metrics') or ['max_offset_1_deg', 'max_offset_2_deg'])
+    _check_rms_windows(path, sweep, metrics)
     problem = {
         'num_vars': len(factors),
         'names': list(factors),
@@ -100,7 +104,26 @@ def load_spec(name_or_path: str, out: Path) -> dict:
     }
 
 
-def _check_factors(path: Path, raw) -> dict:
+def _check_rms_windows(path: Path, sweep, metrics: list) -> None:
+    """An RMS metric whose window (5 s after its fault on, analysis.metrics.RMS_OFFSETS) the
+    flight does not reach would have no value in any flight: refused here, not after the study."""
+    from quad_ftc_experiment.analysis.metrics import RMS_OFFSETS
+
+    gaps = {}
+    if sweep.second_fault is not None:
+        gaps['rms_1_deg'] = min(float(a) for a in sweep.second_fault['after_s'])
+    last = 'rms_2_deg' if sweep.second_fault is not None else 'rms_1_deg'
+    if sweep.after_last_fault_s is not None:
+        gaps[last] = sweep.after_last_fault_s
+    for metric, gap in gaps.items():
+        if metric in metrics and gap <= RMS_OFFSETS[0]:
+            raise SensitivitySpecError(
+                f'{path}: metrics: {metric} has no value: its window starts {RMS_OFFSETS[0]:g} s '
+                f'after the fault and the flight gives it {gap:g} s'
+            )
+
+
+def check_factors(path: Path, raw) -> dict:
     if not isinstance(raw, dict) or not raw:
         raise SensitivitySpecError(f'{path}: factors: a mapping of names to factors')
     out = {}
@@ -130,15 +153,21 @@ def apply_factors(parameters: dict, factors: dict, values) -> dict:
     params = copy.deepcopy(parameters)
     for (name, f), x in zip(factors.items(), values):
         for node, names in f['sets'].items():
-            for p in names:
+            for written in names:
+                divides = f['kind'] == 'scale' and written.startswith('/')
+                p = written[1:] if divides else written
                 if p not in params.get(node, {}):
                     raise SensitivitySpecError(f'factors.{name}: {node} has no parameter {p!r}')
+                base = params[node][p]
                 if f['kind'] == 'integer':
                     params[node][p] = int(math.floor(x))
+                    continue
+                if f['kind'] == 'value':
+                    new = np.full(np.shape(base), float(x))
                 else:
-                    base = params[node][p]
-                    scaled = np.asarray(base, dtype=float) * float(x)
-                    params[node][p] = scaled.tolist() if np.ndim(base) else float(scaled)
+                    b = np.asarray(base, dtype=float)
+                    new = b / float(x) if divides else b * float(x)
+                params[node][p] = new.tolist() if np.ndim(base) else float(new)
     return params
 
 
@@ -222,7 +251,9 @@ def report_lines(spec: dict, indices: dict, rows: list[dict], wall_s: float) -> 
         f'# Sensitivity: {spec["path"].stem}',
         '',
         f'Sobol indices (Saltelli sampling, N = {spec["n"]}, {len(spec["factors"])} factors, no '
-        f'second order: {flights} flights in {wall_s:.0f} s), bootstrap 95 % intervals. S1: the '
+        f'second order: {flights} flights'
+        + ('' if math.isnan(wall_s) else f' in {wall_s:.0f} s')
+        + '), bootstrap 95 % intervals. S1: the '
         "share of the metric's variance a factor explains alone; ST: with all its interactions.",
         '',
         '| factor | kind | range | sets |',
@@ -300,7 +331,43 @@ def parse_args(argv):
     ap.add_argument('--scheduler', help='a Dask scheduler address instead of a LocalCluster')
     ap.add_argument('--out', type=Path, help='output directory (default runs/sensitivity-...)')
     ap.add_argument('--resume', action='store_true', help='continue the study in --out')
+    ap.add_argument(
+        '--reanalyse', action='store_true',
+        help="the indices again from --out's cases.csv, without flying (after a change of the "
+        "spec's metrics; the rows are matched by controller and sample)",
+    )  # fmt: skip
     return ap.parse_args(argv)
+
+
+def reanalyse(spec: dict, x: np.ndarray, out: Path) -> int:
+    """``--reanalyse``: indices, figures and report from the rows already in ``out/cases.csv``
+    (every sample's row, whatever its case id: the id hashes the whole configuration, which a new
+    parameter of a node changes without changing the flight)."""
+    from quad_ftc_experiment.sweep.table import read_rows
+
+    path = out / 'cases.csv'
+    if not path.exists():
+        print(f'sensitivity: error: {path}: no study to reanalyse', file=sys.stderr)
+        return 2
+    _columns, rows = read_rows(path)
+    expected = len(sample_cases(spec)[1])
+    if len(rows) != expected:
+        print(
+            f'sensitivity: error: {path}: {len(rows)} rows, the spec has {expected} flights',
+            file=sys.stderr,
+        )
+        return 2
+    write_results(spec, x, rows, out, wall_s=math.nan)
+    print(f'sensitivity: report {out / "report.md"} (reanalysed)', file=sys.stderr)
+    return 0
+
+
+def write_results(spec: dict, x: np.ndarray, rows: list, out: Path, wall_s: float) -> None:
+    indices = sobol_indices(spec, x, rows)
+    (out / 'sobol.json').write_text(json.dumps({'n': spec['n'], 'indices': indices}, indent=1))
+    for controller, by_metric in indices.items():
+        figure(by_metric, controller, out)
+    (out / 'report.md').write_text('\n'.join(report_lines(spec, indices, rows, wall_s)))
 
 
 def main(argv=None) -> int:
@@ -322,6 +389,8 @@ def main(argv=None) -> int:
     except SensitivitySpecError as exc:
         print(f'sensitivity: error: {exc}', file=sys.stderr)
         return 2
+    if args.reanalyse:
+        return reanalyse(spec, x, out)
     n_faults = 2 if spec['sweep'].second_fault is not None else 1
     axes = ['profile', 'controller', 'sample', *spec['factors']]
     columns = columns_for(axes, column_names(spec['sweep'].metrics, n_faults))
@@ -344,12 +413,7 @@ def main(argv=None) -> int:
         return 130
     finally:
         journal.close()
-    wall = time.monotonic() - t0
-    indices = sobol_indices(spec, x, journal.rows)
-    (out / 'sobol.json').write_text(json.dumps({'n': spec['n'], 'indices': indices}, indent=1))
-    for controller, by_metric in indices.items():
-        figure(by_metric, controller, out)
-    (out / 'report.md').write_text('\n'.join(report_lines(spec, indices, journal.rows, wall)))
+    write_results(spec, x, journal.rows, out, time.monotonic() - t0)
     print(f'sensitivity: report {out / "report.md"}', file=sys.stderr)
     return 0
 
