@@ -1,7 +1,9 @@
-"""Fit the plant to a recorded flight: ``calibrate --bag BAG --fit a,b,c [--out DIR]``.
+"""Fit the plant to a recorded flight, ``calibrate --bag BAG --fit a,b,c [--out DIR]``, or to the
+paper's published numbers, ``calibrate --target paper [--spec NAME] [--out DIR]``.
 
-Writes ``<out>/plant_fit.yaml`` (a plant params overlay), ``<out>/fit.json`` and
-``<out>/report.md``; docs/calibration.md says how each parameter is estimated. Exit codes: 0
+Writes ``<out>/plant_fit.yaml`` (a plant params overlay; with ``--target paper`` also
+``controller_fit.yaml``), ``<out>/fit.json`` and ``<out>/report.md``; docs/calibration.md says
+how each parameter is estimated. Exit codes: 0
 done, 2 bad input (a one-line error), 130 interrupted (the checkpoint in the out dir resumes it).
 """
 
@@ -24,8 +26,13 @@ def parse_args(argv):
     mode = ap.add_mutually_exclusive_group(required=True)
     mode.add_argument('--bag', help='a recorded run (rosbag2 directory) to fit the plant to')
     mode.add_argument(
-        '--target', choices=['paper'], help='fit to published metrics (not implemented yet)'
-    )
+        '--target', choices=['paper'],
+        help='fit to the paper: Table 1 and the Section 4 swings, both controllers',
+    )  # fmt: skip
+    ap.add_argument(
+        '--spec', default='paper_target',
+        help='--target: a name in scenarios/calibration/ or a YAML path (default paper_target)',
+    )  # fmt: skip
     ap.add_argument('--fit', help=f'parameters to fit, comma separated, from: {known}')
     ap.add_argument('--start', help='start values, e.g. motor_time_constant=0.03,thrust_scale=1')
     ap.add_argument(
@@ -33,12 +40,14 @@ def parse_args(argv):
         help='bounds, e.g. command_delay_steps=0:8,thrust_scale[2]=0.7:1.1',
     )
     ap.add_argument('--out', help='output directory (default: runs/calibrate/<bag name>)')
-    ap.add_argument('--seed', type=int, default=0, help='seed of the search (default 0)')
+    ap.add_argument(
+        '--seed', type=int, help="seed of the search (default 0; --target: the spec's)"
+    )
     ap.add_argument('--workers', type=int, help='LocalCluster worker processes (default: CPUs)')
     ap.add_argument('--scheduler', help='a Dask scheduler address instead of a LocalCluster')
     ap.add_argument(
-        '--generations', type=int, default=DEFAULT_GENERATIONS,
-        help=f'CMA-ES generations at most (default {DEFAULT_GENERATIONS})',
+        '--generations', type=int,
+        help=f"CMA-ES generations at most (default {DEFAULT_GENERATIONS}; --target: the spec's)",
     )  # fmt: skip
     ap.add_argument('--popsize', type=int, help="CMA-ES population (default: cma's, 4+3 ln n)")
     ap.add_argument(
@@ -65,7 +74,11 @@ def run(args) -> dict:
     from quad_ftc_experiment.calibrate.parameters import parse_fit
 
     if args.target:
-        raise CalibrationError('--target paper is not implemented yet (only --bag)')
+        return run_target(args)
+    if args.seed is None:
+        args.seed = 0
+    if args.generations is None:
+        args.generations = DEFAULT_GENERATIONS
     if not args.fit:
         raise CalibrationError('--bag needs --fit NAMES')
     if args.horizon < 1 or args.generations < 1:
@@ -89,6 +102,40 @@ def run(args) -> dict:
         sd = '' if p['uncertainty'] is None else f' +- {p["uncertainty"]:.3g}'
         _say(f'{label} = {p["value"]:.6g}{sd} {p["unit"]}')
     _say(f'wrote {out / "plant_fit.yaml"}, fit.json, report.md')
+    return doc
+
+
+def run_target(args) -> dict:
+    """``--target paper``: the search of calibrate.paper_target, then its outputs."""
+    from quad_ftc_experiment.calibrate import paper_report, paper_target
+
+    if args.fit or args.start or args.bounds:
+        raise CalibrationError(
+            '--target takes its parameters from --spec, not --fit/--start/--bounds'
+        )
+    out = Path(args.out or Path('runs') / 'calibrate' / 'paper')
+    target = paper_target.load_target(args.spec, out)
+    options = SimpleNamespace(
+        seed=target['seed'] if args.seed is None else args.seed,
+        generations=args.generations or target['generations'],
+        popsize=args.popsize or target['popsize'], workers=args.workers,
+        scheduler=args.scheduler, out=out, fresh=args.fresh,
+    )  # fmt: skip
+    if options.generations < 1:
+        raise CalibrationError('--generations must be at least 1')
+    _say(
+        f'{target["path"]}: fitting {", ".join(target["factors"])} to Table 1 and Section 4 '
+        f'(both controllers, {options.generations} generations at most)'
+    )
+    result = paper_target.fit_paper(target, options, sys.stderr)
+    doc = paper_report.write_outputs(out, target, result)
+    for name, p in doc['parameters'].items():
+        _say(f'{name} = {p["value"]:.6g}')
+    _say(
+        f'distance {doc["cost"]:.4g} (start {doc["start_cost"]:.4g}); '
+        f'{doc["table1_within_goal"]} of 12 Table 1 numbers within the goal'
+    )
+    _say(f'wrote {out}/plant_fit.yaml, controller_fit.yaml, fit.json, report.md')
     return doc
 
 

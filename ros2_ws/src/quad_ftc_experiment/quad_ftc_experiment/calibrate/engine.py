@@ -37,7 +37,8 @@ LM_TOLERANCE = 1e-6  # Levenberg-Marquardt stops when a step lowers the cost by 
 LM_STEP_TOLERANCE = 1e-9  # or moves by less (of each bound range): a residual-free fit's end
 
 
-def _evaluate_cost(objective, x, integer) -> float:
+def evaluate_cost(objective, x, integer) -> float:
+    """The cost at ``x`` (physical units); inf where the objective fails or is not finite."""
     try:
         value = float(objective.cost(np.asarray(x, dtype=float), integer))
     except (ValueError, FloatingPointError, OverflowError):
@@ -154,7 +155,7 @@ def run_generations(
             asked = {k: es.ask() for k, es in active.items()}
             futures = {
                 k: client.map(
-                    _evaluate_cost, [remote] * len(zs), [_physical(objective, z) for z in zs],
+                    evaluate_cost, [remote] * len(zs), [_physical(objective, z) for z in zs],
                     [k] * len(zs), pure=False,
                 )
                 for k, zs in asked.items()
@@ -233,7 +234,7 @@ def _damped_step(objective, state: dict, integer) -> bool:
     for _attempt in range(6):
         step = np.linalg.solve(jtj + state['damping'] * np.diag(scale), -jtr)
         trial = np.clip(state['x'] + step, lo, hi)
-        c = _evaluate_cost(objective, trial, integer)
+        c = evaluate_cost(objective, trial, integer)
         if c < state['cost']:
             state['relative'] = (state['cost'] - c) / max(state['cost'], 1e-300)
             state['moved'] = float(np.max(np.abs(trial - state['x']) / (hi - lo), initial=0.0))
@@ -274,8 +275,12 @@ def levenberg_marquardt(client, objective, remote, starts: dict, iterations: int
 
 
 def best_points(objective, search: Search) -> dict:
-    """{integer: (x, cost)}: each CMA-ES run's best point (physical units)."""
-    return {
-        k: (_physical(objective, es.result.xbest), float(es.result.fbest))
-        for k, es in search.strategies.items()
-    }
+    """{integer: (x, cost)}: each CMA-ES run's best point (physical units); the start at an
+    infinite cost for a run none of whose points had a finite cost."""
+    out = {}
+    for k, es in search.strategies.items():
+        if es.result.xbest is None:
+            out[k] = (np.asarray(objective.start, dtype=float), math.inf)
+        else:
+            out[k] = (_physical(objective, es.result.xbest), float(es.result.fbest))
+    return out
