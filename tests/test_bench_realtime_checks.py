@@ -159,3 +159,23 @@ def test_against_reads_the_issues_figures_and_gives_each_runs_ratio():
     assert 'ANOTHER MACHINE KIND' not in row
     results['machine']['cpu'] = 'Intel Xeon'
     assert 'ANOTHER MACHINE KIND' in tables.against_rows(results)[0]
+
+
+def test_the_headless_rates_part_flies_every_controller_on_both_profiles_and_prints_them(capsys):
+    from quad_ftc_experiment.bench import headless_rates
+
+    cases = headless_rates.cases()
+    pairs = {(c['axes']['profile'], c['axes']['controller']) for c in cases}
+    assert pairs == {(p, c) for p in ('ideal', 'rig') for c in headless_rates.CONTROLLERS}
+    assert all(c['duration_s'] == pytest.approx(12.0) for c in cases)
+    assert 'sweep' in benchmark.PART_NAMES
+    results = {
+        'machine': {'cpu': 'test', 'cores': 2, 'load_at_start': [0.0, 0.0, 0.0]},
+        'sweep_headless': {
+            'rig': {'pid': {'sim_s': 12.0, 'steps_per_s': 12345.6, 'steps_per_s_wall': 12000.0,
+                            'rtf': 24.0}}
+        },
+    }  # fmt: skip
+    tables.print_table(results)
+    out = capsys.readouterr().out
+    assert '| (sweep) headless, one core | `pid` on `rig`, 12 s case | 12,346 steps/s CPU' in out

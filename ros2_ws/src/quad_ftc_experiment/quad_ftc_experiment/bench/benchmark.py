@@ -27,7 +27,10 @@
     and beside each run the CPU per control period of every process (procstat, as in (a));
 (b1k) as (b) with control 1 kHz and plant 2 kHz; (bload) as (b) beside a 1-CPU background load
     (one busy loop the bench starts before the part and stops after it, whatever happens);
-(c) headless run of the same scenario through the same cores (no ROS): RTF;
+(c) headless run of the same scenario through the same cores (no ROS): RTF; (sweep) headless
+    control steps per CPU second of one core for every built-in controller on the ideal and the
+    rig profile, the rate sweeps, the sensitivity study and the calibration fly at
+    (:mod:`quad_ftc_experiment.bench.headless_rates`);
 (d) controller step compute time per call (smc, iifc);
 (e) floor: one-way latency of an rclpy ping-pong between two processes (through the executor,
     and through a wait set as the lockstep nodes take their messages); the wait-set floor is
@@ -543,7 +546,16 @@ REALTIME_PARTS = {
     'bload': ('b_realtime_load', '(bload) real time, 1-CPU busy loop', (500.0, 1000.0), True),
 }
 # link: real time across the link node (bench.link_latency: local, split, split + impairments)
-PART_NAMES = ('e', 'd', 'c', *LOCKSTEP_PARTS, *REALTIME_PARTS, 'link', 'f')  # in running order
+PART_NAMES = (
+    'e',
+    'd',
+    'c',
+    'sweep',
+    *LOCKSTEP_PARTS,
+    *REALTIME_PARTS,
+    'link',
+    'f',
+)  # in running order
 
 
 def part_list(text: str | None) -> tuple[str, ...]:
@@ -656,6 +668,15 @@ def run_parts(parts: Parts, args) -> None:
         run('d_controller_step', '(d)', bench_controller_step, 2000 if args.quick else 20000)
     if 'c' in chosen:
         run('c_headless', '(c)', bench_headless, duration)
+    if 'sweep' in chosen:
+        from quad_ftc_experiment.bench.headless_rates import bench_headless_rates
+
+        run(
+            'sweep_headless',
+            '(sweep) headless steps/s',
+            bench_headless_rates,
+            1 if args.quick else 3,
+        )
     with tempfile.TemporaryDirectory(prefix='quad_ftc_bench-') as tmp:
         tmp = Path(tmp)
         scenario = paper_scenario(tmp, telemetry_every=args.telemetry_every)

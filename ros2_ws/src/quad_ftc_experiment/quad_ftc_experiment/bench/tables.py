@@ -273,6 +273,14 @@ def print_core_and_floor_rows(r: dict) -> None:
             f'| (c) headless | `{name}` {c["sim_s"]:.0f} s scenario | RTF {c["rtf"]:.1f} '
             f'({c["wall_s"]:.1f} s wall) |'
         )
+    for profile, by_controller in (r.get('sweep_headless') or {}).items():
+        for name, c in by_controller.items():
+            print(
+                f'| (sweep) headless, one core | `{name}` on `{profile}`, '
+                f'{c["sim_s"]:.0f} s case | '
+                f'{c["steps_per_s"]:,.0f} steps/s CPU ({c["steps_per_s_wall"]:,.0f} wall, '
+                f'RTF {c["rtf"]:.1f}) |'
+            )
     for name, d in (r.get('d_controller_step') or {}).items():
         print(
             f'| (d) controller step | `{name}` p50 / p99 | {d["p50_us"]:.1f} / '
