@@ -29,17 +29,26 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from quad_ftc_experiment.analysis.metrics import PAPER_TABLE1
 from quad_ftc_experiment.calibrate.parameters import CalibrationError
 
 CONTROLLERS = {'proposed': 'iifc', 'standard SMC': 'smc'}  # Table 1 column -> sweep controller
-# Table 1 (proposed, standard SMC); None = ">10 s"
+# Table 1 (proposed, standard SMC) by this module's keys, from analysis.metrics.PAPER_TABLE1 (the
+# one copy of the paper's numbers); None = ">10 s"
+TABLE1_KEYS = {
+    '1st MAX offset': 'max_offset_1_deg',
+    '2nd MAX offset': 'max_offset_2_deg',
+    '1st Regulating time': 'regulating_time_1_s',
+    '2nd Regulating time': 'regulating_time_2_s',
+    '1st RMS errors': 'rms_1_deg',
+    '2nd RMS errors': 'rms_2_deg',
+}
 TABLE1 = {
-    'max_offset_1_deg': (7.0, 15.0),
-    'max_offset_2_deg': (22.0, 25.0),
-    'regulating_time_1_s': (3.0, 8.0),
-    'regulating_time_2_s': (None, None),
-    'rms_1_deg': (0.7350, 2.0677),
-    'rms_2_deg': (2.1701, 3.7611),
+    key: tuple(
+        None if math.isinf(PAPER_TABLE1[name][row][0]) else PAPER_TABLE1[name][row][0]
+        for name in CONTROLLERS.values()
+    )
+    for row, key in TABLE1_KEYS.items()
 }
 # Section 4, proposed controller: "the roll and pitch angle fluctuate about 8 deg while the yaw
 # angle about 3 deg"; after the second fault "roll about 12, pitch about 20 and yaw about 4". Read
