@@ -155,3 +155,17 @@ def test_the_command_flies_every_sample_and_writes_the_indices(tmp_path):
 
     assert main([str(path), '--out', str(out), '--reanalyse']) == 0
     assert json.loads((out / 'sobol.json').read_text()) == saved
+
+
+@pytest.mark.unit
+def test_controllers_keeps_some_of_the_specs_controllers_and_refuses_others(tmp_path):
+    from quad_ftc_experiment.sweep.sensitivity import keep_controllers
+
+    spec = load_spec(str(SPEC), tmp_path / 'out')
+    assert list(spec['sweep'].controllers) == ['iifc', 'smc', 'pid', 'indi', 'oracle']
+    keep_controllers(spec, 'pid,oracle')
+    spec['n'] = 2
+    _x, cases = sample_cases(spec)
+    assert sorted({c['axes']['controller'] for c in cases}) == ['oracle', 'pid']
+    with pytest.raises(SensitivitySpecError, match='unknown lqr; the spec has pid, oracle'):
+        keep_controllers(spec, 'pid,lqr')

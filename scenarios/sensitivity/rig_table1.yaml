@@ -4,7 +4,8 @@
 # (from rest, the first fault 1 s in, the second 3 s after it, 8 s after that). The first fault's RMS
 # has no value in this flight (its window starts 5 s after the fault, the second comes at 3 s), and
 # the regulating times are ">10 s" (no number) in many flights: neither has an index.
-#   scripts/sensitivity.py rig_table1            (N = 256: 2048 flights per controller)
+#   scripts/sensitivity.py rig_table1 --controllers iifc,smc       (N = 256: 2048 flights per controller)
+#   scripts/sensitivity.py rig_table1 --controllers pid,indi,oracle --n 128   (the field's baselines)
 # Each scale multiplies the rig profile's value (1 = the profile); 0 takes the non-ideality away.
 # The controllers keep the rig's settings (controller_rig.yaml: the actuator model of the nominal
 # motor lag and one step of delay), so a lag or a delay away from nominal is also a model mismatch.
@@ -15,9 +16,12 @@ sweep:
   plant_profiles:
     rig:
       params_files: {plant: [plant.yaml, plant_rig.yaml], controller: [controller.yaml, controller_rig.yaml]}
-  controllers:
+  controllers:                # --controllers iifc,smc: the paper's two; pid,indi,oracle: the baselines
     iifc: {controller: iifc}
     smc: {controller: smc}
+    pid: {controller: pid}
+    indi: {controller: indi}
+    oracle: {controller: oracle}
   fault: {pattern: loe, rotor: [3], lambda: [0.9], onset_s: [1.0]}
   second_fault: {pattern: loe, rotor: [2], lambda: [0.8], after_s: [3.0]}
   seeds: [1]

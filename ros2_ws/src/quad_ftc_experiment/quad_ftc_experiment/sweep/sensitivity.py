@@ -180,6 +180,20 @@ def samples(spec: dict) -> np.ndarray:
     )
 
 
+def keep_controllers(spec: dict, names: str) -> None:
+    """``--controllers``: only these of the sweep's controllers (a SensitivitySpecError for one
+    the sweep does not have)."""
+    wanted = [n.strip() for n in names.split(',') if n.strip()]
+    known = spec['sweep'].controllers
+    unknown = [n for n in wanted if n not in known]
+    if unknown or not wanted:
+        raise SensitivitySpecError(
+            f'--controllers {names}: unknown {", ".join(unknown) or "(none given)"}; the spec has '
+            f'{", ".join(known)}'
+        )
+    spec['sweep'].controllers = {n: known[n] for n in wanted}
+
+
 def sample_cases(spec: dict) -> tuple[np.ndarray, list[dict]]:
     """The Saltelli samples (:func:`samples`) and, per controller of the sweep, one case per
     sample (``sample`` and the factor values among its axes)."""
@@ -332,6 +346,10 @@ def parse_args(argv):
     ap.add_argument('--out', type=Path, help='output directory (default runs/sensitivity-...)')
     ap.add_argument('--resume', action='store_true', help='continue the study in --out')
     ap.add_argument(
+        '--controllers',
+        help="comma-separated controllers of the spec's sweep to study (default: all of them)",
+    )
+    ap.add_argument(
         '--reanalyse', action='store_true',
         help="the indices again from --out's cases.csv, without flying (after a change of the "
         "spec's metrics; the rows are matched by controller and sample)",
@@ -385,6 +403,8 @@ def main(argv=None) -> int:
         spec = load_spec(args.spec, out)
         if args.n is not None:
             spec['n'] = int(args.n)
+        if args.controllers:
+            keep_controllers(spec, args.controllers)
         x, cases = sample_cases(spec)
     except SensitivitySpecError as exc:
         print(f'sensitivity: error: {exc}', file=sys.stderr)
