@@ -193,3 +193,52 @@ def test_the_command_fits_and_reports_the_headless_flights_of_its_fit(tmp_path):
     ControllerParams.from_mapping(controller)
     report = (out / 'report.md').read_text()
     assert '| max_offset_1_deg | 7 |' in report and '![terms.png](terms.png)' in report
+
+
+@pytest.mark.unit
+def test_the_paper_rig_profile_lies_within_the_fits_ranges_and_loads(tmp_path):
+    """plant_paper_rig.yaml and controller_paper_rig.yaml: every value the fit set inside the
+    range the target spec allows (the profile files cite the same), the observer's unit change
+    keeping c gamma of Theorem 1, the actuator model the plant's, and the paper_rig scenario's
+    parameters valid for every controller it flies."""
+    from quad_ftc_experiment.config import scenario as sc
+
+    def ros_params(package: str, name: str) -> dict:
+        path = ROOT / 'ros2_ws' / 'src' / package / 'config' / name
+        return next(iter(yaml.safe_load(path.read_text()).values()))['ros__parameters']
+
+    plant, rig = (
+        ros_params('quad_ftc_sim', 'plant_paper_rig.yaml'),
+        ros_params('quad_ftc_sim', 'plant_rig.yaml'),
+    )
+    ctl = ros_params('quad_ftc_control', 'controller_paper_rig.yaml')
+    base = ros_params('quad_ftc_control', 'controller.yaml')
+    bounds = {n: f['bounds'] for n, f in yaml.safe_load(SPEC.read_text())['parameters'].items()}
+    implied = {
+        'observer_unit_scale': ctl['observer_gamma'] / base['observer_gamma'],
+        'motor_lag_scale': plant['motor_time_constant'] / rig['motor_time_constant'],
+        'command_delay_steps': plant['command_delay_steps'],
+        'gimbal_viscous_friction': plant['gimbal_viscous_friction'][0],
+        'gimbal_coulomb_friction': plant['gimbal_coulomb_friction'][0],
+        'hover_thrust_scale': plant['initial_rotor_thrust'] / (1.5 * 9.81 / 4),
+        'boundary_layer_width': ctl['boundary_layer_width'],
+    }
+    assert set(implied) == set(bounds)
+    for name, value in implied.items():
+        lo, hi = bounds[name]
+        assert lo <= value <= hi, (name, value, bounds[name])
+    assert ctl['observer_gamma'] * ctl['observer_c'] == pytest.approx(2.5, rel=0.01)
+    assert ctl['actuator_time_constant'] == plant['motor_time_constant']
+    assert ctl['actuator_time_constant_down'] == plant['motor_time_constant_down']
+    assert ctl['actuator_delay_steps'] == plant['command_delay_steps']
+    assert ctl['collective_thrust'] == pytest.approx(4 * plant['initial_rotor_thrust'], rel=1e-3)
+    scenario = sc.load_scenario('paper_rig')
+    variant = dict(sc.scenario_variants(scenario))['paper_rig']
+    assert scenario['controllers'] == ['iifc', 'smc', 'pid', 'indi', 'oracle']
+    for name in scenario['controllers']:
+        params = sc.effective_parameters(variant, name)
+        plant_params, _, _ = sc.core_parameters(params)  # (a ParamError if not valid)
+        sc.controller_core(params)
+        assert (
+            plant_params.command_delay_steps == 2 and plant_params.gimbal_viscous_friction[0] > 0
+        )
