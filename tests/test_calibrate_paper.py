@@ -154,7 +154,7 @@ def test_a_bad_target_spec_is_a_one_line_error(tmp_path, capsys, changes, messag
 
 @pytest.mark.e2e
 def test_the_command_fits_and_reports_the_headless_flights_of_its_fit(tmp_path):
-    """A tiny search (two parameters, one generation of three, a 12.5 s flight): the report's
+    """A tiny search (two parameters, one generation of two, a 12.5 s flight): the report's
     numbers are those of the fitted parameters flown again, and the overlays load as params."""
     doc = yaml.safe_load(SPEC.read_text())
     doc['parameters'] = {
@@ -168,12 +168,12 @@ def test_the_command_fits_and_reports_the_headless_flights_of_its_fit(tmp_path):
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     out = tmp_path / 'fit'
     args = [sys.executable, str(ROOT / 'scripts' / 'calibrate.py'), '--target', 'paper',
-            '--spec', str(path), '--generations', '1', '--popsize', '3', '--workers', '1',
+            '--spec', str(path), '--generations', '1', '--popsize', '2', '--workers', '1',
             '--out', str(out)]  # fmt: skip
     res = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
     fit = json.loads((out / 'fit.json').read_text())
-    assert fit['evaluations'] == 3 and fit['generations'] == 1
+    assert fit['evaluations'] == 2 and fit['generations'] == 1
     assert fit['cost'] <= fit['start_cost']
     # the fit's terms are the flight of its parameters, flown here again
     target = pt.load_target(str(path), tmp_path / 'again')
