@@ -242,3 +242,23 @@ def test_the_paper_rig_profile_lies_within_the_fits_ranges_and_loads(tmp_path):
         assert (
             plant_params.command_delay_steps == 2 and plant_params.gimbal_viscous_friction[0] > 0
         )
+
+
+@pytest.mark.unit
+def test_an_unreadable_or_invalid_spec_file_is_a_one_line_error(tmp_path):
+    from quad_ftc_experiment.config.scenario import ScenarioError, load_link_file
+    from quad_ftc_experiment.sweep.sensitivity import SensitivitySpecError, load_spec
+
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('sweep: [unclosed\n')
+    missing = tmp_path / 'missing.yaml'
+    for load, error in (
+        (lambda p: pt.load_target(str(p), tmp_path / 'o'), CalibrationError),
+        (lambda p: load_spec(str(p), tmp_path / 'o'), SensitivitySpecError),
+        (load_link_file, ScenarioError),
+    ):
+        with pytest.raises(error, match=r'bad\.yaml: invalid YAML: ') as exc:
+            load(bad)
+        assert '\n' not in str(exc.value)
+        with pytest.raises(error, match=r'missing\.yaml: No such file or directory'):
+            load(missing)

@@ -66,12 +66,9 @@ SPEC_KEYS = {'description', 'sweep', 'parameters', 'seed', 'generations', 'popsi
 
 
 def spec_path(name_or_path: str) -> Path:
-    from quad_ftc_experiment.config import paths
+    from quad_ftc_experiment.config.yaml_file import named_spec
 
-    path = Path(name_or_path)
-    if path.suffix in ('.yaml', '.yml') or path.exists():
-        return path
-    return paths.scenarios_dir() / 'calibration' / f'{name_or_path}.yaml'
+    return named_spec(name_or_path, 'calibration')
 
 
 def _check_parameters(path: Path, raw) -> tuple[dict, dict]:
@@ -124,16 +121,12 @@ def _check_sets(path: Path, bases: dict, factors: dict, start: list) -> None:
 
 def load_target(name_or_path: str, out: Path) -> dict:
     """The checked target spec; its sweep spec is written to ``out/sweep_spec.yaml``."""
+    from quad_ftc_experiment.config.yaml_file import load_yaml
     from quad_ftc_experiment.sweep.spec import SweepSpecError, generate_cases
     from quad_ftc_experiment.sweep.spec import load_spec as load_sweep_spec
 
     path = spec_path(name_or_path)
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise CalibrationError(f'{path}: {exc.strerror or exc}') from None
-    except yaml.YAMLError as exc:
-        raise CalibrationError(f'{path}: invalid YAML: {str(exc).splitlines()[0]}') from None
+    doc = load_yaml(path, CalibrationError)
     required = {'sweep', 'parameters'}
     if not isinstance(doc, dict) or set(doc) - SPEC_KEYS or not required <= set(doc):
         raise CalibrationError(

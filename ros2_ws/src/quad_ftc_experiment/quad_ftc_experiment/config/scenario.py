@@ -384,13 +384,10 @@ def check_link(path, link) -> dict | None:
 def load_link_file(file) -> dict | None:
     """``run_experiment --link FILE``: a YAML file holding what a scenario's ``link`` key holds
     (checked as :func:`check_link` does)."""
+    from quad_ftc_experiment.config.yaml_file import load_yaml
+
     path = Path(file)
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise ScenarioError(f'--link {path}: {exc.strerror or exc}') from None
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f'--link {path}: invalid YAML: {str(exc).splitlines()[0]}') from None
+    doc = load_yaml(path, ScenarioError, prefix='--link ')
     return check_link(f'--link {path}', doc if doc is not None else {})
 
 

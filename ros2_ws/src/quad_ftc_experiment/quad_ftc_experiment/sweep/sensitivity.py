@@ -49,27 +49,20 @@ class SensitivitySpecError(ValueError):
 
 
 def spec_path(name_or_path: str) -> Path:
-    from quad_ftc_experiment.config import paths
+    from quad_ftc_experiment.config.yaml_file import named_spec
 
-    path = Path(name_or_path)
-    if path.suffix in ('.yaml', '.yml') or path.exists():
-        return path
-    return paths.scenarios_dir() / 'sensitivity' / f'{name_or_path}.yaml'
+    return named_spec(name_or_path, 'sensitivity')
 
 
 def load_spec(name_or_path: str, out: Path) -> dict:
     """The checked spec: its keys, the sweep spec (written to ``out/sweep_spec.yaml`` and loaded
     by the sweep's loader) and the SALib problem."""
+    from quad_ftc_experiment.config.yaml_file import load_yaml
     from quad_ftc_experiment.sweep.spec import SweepSpecError
     from quad_ftc_experiment.sweep.spec import load_spec as load_sweep_spec
 
     path = spec_path(name_or_path)
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise SensitivitySpecError(f'{path}: {exc.strerror or exc}') from None
-    except yaml.YAMLError as exc:
-        raise SensitivitySpecError(f'{path}: invalid YAML: {str(exc).splitlines()[0]}') from None
+    doc = load_yaml(path, SensitivitySpecError)
     if not isinstance(doc, dict) or set(doc) - SPEC_KEYS or not {'sweep', 'factors'} <= set(doc):
         raise SensitivitySpecError(
             f'{path}: expected the keys {sorted(SPEC_KEYS)} (sweep, factors)'
