@@ -12,6 +12,7 @@ import numpy as np
 import yaml
 
 from quad_ftc_experiment.calibrate import paper_target as pt
+from quad_ftc_experiment.calibrate.report import save_convergence
 
 UNCERTAINTY_METHOD = (
     "the final CMA-ES distribution's standard deviation (how far the search still spread: the "
@@ -150,14 +151,7 @@ def figure_convergence(history: list, out: Path) -> str | None:
     fig, ax = plt.subplots(figsize=(7, 3.2))
     ax.semilogy([row[None][0] for row in history], label='best so far')
     ax.semilogy([row[None][1] for row in history], label='generation median')
-    ax.set_xlabel('CMA-ES generation')
-    ax.set_ylabel('distance to the paper')
-    ax.legend(fontsize=8)
-    ax.grid(True, which='both', alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / 'convergence.png', dpi=110)
-    plt.close(fig)
-    return 'convergence.png'
+    return save_convergence(fig, ax, 'distance to the paper', out)
 
 
 def _fmt(x) -> str:

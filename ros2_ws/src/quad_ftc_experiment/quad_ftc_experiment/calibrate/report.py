@@ -43,8 +43,14 @@ def figure_convergence(fit, out: Path) -> str | None:
         best = [row[integer][0] for row in fit.history if integer in row]
         label = 'cost' if integer is None else f'command_delay_steps = {integer}'
         ax.semilogy(np.arange(1, len(best) + 1), best, label=label)
+    return save_convergence(fig, ax, 'best prediction-error cost', out)
+
+
+def save_convergence(fig, ax, ylabel: str, out: Path) -> str:
+    """The convergence figure's axes, legend and file (``convergence.png``) for both modes."""
+    plt = _plt()
     ax.set_xlabel('CMA-ES generation')
-    ax.set_ylabel('best prediction-error cost')
+    ax.set_ylabel(ylabel)
     ax.legend(fontsize=8)
     ax.grid(True, which='both', alpha=0.3)
     fig.tight_layout()
