@@ -140,11 +140,12 @@ def node_inputs(period_ns: int, settings):
     return inputs
 
 
-def replay_run(run_dir: Path) -> dict:
+def replay_run(run_dir: Path, run=None) -> dict:
     """Fly the real-time run in ``run_dir`` headless from its records and compare it with its
     recorded ground truth: ``{'flight': the headless flight, 'record': ReplayRecord,
     'max_q_error': the largest |q_replay - q_recorded| over the truth's samples,
-    'max_omega_error_rad_s': the same for omega}``."""
+    'max_omega_error_rad_s': the same for omega}``. ``run``: its bag already loaded
+    (bags.reader.load_run), or None to load it."""
     from quad_ftc_control import registry
     from quad_ftc_experiment.analysis.rerun import node_settings_of
     from quad_ftc_experiment.bags.reader import load_run
@@ -153,7 +154,7 @@ def replay_run(run_dir: Path) -> dict:
     from quad_ftc_sim.plant import Plant
 
     run_dir = Path(run_dir)
-    run = load_run(run_dir / 'bag')
+    run = run or load_run(run_dir / 'bag')
     params = _parameters(run)
     name = params['controller'].get('controller')
     if registry.resolve(name).takes_true_lambda:

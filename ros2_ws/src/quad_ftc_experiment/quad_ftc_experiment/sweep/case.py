@@ -216,12 +216,12 @@ def fly_headless(case: dict) -> dict:
     )
 
 
-def metrics_from_bag(case: dict, bag: Path) -> dict:
+def metrics_from_bag(case: dict, bag: Path, run=None) -> dict:
     """The case's metrics row from a recorded run: the true attitude of ``ground_truth/odometry``
-    and the commands of ``rotors/thrust_cmd``."""
+    and the commands of ``rotors/thrust_cmd`` (``run``: the bag already loaded, or None)."""
     from quad_ftc_experiment.bags.reader import load_run
 
-    run = load_run(bag)
+    run = run or load_run(bag)
     truth, cmd = run.truth, run.thrust_cmd
     if len(truth) == 0:
         raise RuntimeError(f'{bag}: no ground_truth/odometry messages')

@@ -124,11 +124,12 @@ def refly_case(case: dict, tmp: Path, hosts: str, sweep_rows: dict) -> dict:
     from quad_ftc_experiment.sweep.case import metrics_from_bag
 
     run_dir = fly_realtime(case, tmp / case['case_id'], hosts)
-    real = metrics_from_bag(case, run_dir / 'bag')
-    replay = replay_run(run_dir)
+    run = load_run(run_dir / 'bag')  # once, for the metrics, the replay and the parameters
+    real = metrics_from_bag(case, run_dir / 'bag', run)
+    replay = replay_run(run_dir, run)
     status = read_status(run_dir / 'status' / 'plant.json')['realtime']
     latency_s = status['imu_to_command_latency_us']['p50'] * 1e-6
-    params = load_run(run_dir / 'bag').run_info['parameters']
+    params = run.run_info['parameters']
     model = model_row(case, params, latency_s / 2.0)
     axes = case['axes']
     return {
