@@ -32,6 +32,7 @@ import sys
 import numpy as np
 
 from quad_ftc_experiment.analysis import metrics
+from quad_ftc_experiment.analysis.plotting import pyplot
 from quad_ftc_experiment.bags.reader import Run, load_run, sequence_gaps
 from quad_ftc_experiment.bags.run_info import SEQUENCE_GAPS_KEY, custom_data
 
@@ -299,15 +300,6 @@ def coverage(run: Run) -> tuple[dict, list[str]]:
 
 
 # -- figures --------------------------------------------------------------------------------------
-def _plt():
-    import matplotlib
-
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _mark_faults(ax, faults, label=True):
     for k, tf in enumerate(faults):
         ax.axvline(tf, color='0.4', ls='--', lw=0.9, label='fault' if (label and k == 0) else None)
@@ -363,7 +355,7 @@ def figures_for_run(run: Run, res: dict, out: Path) -> dict[str, str]:
     """A run's figures, numbered as the paper's Figs. 3-10 (IIFC) and 11-14 (SMC), for the topics
     the bag has: ``{name: file name}`` in drawing order."""
     key = run.controller or 'run'
-    panels = _RunPanels(_plt(), out, key, res['fault_times'])
+    panels = _RunPanels(pyplot(), out, key, res['fault_times'])
     smc = _base(key) == 'smc'
     _attitude_figures(panels, res['_arrays'], smc)
     _omega_tilde_figure(panels, run)
@@ -500,7 +492,7 @@ def _observer_figures(panels: _RunPanels, run: Run) -> None:
 def overlay_figures(results: dict, runs: dict, out: Path) -> dict[str, str]:
     """SMC-vs-IIFC overlays (of every run when the report has neither name) and the error angle by
     scenario variant: ``{name: file name}``; none for fewer than two runs."""
-    plt = _plt()
+    plt = pyplot()
     figs = {}
     ctrls = [c for c in ('iifc', 'smc') if c in results] or list(results)
     if len(ctrls) < 2:

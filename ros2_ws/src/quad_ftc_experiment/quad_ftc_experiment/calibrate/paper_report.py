@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from quad_ftc_experiment.analysis.metrics import json_number
+from quad_ftc_experiment.analysis.plotting import pyplot
 from quad_ftc_experiment.calibrate import paper_target as pt
 from quad_ftc_experiment.calibrate.report import save_convergence
 
@@ -75,7 +77,7 @@ def fit_document(target: dict, result: dict, items: list) -> dict:
         'terms': [
             {
                 'label': t.label,
-                'simulated': pt_number(t.simulated),
+                'simulated': json_number(t.simulated),
                 'paper': t.target,
                 'error': t.error,
                 'weight': t.weight,
@@ -93,24 +95,11 @@ def fit_document(target: dict, result: dict, items: list) -> dict:
     }
 
 
-def pt_number(x: float):
-    return 'inf' if isinstance(x, float) and math.isinf(x) else x
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def figure_error_angles(flights: dict, out: Path) -> str:
     from quad_ftc_experiment.analysis import metrics
     from quad_ftc_experiment.sweep.case import desired_attitude
 
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 3.5))
     for name, (flight, case) in flights.items():
         t = flight['t']
@@ -129,7 +118,7 @@ def figure_error_angles(flights: dict, out: Path) -> str:
 
 
 def figure_terms(items: list, out: Path) -> str:
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 4))
     pos = np.arange(len(items))
     ax.barh(pos, [t.error for t in items], color=['C0' if t.table1 else 'C1' for t in items])
@@ -147,7 +136,7 @@ def figure_terms(items: list, out: Path) -> str:
 def figure_convergence(history: list, out: Path) -> str | None:
     if not history:
         return None
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 3.2))
     ax.semilogy([row[None][0] for row in history], label='best so far')
     ax.semilogy([row[None][1] for row in history], label='generation median')
@@ -155,9 +144,8 @@ def figure_convergence(history: list, out: Path) -> str | None:
 
 
 def _fmt(x) -> str:
-    if x is None:
-        return '>10 s'
-    if isinstance(x, float) and math.isinf(x):
+    """A Table 1 cell: None (the paper's ">10 s") and inf (not settled) print alike."""
+    if x is None or (isinstance(x, float) and math.isinf(x)):
         return '>10 s'
     return f'{x:.3g}'
 

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from quad_ftc_experiment.analysis.metrics import PAPER_TABLE1
+from quad_ftc_experiment.analysis.metrics import EULER_AXES, PAPER_TABLE1
 from quad_ftc_experiment.calibrate.parameters import CalibrationError
 
 CONTROLLERS = {'proposed': 'iifc', 'standard SMC': 'smc'}  # Table 1 column -> sweep controller
@@ -194,7 +194,7 @@ def terms(measures: dict) -> list[Term]:
     """The distance's terms (module docstring) for ``{controller: measures}`` of
     :func:`flight_measures`."""
     out = []
-    for column, (name) in CONTROLLERS.items():
+    for column, name in CONTROLLERS.items():
         m = measures[name]
         for key, targets in TABLE1.items():
             target = targets[0 if column == 'proposed' else 1]
@@ -205,7 +205,7 @@ def terms(measures: dict) -> list[Term]:
             out.append(Term(f'{column}: {key}', m[key], target, e, 1.0, True))
     m = measures[CONTROLLERS['proposed']]
     for k, swings in SECTION4.items():
-        for axis, target in zip(('roll', 'pitch', 'yaw'), swings):
+        for axis, target in zip(EULER_AXES, swings):
             key = f'swing_{k}_{axis}_deg'
             e = _ratio_error(m[key], target)
             out.append(Term(f'proposed: {key} (Section 4)', m[key], target, e, TEXT_WEIGHT, False))
@@ -227,15 +227,12 @@ def flight_measures(flight: dict, case: dict) -> dict:
     e = metrics.error_quaternion_wxyz(flight['q_wxyz'], q_d)
     out = {}
     for row in metrics.table1_from_quat(t, e, fault_times(case)):
-        k = row.name.split()[0][0]  # '1st MAX offset' -> '1'
-        if 'MAX' in row.name:
-            out[f'max_offset_{k}_deg'] = row.value
-            for axis in ('roll', 'pitch', 'yaw'):
+        key = TABLE1_KEYS[row.name]
+        out[key] = row.value
+        if key.startswith('max_offset'):  # 'max_offset_1_deg' -> 'swing_1_roll_deg', ...
+            k = key.split('_')[2]
+            for axis in EULER_AXES:
                 out[f'swing_{k}_{axis}_deg'] = row.detail[axis]
-        elif 'Regulating' in row.name:
-            out[f'regulating_time_{k}_s'] = row.value
-        else:
-            out[f'rms_{k}_deg'] = row.value
     return out
 
 

@@ -7,16 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
+from quad_ftc_experiment.analysis.plotting import pyplot
+
 WINDOW_S = 2.0  # the span of the fitted-against-recorded figure [s]
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _fitted(fit, plant_values: dict) -> dict:
@@ -37,7 +30,7 @@ def _fitted(fit, plant_values: dict) -> dict:
 def figure_convergence(fit, out: Path) -> str | None:
     if not fit.history:
         return None
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 3.5))
     for integer in fit.history[0]:
         best = [row[integer][0] for row in fit.history if integer in row]
@@ -48,7 +41,7 @@ def figure_convergence(fit, out: Path) -> str | None:
 
 def save_convergence(fig, ax, ylabel: str, out: Path) -> str:
     """The convergence figure's axes, legend and file (``convergence.png``) for both modes."""
-    plt = _plt()
+    plt = pyplot()
     ax.set_xlabel('CMA-ES generation')
     ax.set_ylabel(ylabel)
     ax.legend(fontsize=8)
@@ -62,7 +55,7 @@ def save_convergence(fig, ax, ylabel: str, out: Path) -> str:
 def figure_residuals(fit, fitted: dict, out: Path) -> str | None:
     if not fitted:
         return None
-    plt = _plt()
+    plt = pyplot()
     t = fit.flight.t[fitted['index']]
     e = fitted['omega'] - fitted['reference'][fitted['index']]
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.5), gridspec_kw={'width_ratios': [3, 1]})
@@ -93,7 +86,7 @@ def _busiest_window(flight) -> tuple[float, float]:
 def figure_signals(fit, fitted: dict, out: Path) -> str | None:
     if not fitted:
         return None
-    plt = _plt()
+    plt = pyplot()
     flight = fit.flight
     t0, t1 = _busiest_window(flight)
     rows = 2 if flight.rotor_thrust is not None else 1

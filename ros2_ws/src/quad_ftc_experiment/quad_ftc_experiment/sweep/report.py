@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from quad_ftc_experiment.analysis.plotting import pyplot
 from quad_ftc_experiment.sweep.spec import MODEL_SHAPES, SEVERITY_PATTERNS
 
 Z95 = 1.959963984540054  # two-sided 95 % standard-normal quantile
@@ -374,15 +375,6 @@ def beats_ranges(table: list[dict], reference: str) -> list[str]:
 
 
 # ----- figures ----------------------------------------------------------------------------------
-def _plt():
-    import matplotlib
-
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _heatmap(ax, cells: dict, rows_axis: list, cols_axis: list, norm, cmap, fmt='{:.2g}'):
     data = np.full((len(rows_axis), len(cols_axis)), np.nan)
     for (a, b), v in cells.items():
@@ -421,7 +413,7 @@ def _positive_range(values):
 def figure_severity_maps(rows, profile, controllers, out: Path) -> str:
     from matplotlib.colors import LogNorm
 
-    plt = _plt()
+    plt = pyplot()
     maps = {c: severity_map(rows, profile, c) for c in controllers}
     rotors = sorted({k[0] for m in maps.values() for k in m})
     lams = sorted({k[1] for m in maps.values() for k in m})
@@ -446,7 +438,7 @@ def figure_severity_maps(rows, profile, controllers, out: Path) -> str:
 
 
 def figure_success(rows, profile, controllers, out: Path) -> str:
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.0, 3.2))
     for c in controllers:
         curve = success_curve(rows, profile, c)
@@ -473,7 +465,7 @@ def figure_success(rows, profile, controllers, out: Path) -> str:
 def figure_difference(rows, profile, pair, columns, out: Path) -> str:
     from matplotlib.colors import SymLogNorm
 
-    plt = _plt()
+    plt = pyplot()
     cells = difference_map(rows, profile, pair, columns)
     rotors = sorted({k[0] for k in cells})
     lams = sorted({k[1] for k in cells})
@@ -503,7 +495,7 @@ def figure_difference(rows, profile, pair, columns, out: Path) -> str:
 
 
 def figure_lambda_star(table, out: Path) -> str:
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 3.2))
     keys = sorted({(e['profile'], e['controller']) for e in table})
     width = 0.8 / max(1, len(keys))
@@ -534,7 +526,7 @@ def figure_lambda_star(table, out: Path) -> str:
 
 def figure_loss_map(rows, profile: str, direction: str, jitter: float, ctls, out: Path) -> str:
     """Success rate over loss x delay, one panel per controller."""
-    plt = _plt()
+    plt = pyplot()
     maps = {c: loss_map(rows, profile, c, direction, jitter) for c in ctls}
     losses = sorted({k[0] for m in maps.values() for k in m})
     delays = sorted({k[1] for m in maps.values() for k in m})
@@ -568,7 +560,7 @@ def figure_loss_map(rows, profile: str, direction: str, jitter: float, ctls, out
 def figure_mismatch(table, references, out: Path) -> list[str]:
     from matplotlib.colors import LogNorm
 
-    plt = _plt()
+    plt = pyplot()
     names = []
     for profile, ctl in sorted({(e['profile'], e['controller']) for e in table}):
         es = [e for e in table if (e['profile'], e['controller']) == (profile, ctl)]

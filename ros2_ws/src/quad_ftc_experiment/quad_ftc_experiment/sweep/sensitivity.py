@@ -292,11 +292,9 @@ def report_lines(spec: dict, indices: dict, rows: list[dict], wall_s: float) -> 
 
 def figure(indices_of_controller: dict, controller: str, out: Path) -> Path:
     """Bars of the total (and first-order) index of each factor, one panel per metric."""
-    import matplotlib
+    from quad_ftc_experiment.analysis.plotting import pyplot
 
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     metrics = [m for m, v in indices_of_controller.items() if 'missing' not in v]
     fig, axes = plt.subplots(1, max(1, len(metrics)), figsize=(3.2 * max(1, len(metrics)), 3.2))
     axes = np.atleast_1d(axes)
